@@ -1,0 +1,253 @@
+"""All parameters of a run, in one place, validated once.
+
+A :class:`Config` is a tree of frozen dataclasses. A TOML file overrides any field::
+
+    [planner]
+    horizon = 30
+    [eidm]
+    c = 0.99
+
+An unknown section or field, or a value of the wrong type, raises :class:`ConfigError`
+naming the field and the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from platoonlc.errors import ConfigError
+from platoonlc.models.road import Road
+from platoonlc.models.vehicle import VehicleParams
+from platoonlc.traffic.eidm import EIDMParams
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """MPC path planner of eq. (6) (paper, Table 2, "Planner Parameters").
+
+    Attributes:
+        horizon: prediction horizon N [steps].
+        dt: sampling time of the planner [s].
+        d_gap: the fixed part of d_safe [m]; d_safe = d_gap + (L_self + L_other) / 2,
+            which is 2 m + (l_f + l_r) between two CAVs as in Table 2.
+        c_s: linear cost of the ACC slack [1/m] (paper: 20).
+        c_s_quad: quadratic cost of the ACC slack [1/m^2]. Not in the paper: with the
+            paper's c_s alone the speed-tracking cost outweighs the slack whenever v_des is
+            well above the leader's speed, and the CAV drives through its leader.
+        terminal_brake: deceleration b_term of the terminal safe-stopping condition on the
+            last ACC row [m/s^2] (not in the paper; see docs/deviations).
+        c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
+        c_psi: tracking weight of e_psi [1/rad].
+        c_v: tracking weight of v [s/m].
+        q_d: tracking weight of d in GR mode [1/m].
+        r_a: input weight on a [s^2/m].
+        r_delta: input weight on delta [1/rad].
+        r_da: input-rate weight on a_k - a_{k-1} [s^2/m].
+        r_ddelta: input-rate weight on delta_k - delta_{k-1} [1/rad].
+        sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
+        solver: planner backend, ``ipopt`` (reference).
+        max_iter: iteration limit of the NLP solver [-].
+        tol: convergence tolerance of the NLP solver [-].
+    """
+
+    horizon: int = 40
+    dt: float = 0.05
+    d_gap: float = 2.0
+    c_s: float = 20.0
+    c_s_quad: float = 100.0
+    terminal_brake: float = 3.0
+    c_y: float = 3.0
+    c_psi: float = 3.0
+    c_v: float = 2.0
+    q_d: float = 3.0
+    r_a: float = 1.0
+    r_delta: float = 5.0
+    r_da: float = 5.0
+    r_ddelta: float = 50.0
+    sigma2: float = 0.2
+    solver: str = "ipopt"
+    max_iter: int = 100
+    tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.horizon < 2:
+            raise ConfigError(f"planner.horizon must be >= 2, got {self.horizon!r}")
+        if not self.dt > 0:
+            raise ConfigError(f"planner.dt must be > 0, got {self.dt!r}")
+        if not self.terminal_brake > 0:
+            raise ConfigError(f"planner.terminal_brake must be > 0, got {self.terminal_brake!r}")
+        if self.solver not in ("ipopt",):
+            raise ConfigError(f"planner.solver must be 'ipopt', got {self.solver!r}")
+        for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta", "r_da",
+                  "r_ddelta", "sigma2"):
+            if getattr(self, f) < 0:
+                raise ConfigError(f"planner.{f} must be >= 0, got {getattr(self, f)!r}")
+
+
+@dataclass(frozen=True)
+class CoordinationParams:
+    """Finite-state machines and lane-change bookkeeping (Table 1 and DESIGN-NOTES).
+
+    Attributes:
+        n_cavs: platoon size n [-].
+        complete_tol_y: LC_complete: |e_y - TL centre| below this [m].
+        complete_tol_psi: LC_complete: |e_psi| below this [rad].
+        complete_tol_v_lat: LC_complete: |v sin e_psi| below this [m/s].
+        slot_tol: r_satisfied: |d^i - d^i_des| below this [m].
+        facilitator_margin: extra free space the facilitator opens beyond n d_safe [m]
+            (d^1_des = n d_safe + margin; the paper's Table 1 calls d^1_des a *minimum*).
+        in_lane_tol: a vehicle counts as in a lane while its centre is within half a lane
+            width of the lane centre minus this [m] (used for the OL-front constraint in LC).
+    """
+
+    n_cavs: int = 3
+    complete_tol_y: float = 0.2
+    complete_tol_psi: float = 0.03
+    complete_tol_v_lat: float = 0.3
+    slot_tol: float = 1.5
+    facilitator_margin: float = 3.0
+    in_lane_tol: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.n_cavs < 1:
+            raise ConfigError(f"coordination.n_cavs must be >= 1, got {self.n_cavs!r}")
+        for f in ("complete_tol_y", "complete_tol_psi", "complete_tol_v_lat", "slot_tol"):
+            if not getattr(self, f) > 0:
+                raise ConfigError(f"coordination.{f} must be > 0, got {getattr(self, f)!r}")
+        if self.facilitator_margin < 0:
+            raise ConfigError(
+                f"coordination.facilitator_margin must be >= 0, got {self.facilitator_margin!r}"
+            )
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    """Closed-loop simulation.
+
+    Attributes:
+        duration: simulated time [s] (paper: 25 s).
+        dt: integration step [s] (paper: 20 Hz); must equal planner.dt.
+        npc_max_brake: physical braking limit of an NPC [m/s^2] (> 0); EIDM output is
+            clipped at -npc_max_brake.
+        npc_lateral_gain: NPC lane-keeping steering gain on e_y error [rad/m].
+        npc_heading_gain: NPC lane-keeping steering gain on e_psi [rad/rad].
+        seed: seed of the random generator (NPC noise, if any; scene draws).
+        npc_accel_noise: standard deviation of a white acceleration noise added to every
+            NPC's EIDM output [m/s^2]; 0 keeps NPCs deterministic.
+        stop_when_complete_s: end the run this long after the platoon completed [s]
+            (negative: always run the full duration).
+    """
+
+    duration: float = 25.0
+    dt: float = 0.05
+    npc_max_brake: float = 9.0
+    npc_lateral_gain: float = 0.05
+    npc_heading_gain: float = 0.5
+    seed: int = 0
+    npc_accel_noise: float = 0.0
+    stop_when_complete_s: float = -1.0
+
+    def __post_init__(self) -> None:
+        if not self.duration > 0:
+            raise ConfigError(f"simulation.duration must be > 0, got {self.duration!r}")
+        if not self.dt > 0:
+            raise ConfigError(f"simulation.dt must be > 0, got {self.dt!r}")
+        if not self.npc_max_brake > 0:
+            raise ConfigError(
+                f"simulation.npc_max_brake must be > 0, got {self.npc_max_brake!r}"
+            )
+        if self.npc_accel_noise < 0:
+            raise ConfigError(
+                f"simulation.npc_accel_noise must be >= 0, got {self.npc_accel_noise!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every parameter of a run."""
+
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    road: Road = field(default_factory=Road)
+    eidm: EIDMParams = field(default_factory=EIDMParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    coordination: CoordinationParams = field(default_factory=CoordinationParams)
+    simulation: SimulationParams = field(default_factory=SimulationParams)
+
+    def __post_init__(self) -> None:
+        if abs(self.planner.dt - self.simulation.dt) > 1e-12:
+            raise ConfigError(
+                f"planner.dt ({self.planner.dt}) must equal simulation.dt ({self.simulation.dt})"
+            )
+
+    def replace(self, **sections) -> Config:
+        """A copy with whole sections replaced (``cfg.replace(planner=...)``)."""
+        return dataclasses.replace(self, **sections)
+
+    def to_dict(self) -> dict:
+        """Plain nested dict of every field (for summary.json)."""
+        return dataclasses.asdict(self)
+
+
+def _coerce(section: str, name: str, value, typ):
+    """Check a TOML value against a dataclass field type; ints are accepted as floats."""
+    where = f"{section}.{name}"
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"config field {where} must be a number, got {value!r}")
+        return float(value)
+    if typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"config field {where} must be an integer, got {value!r}")
+        return value
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"config field {where} must be a string, got {value!r}")
+        return value
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"config field {where} must be true or false, got {value!r}")
+        return value
+    raise ConfigError(f"config field {where} has an unsupported type")  # pragma: no cover
+
+
+def apply_overrides(cfg: Config, data: dict) -> Config:
+    """Return ``cfg`` with the fields of the nested dict ``data`` overridden."""
+    if not isinstance(data, dict):
+        raise ConfigError("config must be a table of sections")
+    sections = {}
+    for section, values in data.items():
+        if section not in {f.name for f in dataclasses.fields(Config)}:
+            raise ConfigError(f"unknown config section {section!r}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"config section {section!r} must be a table, got {values!r}")
+        current = getattr(cfg, section)
+        hints = typing.get_type_hints(type(current))
+        known = {f.name for f in dataclasses.fields(current)}
+        changes = {}
+        for name, value in values.items():
+            if name not in known:
+                raise ConfigError(f"unknown config field {section}.{name} = {value!r}")
+            changes[name] = _coerce(section, name, value, hints[name])
+        sections[section] = dataclasses.replace(current, **changes)
+    return dataclasses.replace(cfg, **sections)
+
+
+def load_config(path: str | Path | None, base: Config | None = None) -> Config:
+    """Read a TOML file over ``base`` (default: the paper's parameters)."""
+    cfg = base or Config()
+    if path is None:
+        return cfg
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+    return apply_overrides(cfg, data)

@@ -1,0 +1,108 @@
+"""What a CAV knows at a step: the shared snapshot, predictions of everyone over the
+horizon (eq. 3 for NPCs, V2V plans for CAVs) and the bounds they put on its plan."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from platoonlc.models.road import Road
+from platoonlc.simulation.geometry import lateral_overlap
+from platoonlc.traffic.prediction import predict_npc
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """State of every vehicle at one instant (rows = vehicles), SI units.
+
+    Attributes:
+        s, e_y, e_psi, v: Frenet state [m, m, rad, m/s].
+        a, delta: inputs applied in the previous step [m/s^2, rad].
+        length, width: body size [m].
+        is_cav: True for CAVs.
+        cav_index: 1..n for CAVs, 0 for NPCs.
+    """
+
+    s: np.ndarray
+    e_y: np.ndarray
+    e_psi: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    delta: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    is_cav: np.ndarray
+    cav_index: np.ndarray
+
+
+@dataclass
+class Predictions:
+    """Predicted s [m], e_y [m] and v [m/s] of every vehicle, shape (n_vehicles, N+1)."""
+
+    s: np.ndarray
+    e_y: np.ndarray
+    v: np.ndarray
+
+
+def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
+                sigma2: float) -> Predictions:
+    """NPCs by the mean of eq. (3); CAVs by their latest V2V plan."""
+    npc = ~snap.is_cav
+    ps = np.empty((snap.s.size, n + 1))
+    pe = np.repeat(snap.e_y[:, None], n + 1, axis=1)
+    ps[npc] = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt, n,
+                          sigma2).s_mean
+    pv = np.repeat(snap.v[:, None], n + 1, axis=1)
+    for r in np.nonzero(snap.is_cav)[0]:
+        ps[r], pe[r], pv[r] = bus.prediction(int(snap.cav_index[r]), step, n, dt,
+                                             snap.s[r], snap.e_y[r], snap.v[r])
+    return Predictions(ps, pe, pv)
+
+
+def d_safe(d_gap: float, length_i: float, length_j) -> np.ndarray:
+    """Safe centre-to-centre distance d_safe = d_gap + (L_i + L_j)/2 [m] (Table 2 for CAVs)."""
+    return d_gap + 0.5 * (length_i + np.asarray(length_j, float))
+
+
+def occupies(pred: Predictions, rows: np.ndarray, width: np.ndarray, band) -> np.ndarray:
+    """True for rows whose predicted footprint overlaps ``band`` at some stage."""
+    lo, hi = band
+    return np.any(lateral_overlap(pred.e_y[rows], width[rows, None], lo, hi), axis=1)
+
+
+def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
+                d_gap: float, brake: float | None = None) -> np.ndarray:
+    """Upper bound on s_k, min_j E[s_j,k] - d_safe, over ``rows`` ahead of ``me``; +inf if none.
+
+    With ``brake`` [m/s^2], entry N-1 also credits each leader's braking distance
+    v_j^2 / (2 brake): the bound of the terminal safe-stopping row of the planner.
+    """
+    ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
+    if ahead.size == 0:
+        return np.full(pred.s.shape[1], np.inf)
+    ds = d_safe(d_gap, snap.length[me], snap.length[ahead])
+    bound = pred.s[ahead] - ds[:, None]
+    out = np.min(bound, axis=0)
+    if brake is not None:
+        k = pred.s.shape[1] - 2
+        out[k] = np.min(bound[:, k] + pred.v[ahead, k] ** 2 / (2.0 * brake))
+    return out
+
+
+def rear_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
+               d_gap: float) -> np.ndarray:
+    """Lower bound on s_k, max_j E[s_j,k] + d_safe, over ``rows`` behind ``me``; -inf if none."""
+    behind = rows[(snap.s[rows] <= snap.s[me]) & (rows != me)]
+    if behind.size == 0:
+        return np.full(pred.s.shape[1], -np.inf)
+    ds = d_safe(d_gap, snap.length[me], snap.length[behind])
+    return np.max(pred.s[behind] + ds[:, None], axis=0)
+
+
+def nearest_ahead(me: int, rows: np.ndarray, snap: Snapshot) -> int:
+    """Row of the nearest vehicle of ``rows`` ahead of ``me``, or -1."""
+    ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
+    if ahead.size == 0:
+        return -1
+    return int(ahead[np.argmin(snap.s[ahead])])

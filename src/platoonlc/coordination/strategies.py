@@ -1,0 +1,436 @@
+"""The two lane-change strategies: the proactive facilitator and the passive baseline.
+
+Each CAV has its own :class:`CAVAgent` (FSM mode, lane, MPC planner, warm start, counters).
+At every step the :class:`Coordinator` runs the distributed logic on one shared snapshot:
+FSM inputs, lazily evaluated LC_feasible (cheap corridor pre-check, then a trial LC solve
+that is adopted as the plan when the CAV switches), one mode solve per CAV, V2V publishing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from platoonlc.config import Config
+from platoonlc.coordination.fsm import (
+    facilitator_transition,
+    follower_transition,
+    passive_transition,
+)
+from platoonlc.coordination.perception import (
+    Predictions,
+    Snapshot,
+    d_safe,
+    front_bound,
+    nearest_ahead,
+    occupies,
+    predict_all,
+    rear_bound,
+)
+from platoonlc.coordination.v2v import V2VBus
+from platoonlc.errors import ConfigError
+from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
+from platoonlc.simulation.geometry import lateral_overlap
+
+STRATEGIES = ("facilitator", "passive")
+
+
+@dataclass
+class AgentStats:
+    """Solver counters of one CAV.
+
+    Attributes:
+        solves: solver calls (mode solves and LC trials) [-].
+        failures: mode solves that failed and fell back to a safe action [-].
+        lc_trials: trial LC solves made to evaluate LC_feasible [-].
+        lc_trials_feasible: trials that found a feasible LC plan [-].
+        prechecks_rejected: LC_feasible answered False by the corridor pre-check alone [-].
+        fallback_steps: steps driven on the fallback action [-].
+        aborts: LC -> LK aborts [-].
+        solve_ms: wall time of every solver call [ms].
+    """
+
+    solves: int = 0
+    failures: int = 0
+    lc_trials: int = 0
+    lc_trials_feasible: int = 0
+    prechecks_rejected: int = 0
+    fallback_steps: int = 0
+    aborts: int = 0
+    solve_ms: list = field(default_factory=list)
+
+
+class CAVAgent:
+    """One CAV: FSM mode, assigned lane, planner and the last plan."""
+
+    def __init__(self, index: int, row: int, cfg: Config):
+        self.index = index  #: cav_index, 1 = facilitator
+        self.row = row  #: row of this CAV in the snapshot
+        self.mode = Mode.LK
+        self.in_tl = False  #: True once LC_complete^i (lane_ref = TL)
+        self.planner = MPCPlanner(cfg.planner, cfg.vehicle)
+        self.last_plan: PlanResult | None = None
+        self.plan_age = 0
+        self.stats = AgentStats()
+        self.completed_at: float | None = None
+        self.mode_steps = {m: 0 for m in Mode}  #: steps spent in each mode
+
+    def record(self, res: PlanResult) -> None:
+        if res.status != "infeasible_bounds":
+            self.stats.solves += 1
+            self.stats.solve_ms.append(res.solve_ms)
+
+
+class Coordinator:
+    """Distributed coordination of the platoon for one strategy."""
+
+    def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float):
+        if strategy not in STRATEGIES:
+            raise ConfigError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+        self.strategy = strategy
+        self.cfg = cfg
+        self.v_des = v_des
+        self.agents = [CAVAgent(i + 1, r, cfg) for i, r in enumerate(cav_rows)]
+        self.bus = V2VBus()
+        self.n = cfg.planner.horizon
+        road = cfg.road
+        self.ol_band = road.lane_bounds(0.0)
+        self.tl_band = road.lane_bounds(road.tl_offset)
+        self.tl = road.tl_offset
+        veh = cfg.vehicle
+        co = cfg.coordination
+        #: centre-to-centre spacing of the slots in the facilitator's gap [m]
+        self.slot_spacing = cfg.planner.d_gap + veh.length + co.facilitator_margin / max(
+            len(cav_rows), 1)
+
+    # ---------------------------------------------------------------- FSM inputs
+    def lc_complete(self, snap: Snapshot, a: CAVAgent) -> bool:
+        co = self.cfg.coordination
+        r = a.row
+        return bool(abs(snap.e_y[r] - self.tl) < co.complete_tol_y
+                    and abs(snap.e_psi[r]) < co.complete_tol_psi
+                    and abs(snap.v[r] * np.sin(snap.e_psi[r])) < co.complete_tol_v_lat)
+
+    def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
+        """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
+
+        The facilitator's reference is the nearer NPC ahead in the TL or the OL (d^1 =
+        min(ds_TL, ds_OL)); every other CAV's reference is the facilitator."""
+        n_cav = len(self.agents)
+        if a.index == 1:
+            npc_rows = np.nonzero(~snap.is_cav)[0]
+            leads = []
+            for band in (self.tl_band, self.ol_band):
+                rows = npc_rows[lateral_overlap(snap.e_y[npc_rows], snap.width[npc_rows], *band)]
+                j = nearest_ahead(a.row, rows, snap)
+                if j >= 0:
+                    leads.append(j)
+            if not leads:
+                return -1, 0.0
+            j = min(leads, key=lambda r: snap.s[r])
+            d_des = (n_cav - 1) * self.slot_spacing + float(
+                d_safe(self.cfg.planner.d_gap, snap.length[a.row], snap.length[j])
+            ) + self.cfg.coordination.facilitator_margin / n_cav
+            return j, d_des
+        return self.agents[0].row, -(n_cav - a.index + 1) * self.slot_spacing
+
+    def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
+        f = self.agents[0]
+        n_cav = len(self.agents)
+        d = snap.s[f.row] - snap.s[a.row]
+        d_des = -(n_cav - a.index + 1) * self.slot_spacing
+        return bool(abs(d - d_des) <= self.cfg.coordination.slot_tol)
+
+    # ---------------------------------------------------------------- requests
+    def _front_rows(self, a: CAVAgent, snap: Snapshot, pred: Predictions, bands) -> np.ndarray:
+        rows = np.arange(snap.s.size)
+        mask = np.zeros(rows.size, bool)
+        for band in bands:
+            mask |= occupies(pred, rows, snap.width, band)
+        mask[a.row] = False
+        return rows[mask]
+
+    def _request(self, a: CAVAgent, mode: Mode, snap: Snapshot, pred: Predictions,
+                 lc_group: set[int] | None = None) -> PlanRequest:
+        cfg = self.cfg
+        r = a.row
+        n = self.n
+        z0 = np.array([snap.s[r], snap.e_y[r], snap.e_psi[r], snap.v[r]])
+        u_prev = np.array([snap.a[r], snap.delta[r]])
+        kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
+        d_gap = cfg.planner.d_gap
+        if mode is Mode.LC:
+            # OL front (slacked) only while the CAV is still in the OL.
+            guess = self._ey_guess(a, snap)
+            in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band)
+            front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
+                                pred, d_gap, cfg.planner.terminal_brake)
+            front = np.where(in_ol, front, np.inf)
+            occupants = self._tl_occupants(a, snap, pred, lc_group or set())
+            # The TL front also enters the slacked row, for its terminal safe-stopping term.
+            front = np.minimum(front, front_bound(r, occupants, snap, pred, d_gap,
+                                                  cfg.planner.terminal_brake))
+            lo, hi = cfg.road.road_bounds()
+            half = 0.5 * snap.width[r]
+            v_des = self.v_des
+            f = self.agents[0]
+            if a.index > 1 and f.in_tl:
+                # A follower merging into the facilitator's gap keeps the formation's speed.
+                v_des = float(min(pred.v[f.row, 0], self.v_des))
+            return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=self.tl,
+                               v_des=v_des, kappa=kappa, front_ub=front,
+                               tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
+                               tl_ub=front_bound(r, occupants, snap, pred, d_gap),
+                               ey_lb=lo + half, ey_ub=hi - half)
+        lane = self.tl if a.in_tl else 0.0
+        own = (snap.e_y[r] - 0.5 * snap.width[r], snap.e_y[r] + 0.5 * snap.width[r])
+        bands = [cfg.road.lane_bounds(lane), own]
+        front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
+                            cfg.planner.terminal_brake)
+        s_ref, d_des, v_des = None, 0.0, self.v_des
+        if mode is Mode.GR:
+            ref, d_des = self.gap_target(a, snap, pred)
+            if ref >= 0:
+                # In GR the speed reference is the reference vehicle's (see deviations).
+                s_ref, v_des = pred.s[ref], float(min(pred.v[ref, 0], self.v_des))
+        lo, hi = cfg.road.lane_bounds(lane)
+        half = 0.5 * snap.width[r]
+        return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=lane, v_des=v_des,
+                           kappa=kappa, front_ub=front, s_ref=s_ref, d_des=d_des,
+                           ey_lb=lo + half, ey_ub=hi - half)
+
+    def _ey_guess(self, a: CAVAgent, snap: Snapshot) -> np.ndarray:
+        """Expected lateral path over the horizon: the last LC plan, else a straight ramp."""
+        n = self.n
+        if a.mode is Mode.LC and a.last_plan is not None and a.plan_age == 0:
+            ey = a.last_plan.states[:, 1]
+            return np.concatenate([ey[1:], ey[-1:]])
+        return np.linspace(snap.e_y[a.row], self.tl, n + 1)
+
+    def _tl_occupants(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
+                      lc_group: set[int]) -> np.ndarray:
+        """Rows that constrain CAV ``a`` in the TL: vehicles in (or heading for) the TL,
+        plus the virtual vehicles of the other CAVs changing lanes with it."""
+        rows = np.arange(snap.s.size)
+        in_tl = occupies(pred, rows, snap.width, self.tl_band)
+        for b in self.agents:
+            if b is a:
+                continue
+            if b.mode is Mode.LC or b.in_tl or b.index in lc_group:
+                in_tl[b.row] = True
+        in_tl[a.row] = False
+        return rows[in_tl]
+
+    # ---------------------------------------------------------------- LC_feasible
+    def _precheck(self, req: PlanRequest, z0) -> bool:
+        """Cheap necessary condition for LC feasibility: the TL corridor is open at every
+        stage and reachable with the acceleration limits."""
+        lb, ub = req.tl_lb[1:], req.tl_ub[1:]
+        if np.any(lb > ub):
+            return False
+        veh = self.cfg.vehicle
+        t = self.cfg.planner.dt * np.arange(1, self.n + 1)
+        s_hi = z0[0] + z0[3] * t + 0.5 * veh.a_max * t**2
+        s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
+        return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
+
+    def _trial(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
+               group: set[int]) -> PlanResult | None:
+        """LC_feasible^a as a plan (None if infeasible). Does not touch the warm start."""
+        req = self._request(a, Mode.LC, snap, pred, group)
+        if not self._precheck(req, req.z0):
+            a.stats.prechecks_rejected += 1
+            return None
+        a.stats.lc_trials += 1
+        res = a.planner.solve(req, commit=False)
+        a.record(res)
+        if res.success:
+            a.stats.lc_trials_feasible += 1
+            return res
+        return None
+
+    def _group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
+        """Trial LC plans for a group changing together (each sees the others' virtual
+        vehicles). With ``all_or_nothing`` no solve runs unless every pre-check passes."""
+        idx = {a.index for a in group}
+        reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
+        ok = {a.index: self._precheck(reqs[a.index], reqs[a.index].z0) for a in group}
+        for a in group:
+            if not ok[a.index]:
+                a.stats.prechecks_rejected += 1
+        if all_or_nothing and not all(ok.values()):
+            return {a.index: None for a in group}
+        out = {}
+        for a in group:
+            if not ok[a.index]:
+                out[a.index] = None
+                continue
+            a.stats.lc_trials += 1
+            res = a.planner.solve(reqs[a.index], commit=False)
+            a.record(res)
+            out[a.index] = res if res.success else None
+            if res.success:
+                a.stats.lc_trials_feasible += 1
+            elif all_or_nothing:
+                for b in group:
+                    out.setdefault(b.index, None)
+                break
+        return out
+
+    # ---------------------------------------------------------------- the step
+    def step(self, snap: Snapshot, step: int, t: float) -> np.ndarray:
+        """Decide every CAV's input for this step: array (n_cav, 2) of [a, delta]."""
+        pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
+                           self.cfg.planner.sigma2)
+        complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
+        adopted: dict[int, PlanResult] = {}
+        if self.strategy == "facilitator":
+            self._facilitator_modes(snap, pred, complete, adopted)
+        else:
+            self._passive_modes(snap, pred, complete, adopted)
+        for a in self.agents:
+            if a.in_tl and a.completed_at is None:
+                a.completed_at = t
+        return self._solve_and_publish(snap, pred, step, adopted)
+
+    def _settle(self, a: CAVAgent, complete: dict[int, bool]) -> None:
+        if a.mode is Mode.LC and complete[a.index]:
+            a.in_tl = True
+
+    def _facilitator_modes(self, snap, pred, complete, adopted) -> None:
+        f = self.agents[0]
+        followers = self.agents[1:]
+        for a in self.agents:
+            self._settle(a, complete)
+        lc_p = all(b.in_tl for b in followers)
+        f.mode = facilitator_transition(f.mode, lc_feasible=f.mode is Mode.LC,
+                                        lc_complete=f.in_tl, lc_complete_p=lc_p,
+                                        in_target_lane=f.in_tl)
+        for b in followers:
+            b.mode = follower_transition(b.mode, lc_feasible=b.mode is Mode.LC,
+                                         lc_complete=b.in_tl, lc_complete_1=f.in_tl,
+                                         lc_complete_p=lc_p, r_satisfied=False,
+                                         in_target_lane=b.in_tl)
+        # LK -> LC of the facilitator (or of the whole platoon at once, if feasible).
+        if f.mode is Mode.LK and not f.in_tl:
+            fresh = [a for a in self.agents if a.mode is Mode.LK and not a.in_tl]
+            trials = {}
+            if len(fresh) == len(self.agents) > 1:
+                trials = self._group_trial(fresh, snap, pred, all_or_nothing=True)
+                if all(trials.values()):
+                    for a in fresh:
+                        a.mode = Mode.LC
+                        adopted[a.index] = trials[a.index]
+                    return
+            res = trials.get(1) or self._trial(f, snap, pred, set())
+            f.mode = facilitator_transition(f.mode, lc_feasible=res is not None,
+                                            lc_complete=False, lc_complete_p=lc_p,
+                                            in_target_lane=False)
+            if res is not None:
+                adopted[1] = res
+        # GR -> LC of the followers at their slots.
+        # Followers merge front to back: CAV i is ready at its slot once every CAV ahead of
+        # it in the formation is in the TL or ready too (a contiguous group may go at once).
+        ready = []
+        for b in followers:
+            if b.in_tl or b.mode is Mode.LC:
+                continue
+            if b.mode is Mode.GR and self.r_satisfied(b, snap) and all(
+                    c.in_tl or c in ready for c in followers if c.index < b.index):
+                ready.append(b)
+            else:
+                break
+        if ready:
+            trials = self._group_trial(ready, snap, pred, all_or_nothing=False)
+            for b in ready:
+                b.mode = follower_transition(b.mode, lc_feasible=trials[b.index] is not None,
+                                             lc_complete=False, lc_complete_1=f.in_tl,
+                                             lc_complete_p=lc_p, r_satisfied=True,
+                                             in_target_lane=b.in_tl)
+                if trials[b.index] is not None:
+                    adopted[b.index] = trials[b.index]
+
+    def _passive_modes(self, snap, pred, complete, adopted) -> None:
+        for a in self.agents:
+            self._settle(a, complete)
+            if a.mode is Mode.LC and a.in_tl:
+                a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=True,
+                                            any_infeasible=False, in_target_lane=True)
+        waiting = [a for a in self.agents if not a.in_tl]
+        if waiting and all(a.mode is Mode.LK for a in waiting):
+            trials = self._group_trial(waiting, snap, pred, all_or_nothing=True)
+            go = all(trials.values())
+            for a in waiting:
+                a.mode = passive_transition(a.mode, all_feasible=go, lc_complete=False,
+                                            any_infeasible=False, in_target_lane=False)
+                if go:
+                    adopted[a.index] = trials[a.index]
+
+    def _solve_and_publish(self, snap, pred, step, adopted) -> np.ndarray:
+        results: dict[int, PlanResult] = dict(adopted)
+        for a in self.agents:
+            if a.index in results:
+                continue
+            if a.mode is Mode.LC:
+                res = a.planner.solve(self._request(a, Mode.LC, snap, pred), commit=False)
+                a.record(res)
+                if res.success:
+                    results[a.index] = res
+        if self.strategy == "passive":
+            lc_failed = any(a.mode is Mode.LC and a.index not in results for a in self.agents)
+            aborting = [a for a in self.agents if a.mode is Mode.LC] if lc_failed else []
+        else:
+            aborting = [a for a in self.agents if a.mode is Mode.LC and a.index not in results]
+        for a in aborting:
+            a.stats.aborts += 1
+            results.pop(a.index, None)
+            if self.strategy == "passive":
+                a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=False,
+                                            any_infeasible=True, in_target_lane=False)
+            elif a.index == 1:
+                a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=False,
+                                                lc_complete_p=False, in_target_lane=False)
+            else:
+                a.mode = follower_transition(a.mode, lc_feasible=False, lc_complete=False,
+                                             lc_complete_1=True, lc_complete_p=False,
+                                             r_satisfied=False, in_target_lane=False)
+        u = np.zeros((len(self.agents), 2))
+        for a in self.agents:
+            res = results.get(a.index)
+            if res is None:
+                res = a.planner.solve(self._request(a, a.mode, snap, pred))
+                a.record(res)
+            else:
+                a.planner.adopt(res)
+            if res.success:
+                a.last_plan, a.plan_age = res, 0
+                u[a.index - 1] = res.inputs[0]
+                self.bus.publish(a.index, step, res.states)
+            else:
+                a.stats.failures += 1
+                u[a.index - 1] = self._fallback(a, snap, step)
+        return u
+
+    def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
+        """Safe action after a failed solve: the previous plan shifted, else the strongest
+        allowed braking (rate-limited) while holding the lane."""
+        a.stats.fallback_steps += 1
+        veh, dt = self.cfg.vehicle, self.cfg.planner.dt
+        r = a.row
+        if a.last_plan is not None and a.plan_age + 1 < self.n:
+            a.plan_age += 1
+            self.bus.publish(a.index, step, a.last_plan.states[a.plan_age:])
+            return a.last_plan.inputs[a.plan_age].copy()
+        sim = self.cfg.simulation
+        lane = self.tl if a.in_tl else 0.0
+        acc = max(veh.a_min, snap.a[r] + veh.da_min * dt)
+        steer = -sim.npc_lateral_gain * (snap.e_y[r] - lane) - sim.npc_heading_gain * snap.e_psi[r]
+        steer = np.clip(steer, snap.delta[r] + veh.ddelta_min * dt, snap.delta[r] + veh.ddelta_max * dt)
+        steer = float(np.clip(steer, veh.delta_min, veh.delta_max))
+        k = np.arange(self.n + 1) * dt
+        v = np.maximum(snap.v[r] + acc * k, 0.0)
+        states = np.column_stack([snap.s[r] + np.cumsum(np.r_[0.0, v[:-1] * dt]),
+                                  np.full(k.size, snap.e_y[r]), np.zeros(k.size), v])
+        self.bus.publish(a.index, step, states)
+        return np.array([acc, steer])

@@ -1,0 +1,155 @@
+"""A scene: every vehicle's initial state, roles and lanes, as a JSON object.
+
+Format (SI units, ``s`` is the vehicle centre along the OL centre line)::
+
+    {"id": "builtin-dense", "source": "builtin", "frame": null,
+     "lanes": {"original": 2, "target": 1}, "v_des": 17.0,
+     "vehicles": [{"id": 12, "role": "cav", "cav_index": 1, "lane": "OL",
+                   "s": 100.0, "v": 14.0, "length": 4.47, "width": 2.0}, ...]}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from platoonlc.errors import SceneError
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle of a scene.
+
+    Attributes:
+        id: vehicle id (the data set's id for NGSIM scenes).
+        role: ``cav`` or ``npc``.
+        cav_index: 1..n for CAVs (1 = front-most, the facilitator), None for NPCs.
+        lane: ``OL`` or ``TL``.
+        s: centre position along the road [m].
+        v: initial speed [m/s].
+        length: body length [m].
+        width: body width [m].
+    """
+
+    id: int
+    role: str
+    cav_index: int | None
+    lane: str
+    s: float
+    v: float
+    length: float
+    width: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """The initial condition of one run.
+
+    Attributes:
+        id: scene id.
+        source: where it came from (``builtin``, ``synthetic``, ``ngsim:<file>``).
+        v_des: desired speed of every vehicle [m/s] (the scene's maximum speed).
+        vehicles: all vehicles.
+        frame: data-set frame the scene was taken from (None if not from data).
+        lanes: data-set lane ids {"original": .., "target": ..} (None if not from data).
+    """
+
+    id: str
+    source: str
+    v_des: float
+    vehicles: tuple[VehicleSpec, ...]
+    frame: int | None = None
+    lanes: dict | None = field(default=None, hash=False)
+
+    def __post_init__(self) -> None:
+        validate_scene(self)
+
+    @property
+    def cavs(self) -> list[VehicleSpec]:
+        """CAVs ordered by cav_index (front-most first)."""
+        return sorted((v for v in self.vehicles if v.role == "cav"), key=lambda v: v.cav_index)
+
+    def to_dict(self) -> dict:
+        return {"id": self.id, "source": self.source, "frame": self.frame,
+                "lanes": self.lanes, "v_des": self.v_des,
+                "vehicles": [asdict(v) for v in self.vehicles]}
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "scene") -> Scene:
+        try:
+            vehicles = tuple(
+                VehicleSpec(id=int(v["id"]), role=str(v["role"]),
+                            cav_index=None if v.get("cav_index") is None else int(v["cav_index"]),
+                            lane=str(v["lane"]), s=float(v["s"]), v=float(v["v"]),
+                            length=float(v["length"]), width=float(v["width"]))
+                for v in d["vehicles"])
+            return cls(id=str(d["id"]), source=str(d.get("source", "unknown")),
+                       v_des=float(d["v_des"]), vehicles=vehicles,
+                       frame=None if d.get("frame") is None else int(d["frame"]),
+                       lanes=d.get("lanes"))
+        except KeyError as exc:
+            raise SceneError(f"{where}: missing field {exc.args[0]!r}") from None
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, SceneError):
+                raise
+            raise SceneError(f"{where}: bad value ({exc})") from None
+
+
+def validate_scene(scene: Scene) -> None:
+    """Raise :class:`SceneError` unless the scene is usable."""
+    if not (math.isfinite(scene.v_des) and scene.v_des > 0):
+        raise SceneError(f"scene {scene.id}: v_des must be > 0, got {scene.v_des!r}")
+    cav_idx = []
+    for v in scene.vehicles:
+        if v.role not in ("cav", "npc"):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} has role {v.role!r}")
+        if v.lane not in ("OL", "TL"):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} has lane {v.lane!r}")
+        if not (v.length > 0 and v.width > 0):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} has a non-positive size")
+        if not (math.isfinite(v.s) and math.isfinite(v.v) and v.v >= 0):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} has bad s or v")
+        if v.role == "cav":
+            if v.lane != "OL":
+                raise SceneError(f"scene {scene.id}: CAV {v.id} must start in the OL")
+            cav_idx.append(v.cav_index)
+    if not cav_idx:
+        raise SceneError(f"scene {scene.id}: no CAVs")
+    if sorted(cav_idx) != list(range(1, len(cav_idx) + 1)):
+        raise SceneError(f"scene {scene.id}: cav_index must be 1..n, got {sorted(cav_idx)}")
+    for lane in ("OL", "TL"):
+        vs = sorted((v for v in scene.vehicles if v.lane == lane), key=lambda v: v.s)
+        for a, b in zip(vs, vs[1:], strict=False):
+            if b.s - a.s < 0.5 * (a.length + b.length):
+                raise SceneError(
+                    f"scene {scene.id}: vehicles {a.id} and {b.id} overlap in the {lane}")
+    cavs = sorted((v for v in scene.vehicles if v.role == "cav"), key=lambda v: v.cav_index)
+    if any(a.s <= b.s for a, b in zip(cavs, cavs[1:], strict=False)):
+        raise SceneError(f"scene {scene.id}: cav_index must increase from front to back")
+
+
+def load_scene(spec: str) -> Scene:
+    """Load ``FILE.jsonl:INDEX`` (0-based line) or ``FILE.json`` into a :class:`Scene`."""
+    path, _, index = spec.rpartition(":") if spec.rsplit(":", 1)[-1].isdigit() else (spec, "", "")
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
+    if index:
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        i = int(index)
+        if i >= len(lines):
+            raise SceneError(f"{p} has {len(lines)} scenes, no index {i}")
+        raw, where = lines[i], f"{p}:{i}"
+    else:
+        raw, where = text, str(p)
+    try:
+        data = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(data, dict):
+        raise SceneError(f"{where}: a scene must be a JSON object")
+    return Scene.from_dict(data, where)

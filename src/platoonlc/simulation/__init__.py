@@ -1,0 +1,5 @@
+"""Closed-loop simulation of the platoon in traffic."""
+
+from platoonlc.simulation.simulator import RunResult, simulate
+
+__all__ = ["RunResult", "simulate"]

@@ -1,0 +1,80 @@
+"""Footprints, lane membership, leaders and collisions in the Frenet frame.
+
+A vehicle's footprint is a rectangle of its length and width centred at (s, e_y) and
+rotated by e_psi. Collision checks use the separating-axis test on those rectangles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def lateral_overlap(e_y, width, lo, hi):
+    """True where the lateral extent [e_y - w/2, e_y + w/2] overlaps the band [lo, hi]."""
+    e_y = np.asarray(e_y, float)
+    half = 0.5 * np.asarray(width, float)
+    return (e_y + half > lo) & (e_y - half < hi)
+
+
+def leaders(s, e_y, width, length, band_lo, band_hi):
+    """For every vehicle, the nearest vehicle ahead whose footprint overlaps its band.
+
+    Args:
+        s, e_y, width, length: arrays over vehicles [m].
+        band_lo, band_hi: per-vehicle lateral band (its lane) [m].
+
+    Returns:
+        (index of the leader or -1, bumper-to-bumper gap [m] or inf).
+    """
+    s = np.asarray(s, float)
+    n = s.size
+    ds = s[None, :] - s[:, None]  # ds[i, j] = s_j - s_i
+    half = 0.5 * np.asarray(width, float)
+    ov = ((e_y[None, :] + half[None, :]) > band_lo[:, None]) & (
+        (e_y[None, :] - half[None, :]) < band_hi[:, None])
+    ahead = (ds > 0) | ((ds == 0) & (np.arange(n)[None, :] > np.arange(n)[:, None]))
+    cand = ov & ahead
+    np.fill_diagonal(cand, False)
+    dist = np.where(cand, ds, np.inf)
+    j = np.argmin(dist, axis=1)
+    has = np.isfinite(dist[np.arange(n), j])
+    idx = np.where(has, j, -1)
+    gap = np.where(has, dist[np.arange(n), j] - 0.5 * (length + length[j]), np.inf)
+    return idx, gap
+
+
+def _corners(s, e_y, psi, length, width):
+    c, si = np.cos(psi), np.sin(psi)
+    hl, hw = 0.5 * length, 0.5 * width
+    dx = np.array([hl, hl, -hl, -hl])
+    dy = np.array([hw, -hw, -hw, hw])
+    x = s + c * dx - si * dy
+    y = e_y + si * dx + c * dy
+    return np.stack([x, y], axis=1)
+
+
+def rectangles_overlap(a, b) -> bool:
+    """Separating-axis test of two rectangles given as (s, e_y, psi, length, width)."""
+    pa, pb = _corners(*a), _corners(*b)
+    for psi in (a[2], b[2]):
+        for ax in (np.array([np.cos(psi), np.sin(psi)]), np.array([-np.sin(psi), np.cos(psi)])):
+            qa, qb = pa @ ax, pb @ ax
+            if qa.max() <= qb.min() or qb.max() <= qa.min():
+                return False
+    return True
+
+
+def collisions(s, e_y, psi, length, width) -> list[tuple[int, int]]:
+    """Index pairs (i < j) of vehicles whose footprints overlap."""
+    s = np.asarray(s, float)
+    ds = np.abs(s[:, None] - s[None, :])
+    dy = np.abs(e_y[:, None] - e_y[None, :])
+    reach = 0.5 * np.hypot(length, width)
+    near = (ds < reach[:, None] + reach[None, :]) & (dy < reach[:, None] + reach[None, :])
+    ii, jj = np.nonzero(np.triu(near, k=1))
+    out = []
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+        if rectangles_overlap((s[i], e_y[i], psi[i], length[i], width[i]),
+                              (s[j], e_y[j], psi[j], length[j], width[j])):
+            out.append((i, j))
+    return out

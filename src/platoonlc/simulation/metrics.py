@@ -1,0 +1,130 @@
+"""Metrics of one run: completion, safety (collisions, gaps, TTC), modes, solver statistics."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from platoonlc.planning.mpc import Mode
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """Solver statistics over all CAVs of a run.
+
+    Attributes:
+        solves: solver calls (mode solves and LC trials) [-].
+        failures: mode solves that failed (a fallback action was used) [-].
+        median_ms, p99_ms: solve wall time [ms].
+        lc_trials: trial solves made for LC_feasible [-].
+        lc_trials_feasible: trials that were feasible [-].
+        prechecks_rejected: LC_feasible answered by the corridor pre-check alone [-].
+        fallback_steps: CAV-steps driven on the fallback action [-].
+        aborts: LC -> LK aborts [-].
+    """
+
+    solves: int
+    failures: int
+    median_ms: float
+    p99_ms: float
+    lc_trials: int
+    lc_trials_feasible: int
+    prechecks_rejected: int
+    fallback_steps: int
+    aborts: int
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """The summary of one run (``summary.json``).
+
+    Attributes:
+        strategy, scene_id: what ran.
+        completed: every CAV settled in the TL (LC_complete^i for all i).
+        completion_time_s: time from the start until the last CAV completed [s] (None if not).
+        cav_completion_s: completion time of each CAV [s] (None where not completed).
+        collisions: number of distinct colliding vehicle pairs [-].
+        collision_pairs: [id_a, id_b, first time s] of each.
+        min_gap_m: smallest bumper gap to the vehicle ahead in the same lane, all vehicles [m].
+        min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
+        min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.
+        mode_time_s: time each CAV spent in each mode [s].
+        solver: solver statistics.
+        duration_s: simulated time [s]; steps: steps simulated [-]; wall_s: wall time [s].
+    """
+
+    strategy: str
+    scene_id: str
+    completed: bool
+    completion_time_s: float | None
+    cav_completion_s: list
+    collisions: int
+    collision_pairs: list
+    min_gap_m: float
+    min_ttc_s: float
+    min_gap_cav_m: float
+    min_ttc_cav_s: float
+    mode_time_s: dict
+    solver: SolverStats
+    duration_s: float
+    steps: int
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("min_gap_m", "min_ttc_s", "min_gap_cav_m", "min_ttc_cav_s"):
+            if not np.isfinite(d[k]):
+                d[k] = None
+        return d
+
+
+def _percentile(x, q) -> float:
+    return float(np.percentile(x, q)) if len(x) else float("nan")
+
+
+def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s):
+    dt = cfg.simulation.dt
+    min_gap = min_ttc = min_gap_c = min_ttc_c = np.inf
+    for lead, gap, v in gaps:
+        has = lead >= 0
+        if not has.any():
+            continue
+        i = np.nonzero(has)[0]
+        j = lead[i]
+        g = gap[i]
+        closing = v[i] - v[j]
+        ttc = np.where((closing > 0) & (g > 0), g / np.where(closing > 0, closing, 1), np.inf)
+        ttc = np.where(g <= 0, 0.0, ttc)
+        cav_pair = is_cav[i] | is_cav[j]
+        min_gap = min(min_gap, g.min())
+        min_ttc = min(min_ttc, ttc.min())
+        if cav_pair.any():
+            min_gap_c = min(min_gap_c, g[cav_pair].min())
+            min_ttc_c = min(min_ttc_c, ttc[cav_pair].min())
+    agents = coord.agents
+    times = [a.completed_at for a in agents]
+    completed = all(t is not None for t in times)
+    all_ms = np.concatenate([np.asarray(a.stats.solve_ms, float) for a in agents])
+    solver = SolverStats(
+        solves=sum(a.stats.solves for a in agents),
+        failures=sum(a.stats.failures for a in agents),
+        median_ms=_percentile(all_ms, 50), p99_ms=_percentile(all_ms, 99),
+        lc_trials=sum(a.stats.lc_trials for a in agents),
+        lc_trials_feasible=sum(a.stats.lc_trials_feasible for a in agents),
+        prechecks_rejected=sum(a.stats.prechecks_rejected for a in agents),
+        fallback_steps=sum(a.stats.fallback_steps for a in agents),
+        aborts=sum(a.stats.aborts for a in agents),
+    )
+    return RunSummary(
+        strategy=strategy, scene_id=scene.id, completed=completed,
+        completion_time_s=round(max(times), 6) if completed else None,
+        cav_completion_s=[None if t is None else round(t, 6) for t in times],
+        collisions=len(collided),
+        collision_pairs=[[a, b, t] for (a, b), t in sorted(collided.items())],
+        min_gap_m=float(min_gap), min_ttc_s=float(min_ttc),
+        min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
+        mode_time_s={str(a.index): {m.value: round(a.mode_steps[m] * dt, 6) for m in Mode}
+                     for a in agents},
+        solver=solver, duration_s=round(steps * dt, 6), steps=steps, wall_s=round(wall_s, 3),
+    )

@@ -1,0 +1,158 @@
+"""The closed loop: 20 Hz, two phases per step (every vehicle decides on the same snapshot,
+then all integrate), collision detection on rectangular footprints, full logging."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from platoonlc.config import Config
+from platoonlc.coordination.perception import Snapshot
+from platoonlc.coordination.strategies import Coordinator
+from platoonlc.models.vehicle import euler_step
+from platoonlc.scenarios.scene import Scene
+from platoonlc.simulation import geometry
+from platoonlc.simulation.metrics import RunSummary, summarise
+from platoonlc.traffic.eidm import eidm_acceleration
+
+LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
+               "delta", "length", "width", "mode"]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One closed-loop run.
+
+    Attributes:
+        summary: the run's metrics.
+        log: one row per vehicle and step (columns :data:`LOG_COLUMNS`, SI units).
+    """
+
+    summary: RunSummary
+    log: pd.DataFrame
+
+
+def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
+             progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Run ``strategy`` on ``scene`` in closed loop.
+
+    Args:
+        scene: initial condition.
+        strategy: ``facilitator`` or ``passive``.
+        cfg: parameters (default: the paper's).
+        progress: called as ``progress(step, n_steps)`` after every step.
+    """
+    cfg = cfg or Config()
+    sim = cfg.simulation
+    rng = np.random.default_rng(sim.seed)
+    road = cfg.road
+    dt = sim.dt
+    veh = list(scene.vehicles)
+    nv = len(veh)
+    ids = np.array([v.id for v in veh])
+    is_cav = np.array([v.role == "cav" for v in veh])
+    cav_index = np.array([v.cav_index or 0 for v in veh])
+    length = np.array([v.length for v in veh])
+    width = np.array([v.width for v in veh])
+    home = np.array([road.tl_offset if v.lane == "TL" else 0.0 for v in veh])
+    z = np.zeros((4, nv))
+    z[0] = [v.s for v in veh]
+    z[1] = home
+    z[3] = [v.v for v in veh]
+    u = np.zeros((2, nv))
+    cav_rows = [int(np.nonzero(cav_index == i)[0][0]) for i in range(1, cav_index.max() + 1)]
+    coord = Coordinator(strategy, cfg, cav_rows, scene.v_des)
+    eidm = dataclasses.replace(cfg.eidm, v0=scene.v_des)
+    npc = ~is_cav
+    band_lo = home - 0.5 * road.lane_width
+    band_hi = home + 0.5 * road.lane_width
+    n_steps = int(round(sim.duration / dt))
+    log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
+    gaps = []
+    collided: dict[tuple[int, int], float] = {}
+    mode_names = np.array([""] * nv, dtype=object)
+    wall0 = time.perf_counter()
+    end_step = n_steps
+    for step in range(n_steps):
+        t = step * dt
+        snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
+                        a=u[0].copy(), delta=u[1].copy(), length=length, width=width,
+                        is_cav=is_cav, cav_index=cav_index)
+        # Phase 1: every vehicle decides on the same snapshot.
+        u_new = np.zeros((2, nv))
+        u_new[:, cav_rows] = coord.step(snap, step, t).T
+        lead, gap = geometry.leaders(z[0], z[1], width, length, band_lo, band_hi)
+        has = lead >= 0
+        v_lead = np.where(has, z[3][lead], z[3])
+        a_lead = np.where(has, u[0][lead], 0.0)
+        a_npc = eidm_acceleration(z[3], v_lead, np.where(has, gap, np.inf), a_lead, eidm)
+        if sim.npc_accel_noise > 0:
+            a_npc = a_npc + rng.normal(0.0, sim.npc_accel_noise, nv)
+        a_npc = np.maximum(a_npc, -sim.npc_max_brake)
+        kap = road.kappa(z[0])
+        steer = (np.arctan(length * kap / (1 - kap * z[1]))
+                 - sim.npc_lateral_gain * (z[1] - home) - sim.npc_heading_gain * z[2])
+        u_new[0, npc] = a_npc[npc]
+        u_new[1, npc] = steer[npc]
+        # vehicles do not reverse
+        u_new[0] = np.maximum(u_new[0], -z[3] / dt)
+        u = u_new
+        for a in coord.agents:
+            mode_names[a.row] = a.mode.value
+            a.mode_steps[a.mode] += 1
+        _log_step(log, t, z, u, mode_names)
+        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
+                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
+        gaps.append((fol_lead, fol_gap, z[3].copy()))
+        # Phase 2: all integrate, then collisions are checked.
+        z = euler_step(z, u, kap, dt, 0.5 * length, 0.5 * length)
+        z[3] = np.maximum(z[3], 0.0)
+        for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
+            collided.setdefault((int(ids[i]), int(ids[j])), round(t + dt, 6))
+        if progress:
+            progress(step + 1, n_steps)
+        done = [a.completed_at for a in coord.agents]
+        if (sim.stop_when_complete_s >= 0 and all(c is not None for c in done)
+                and t >= max(done) + sim.stop_when_complete_s):
+            end_step = step + 1
+            break
+    wall = time.perf_counter() - wall0
+    frame = _log_frame(log, veh, ids, is_cav, cav_index, length, width, road)
+    summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
+                        is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall)
+    return RunResult(summary=summary, log=frame)
+
+
+def _log_step(log, t, z, u, modes) -> None:
+    log["t"].append(np.full(z.shape[1], t))
+    for k, name in enumerate(("s", "e_y", "e_psi", "v")):
+        log[name].append(z[k].copy())
+    log["a"].append(u[0].copy())
+    log["delta"].append(u[1].copy())
+    log["mode"].append(modes.copy())
+
+
+def _log_frame(log, veh, ids, is_cav, cav_index, length, width, road) -> pd.DataFrame:
+    steps = len(log["t"])
+    cols = {k: np.concatenate(v) for k, v in log.items()}
+    nv = len(veh)
+    e_y = cols["e_y"]
+    lane = np.where(np.abs(e_y - road.tl_offset) < np.abs(e_y), "TL", "OL")
+    ci = np.tile(cav_index, steps).astype(object)
+    ci[ci == 0] = None
+    return pd.DataFrame({
+        "t": np.round(cols["t"], 6),
+        "vehicle_id": np.tile(ids, steps),
+        "role": np.tile(np.where(is_cav, "cav", "npc"), steps),
+        "cav_index": pd.array(ci, dtype="Int64"),
+        "lane": lane,
+        "s": cols["s"], "e_y": e_y, "e_psi": cols["e_psi"], "v": cols["v"],
+        "a": cols["a"], "delta": cols["delta"],
+        "length": np.tile(length, steps), "width": np.tile(width, steps),
+        "mode": cols["mode"],
+    }, columns=LOG_COLUMNS).reset_index(drop=True) if nv else pd.DataFrame(columns=LOG_COLUMNS)
