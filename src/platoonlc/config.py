@@ -82,8 +82,8 @@ class PlannerParams:
             raise ConfigError(f"planner.terminal_brake must be > 0, got {self.terminal_brake!r}")
         if self.solver not in ("ipopt",):
             raise ConfigError(f"planner.solver must be 'ipopt', got {self.solver!r}")
-        for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta", "r_da",
-                  "r_ddelta", "sigma2"):
+        for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
+                  "r_da", "r_ddelta", "sigma2"):
             if getattr(self, f) < 0:
                 raise ConfigError(f"planner.{f} must be >= 0, got {getattr(self, f)!r}")
 

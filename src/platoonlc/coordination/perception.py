@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.road import Road
-from platoonlc.simulation.geometry import lateral_overlap
 from platoonlc.traffic.prediction import predict_npc
 
 

@@ -30,8 +30,8 @@ from platoonlc.coordination.perception import (
 )
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.errors import ConfigError
+from platoonlc.models.geometry import lateral_overlap
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
-from platoonlc.simulation.geometry import lateral_overlap
 
 STRATEGIES = ("facilitator", "passive")
 
@@ -425,8 +425,10 @@ class Coordinator:
         sim = self.cfg.simulation
         lane = self.tl if a.in_tl else 0.0
         acc = max(veh.a_min, snap.a[r] + veh.da_min * dt)
-        steer = -sim.npc_lateral_gain * (snap.e_y[r] - lane) - sim.npc_heading_gain * snap.e_psi[r]
-        steer = np.clip(steer, snap.delta[r] + veh.ddelta_min * dt, snap.delta[r] + veh.ddelta_max * dt)
+        steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
+                 - sim.npc_heading_gain * snap.e_psi[r])
+        steer = np.clip(steer, snap.delta[r] + veh.ddelta_min * dt,
+                        snap.delta[r] + veh.ddelta_max * dt)
         steer = float(np.clip(steer, veh.delta_min, veh.delta_max))
         k = np.arange(self.n + 1) * dt
         v = np.maximum(snap.v[r] + acc * k, 0.0)

@@ -110,8 +110,3 @@ def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):
     """One forward-Euler step of eq. (1) with sampling time ``dt`` [s], paper eq. (2)."""
     return z + dt * bicycle_rhs(z, u, kappa, l_f, l_r, lib)
 
-
-def require_positive(name: str, value: float) -> None:
-    """Raise :class:`ConfigError` unless ``value`` > 0."""
-    if not value > 0:
-        raise ConfigError(f"{name} must be > 0, got {value!r}")

@@ -165,7 +165,8 @@ def _symbolic_problem(pp: PlannerParams, vp: VehicleParams):
         if k == n:
             break
         u = w[lay.u_idx(k)]
-        f += (pp.c_s * u[2] + pp.c_s_quad * u[2] ** 2 + pp.r_a**2 * u[0] ** 2 + pp.r_delta**2 * u[1] ** 2
+        f += (pp.c_s * u[2] + pp.c_s_quad * u[2] ** 2
+              + pp.r_a**2 * u[0] ** 2 + pp.r_delta**2 * u[1] ** 2
               + pp.r_da**2 * (u[0] - x[4]) ** 2 + pp.r_ddelta**2 * (u[1] - x[5]) ** 2)
         z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, vp.l_f, vp.l_r, lib=ca)
         x_next = w[lay.x_idx(k + 1)]

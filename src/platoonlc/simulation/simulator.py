@@ -14,9 +14,9 @@ import pandas as pd
 from platoonlc.config import Config
 from platoonlc.coordination.perception import Snapshot
 from platoonlc.coordination.strategies import Coordinator
+from platoonlc.models import geometry
 from platoonlc.models.vehicle import euler_step
 from platoonlc.scenarios.scene import Scene
-from platoonlc.simulation import geometry
 from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.traffic.eidm import eidm_acceleration
 

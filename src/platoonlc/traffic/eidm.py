@@ -84,11 +84,12 @@ def cah_acceleration(v, v_lead, gap, a_lead, params: EIDMParams):
     s = np.maximum(np.asarray(gap, dtype=float), 1e-6)
     a_l = np.minimum(np.asarray(a_lead, dtype=float), params.a)
     dv = v - v_lead
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = v_lead**2 - 2.0 * s * a_l
-        first = np.where(denom > 0, v**2 * a_l / np.where(denom > 0, denom, 1.0), a_l)
-        second = a_l - np.where(dv > 0, dv**2, 0.0) / (2.0 * s)
-    return np.where(v_lead * dv <= -2.0 * s * a_l, first, second)
+    denom = v_lead**2 - 2.0 * s * a_l
+    first = v**2 * a_l / np.where(denom > 0, denom, 1.0)
+    second = a_l - np.where(dv > 0, dv**2, 0.0) / (2.0 * s)
+    # denom = 0 only for a stopped leader with a_l = 0, where the first branch is 0/0; its
+    # limit is -v^2 / (2 s), which the second branch gives.
+    return np.where((v_lead * dv <= -2.0 * s * a_l) & (denom > 0), first, second)
 
 
 def eidm_acceleration(v, v_lead, gap, a_lead, params: EIDMParams):

@@ -6,8 +6,9 @@ an acceleration noise ``w_k ~ N(0, sigma^2)``:
     s_{k+1} = s_k + dt v_k / (1 - e_y kappa_k),    v_{k+1} = v_k + dt w_k.
 
 The mean is the constant-speed prediction; the variances follow from the random walk:
-Var[v_k] = k dt^2 sigma^2 and Var[s_k] = dt^2 sum_{j<k} Var[v_j] / (1 - e_y kappa)^2
-= dt^4 sigma^2 k (k - 1) / 2 / (1 - e_y kappa)^2. The expectation constraints of eq. (6)
+Var[v_k] = k dt^2 sigma^2 and, since s_k - s_0 = dt sum_{j<k} v_j with correlated v_j,
+Var[s_k] = dt^4 sigma^2 sum_{i=1}^{k-1} i^2 / (1 - e_y kappa)^2
+= dt^4 sigma^2 (k - 1) k (2k - 1) / 6 / (1 - e_y kappa)^2. The expectation constraints of eq. (6)
 use the mean; the variance is returned for risk-aware tightening.
 """
 
@@ -52,7 +53,7 @@ def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> 
     s_mean = s0 + dt * v0 * scale * k
     v_mean = v0 + 0.0 * k
     v_var = k * dt**2 * sigma2 + 0.0 * v0
-    s_var = dt**4 * sigma2 * k * (k - 1.0) / 2.0 * scale**2
+    s_var = dt**4 * sigma2 * (k - 1.0) * k * (2.0 * k - 1.0) / 6.0 * scale**2
     if s_mean.shape[0] == 1 and np.ndim(s_mean) == 2 and squeeze:
         s_mean, s_var, v_mean, v_var = s_mean[0], s_var[0], v_mean[0], v_var[0]
     return NPCPrediction(s_mean=s_mean, s_var=s_var, v_mean=v_mean, v_var=v_var)

@@ -1,0 +1,140 @@
+"""Command-line interface: ``platoonlc demo`` and ``platoonlc simulate``.
+
+Bad input (an unknown strategy, a malformed config or scene file, a negative duration)
+prints one line ``platoonlc: error: ...`` and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import click
+from tqdm import tqdm
+
+from platoonlc import __version__
+from platoonlc.config import Config, load_config
+from platoonlc.coordination.strategies import STRATEGIES
+from platoonlc.errors import ConfigError, PlatoonLCError
+from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.scenarios.scene import Scene, load_scene
+from platoonlc.simulation.simulator import RunResult, simulate
+from platoonlc.viz.plots import plot_snapshots, plot_states
+
+EXIT_USAGE = 2
+
+
+def _with_duration(cfg: Config, duration: float | None) -> Config:
+    if duration is None:
+        return cfg
+    if not duration > 0:
+        raise ConfigError(f"--duration must be > 0, got {duration!r}")
+    return cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
+
+
+def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
+                  show_progress: bool = True) -> RunResult:
+    """Run one strategy and write trajectories.csv, summary.json, states.png, snapshots.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    n_steps = int(round(cfg.simulation.duration / cfg.simulation.dt))
+    with tqdm(total=n_steps, desc=f"{strategy:>11}", unit="step", disable=not show_progress,
+              leave=True, file=sys.stderr) as bar:
+        result = simulate(scene, strategy, cfg,
+                          progress=lambda k, n: bar.update(k - bar.n))
+    result.log.to_csv(out / "trajectories.csv", index=False, float_format="%.6g")
+    summary = result.summary.to_dict()
+    summary["config"] = cfg.to_dict()
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    tmp.replace(out / "summary.json")
+    title = f"{scene.id}: {strategy}"
+    plot_states(result.log, out / "states.png", title)
+    plot_snapshots(result.log, cfg.road, out / "snapshots.png",
+                   result.summary.completion_time_s, title)
+    return result
+
+
+def comparison_table(results: dict[str, RunResult]) -> str:
+    """Markdown table comparing the strategies of one scene."""
+    head = ("| strategy | completed | completion time [s] | collisions | min gap [m] "
+            "| min TTC [s] | solves | failures | median [ms] | p99 [ms] |")
+    rows = [head, "|" + "---|" * 10]
+    for name, res in results.items():
+        s = res.summary
+        ct = "-" if s.completion_time_s is None else f"{s.completion_time_s:.2f}"
+        ttc = "inf" if s.min_ttc_s == float("inf") else f"{s.min_ttc_s:.2f}"
+        rows.append(f"| {name} | {'yes' if s.completed else 'no'} | {ct} | {s.collisions} "
+                    f"| {s.min_gap_m:.2f} | {ttc} | {s.solver.solves} | {s.solver.failures} "
+                    f"| {s.solver.median_ms:.1f} | {s.solver.p99_ms:.1f} |")
+    return "\n".join(rows)
+
+
+@click.group()
+@click.version_option(__version__, prog_name="platoonlc")
+def cli() -> None:
+    """Cooperative lane changes of CAV platoons with a facilitator (Kim & Borrelli)."""
+
+
+@cli.command()
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("out/demo"), show_default=True, help="Output folder.")
+@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding parameters.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+def demo(out: Path, config: Path | None, duration: float | None) -> None:
+    """Run the built-in dense scene with both strategies and compare them."""
+    cfg = _with_duration(load_config(config), duration)
+    scene = builtin_scene(cfg.coordination.n_cavs)
+    results = {}
+    for strategy in ("facilitator", "passive"):
+        results[strategy] = run_and_write(scene, strategy, cfg, out / strategy)
+    table = comparison_table(results)
+    (out / "comparison.md").write_text(table + "\n", encoding="utf-8")
+    click.echo(table)
+    click.echo(f"\nwrote {out}/<strategy>/{{trajectories.csv,summary.json,states.png,"
+               f"snapshots.png}} and {out}/comparison.md")
+
+
+@cli.command("simulate")
+@click.option("--strategy", type=click.Choice(STRATEGIES), required=True)
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding parameters.")
+@click.option("--scene", "scene_spec", default=None,
+              help="Scene FILE.jsonl:INDEX or FILE.json (default: the built-in scene).")
+def simulate_cmd(strategy: str, out: Path, duration: float | None, config: Path | None,
+                 scene_spec: str | None) -> None:
+    """Run one strategy on one scene and write its results."""
+    cfg = _with_duration(load_config(config), duration)
+    scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
+    res = run_and_write(scene, strategy, cfg, out)
+    click.echo(comparison_table({strategy: res}))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``platoonlc`` console script."""
+    try:
+        cli.main(args=argv, prog_name="platoonlc", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.ClickException as exc:
+        click.echo(f"platoonlc: error: {' '.join(exc.format_message().split())}", err=True)
+        return EXIT_USAGE
+    except click.exceptions.Abort:
+        click.echo("platoonlc: aborted", err=True)
+        return 130
+    except PlatoonLCError as exc:
+        click.echo(f"platoonlc: error: {' '.join(str(exc).split())}", err=True)
+        return EXIT_USAGE
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
+
+def _console() -> None:
+    sys.exit(main())

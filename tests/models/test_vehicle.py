@@ -1,0 +1,77 @@
+"""Physics sanity of the Frenet kinematic bicycle (eq. 1) and its Euler step (eq. 2)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from platoonlc.models.road import Road
+from platoonlc.models.vehicle import VehicleParams, bicycle_rhs, euler_step
+
+LF = LR = 2.235
+DT = 0.05
+
+
+def test_straight_constant_speed_advances_v_dt():
+    z = np.array([10.0, 0.0, 0.0, 15.0])
+    z1 = euler_step(z, np.array([0.0, 0.0]), 0.0, DT, LF, LR)
+    np.testing.assert_allclose(z1, [10.0 + 15.0 * DT, 0.0, 0.0, 15.0])
+
+
+def test_hand_integrated_step_with_heading_steering_and_accel():
+    z = np.array([0.0, 0.5, 0.1, 10.0])
+    u = np.array([1.0, 0.05])
+    kappa = 0.0
+    expected = np.array([
+        0.0 + DT * 10.0 * np.cos(0.1),
+        0.5 + DT * 10.0 * np.sin(0.1),
+        0.1 + DT * 10.0 * np.tan(0.05) / (LF + LR),
+        10.0 + DT * 1.0,
+    ])
+    np.testing.assert_allclose(euler_step(z, u, kappa, DT, LF, LR), expected, rtol=1e-12)
+
+
+def test_curvature_terms_by_hand():
+    kappa = 1.0 / 200.0
+    z = np.array([0.0, 1.0, 0.0, 20.0])
+    rhs = bicycle_rhs(z, np.array([0.0, 0.0]), kappa, LF, LR)
+    assert rhs[0] == pytest.approx(20.0 / (1 - 1.0 * kappa))
+    assert rhs[2] == pytest.approx(-20.0 * kappa / (1 - kappa))
+
+
+def test_feedforward_steering_follows_a_constant_curvature_road():
+    kappa = 1.0 / 150.0
+    z = np.array([0.0, 0.0, 0.0, 15.0])
+    delta = np.arctan((LF + LR) * kappa)
+    for _ in range(400):
+        z = euler_step(z, np.array([0.0, delta]), kappa, DT, LF, LR)
+    assert abs(z[1]) < 1e-9 and abs(z[2]) < 1e-12
+    assert z[0] == pytest.approx(400 * DT * 15.0)
+
+
+def test_numpy_and_casadi_share_one_model():
+    z = np.array([3.0, -0.4, 0.07, 12.0])
+    u = np.array([-0.7, 0.12])
+    zs, us = ca.SX.sym("z", 4), ca.SX.sym("u", 2)
+    f = ca.Function("f", [zs, us], [euler_step(zs, us, 0.004, DT, LF, LR, lib=ca)])
+    np.testing.assert_allclose(np.asarray(f(z, u)).ravel(),
+                               euler_step(z, u, 0.004, DT, LF, LR), rtol=1e-14)
+
+
+def test_vectorised_over_vehicles():
+    z = np.array([[0.0, 5.0], [0.0, 3.8], [0.0, 0.0], [10.0, 20.0]])
+    u = np.zeros((2, 2))
+    z1 = euler_step(z, u, 0.0, DT, np.array([2.0, 3.0]), np.array([2.0, 3.0]))
+    np.testing.assert_allclose(z1[0], [0.5, 6.0])
+
+
+def test_bad_vehicle_params_are_rejected():
+    with pytest.raises(ValueError, match="v_min"):
+        VehicleParams(v_min=40.0)
+
+
+def test_road_geometry():
+    road = Road()
+    assert road.tl_offset == 3.8
+    assert road.road_bounds() == pytest.approx((-1.9, 5.7))
+    with pytest.raises(ValueError, match="curvature"):
+        Road(curvature=0.5)

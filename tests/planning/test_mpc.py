@@ -1,0 +1,116 @@
+"""The MPC planner of eq. (6) against known answers."""
+
+import numpy as np
+import pytest
+
+from platoonlc.config import Config
+from platoonlc.models.vehicle import euler_step
+from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
+
+CFG = Config()
+N = CFG.planner.horizon
+FREE = np.full(N + 1, np.inf)
+ZK = np.zeros(N)
+
+
+def request(z, u, mode, y_des, v_des, **kw):
+    kw.setdefault("ey_lb", -0.9)
+    kw.setdefault("ey_ub", 4.7)
+    return PlanRequest(z0=z, u_prev=u, mode=mode, y_des=y_des, v_des=v_des, kappa=ZK,
+                       front_ub=kw.pop("front_ub", FREE), **kw)
+
+
+def closed_loop(planner, z, mode, y_des, v_des, steps, **kw):
+    u = np.zeros(2)
+    for _ in range(steps):
+        res = planner.solve(request(z, u, mode, y_des, v_des, **kw))
+        assert res.success, res.status
+        u = res.inputs[0]
+        z = euler_step(z, u, 0.0, CFG.planner.dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+    return z, u
+
+
+def test_lk_on_an_empty_road_converges_to_v_des_and_the_lane_centre():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    z, _ = closed_loop(planner, np.array([0.0, 0.5, 0.02, 10.0]), Mode.LK, 0.0, 14.0, 200)
+    assert z[3] == pytest.approx(14.0, abs=0.05)
+    assert abs(z[1]) < 0.02 and abs(z[2]) < 0.01
+
+
+def test_lc_plan_reaches_the_tl_centre_at_k_equals_n():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
+                                15.0))
+    assert res.success
+    assert res.states[N, 1] == pytest.approx(3.8, abs=1e-6)
+    assert res.states[N, 2] == pytest.approx(0.0, abs=1e-6)
+    assert res.states[N // 4, 1] < 3.8  # it actually moves across, not jumps
+
+
+def test_lc_closed_loop_settles_in_the_target_lane():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    z, _ = closed_loop(planner, np.array([0.0, 0.0, 0.0, 15.0]), Mode.LC, 3.8, 15.0, 80)
+    assert z[1] == pytest.approx(3.8, abs=0.05) and abs(z[2]) < 0.01
+
+
+def test_input_and_rate_bounds_hold():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), Mode.LK, 0.0,
+                                30.0))
+    veh, dt = CFG.vehicle, CFG.planner.dt
+    a = np.r_[0.0, res.inputs[:, 0]]
+    d = np.r_[0.0, res.inputs[:, 1]]
+    assert res.inputs[:, 0].max() <= veh.a_max + 1e-6
+    assert np.diff(a).max() <= veh.da_max * dt + 1e-6
+    assert np.abs(np.diff(d)).max() <= veh.ddelta_max * dt + 1e-6
+
+
+def test_acc_constraint_keeps_d_safe_behind_a_slower_leader():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    d_safe = 2.0 + 4.47
+    k = np.arange(N + 1) * CFG.planner.dt
+    s_front = 30.0 + 10.0 * k
+    front = s_front - d_safe
+    front[N - 1] += 10.0**2 / (2 * CFG.planner.terminal_brake)
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 12.0]), np.zeros(2), Mode.LK, 0.0,
+                                20.0, front_ub=front))
+    assert res.success
+    assert np.all(res.states[:N - 1, 0] - res.slack[:N - 1] <= front[:N - 1] + 1e-6)
+    # The distance rows inside the horizon hold without slack; only the soft terminal
+    # safe-stopping row may use a little.
+    assert res.slack[:N - 1].max() < 1e-3
+    assert res.slack[N - 1] < 0.5
+    assert np.all(s_front[:N] - res.states[:N, 0] >= d_safe - 1e-3)
+
+
+def test_closed_tl_corridor_is_infeasible_without_a_solve():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    lb = np.full(N + 1, 10.0)
+    ub = np.full(N + 1, 5.0)
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
+                                15.0, tl_lb=lb, tl_ub=ub))
+    assert not res.success and res.status == "infeasible_bounds"
+
+
+def test_lc_into_a_too_short_gap_is_infeasible():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    k = np.arange(N + 1) * CFG.planner.dt
+    lb = -5.0 + 15.0 * k + 6.47  # rear TL car 5 m behind at the same speed
+    ub = 5.0 + 15.0 * k - 6.47  # front TL car 5 m ahead
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
+                                15.0, tl_lb=lb, tl_ub=ub))
+    assert not res.success
+
+
+def test_gr_tracks_the_gap_to_the_reference():
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    z, u = np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2)
+    s_ref0 = 25.0
+    dt = CFG.planner.dt
+    for step in range(300):
+        k = np.arange(N + 1) * dt
+        s_ref = s_ref0 + 14.0 * (step * dt + k)
+        res = planner.solve(request(z, u, Mode.GR, 0.0, 14.0, s_ref=s_ref, d_des=10.0))
+        u = res.inputs[0]
+        z = euler_step(z, u, 0.0, dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+    assert s_ref0 + 14.0 * 300 * dt - z[0] == pytest.approx(10.0, abs=0.3)
