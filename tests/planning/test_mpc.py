@@ -114,3 +114,20 @@ def test_gr_tracks_the_gap_to_the_reference():
         u = res.inputs[0]
         z = euler_step(z, u, 0.0, dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
     assert s_ref0 + 14.0 * 300 * dt - z[0] == pytest.approx(10.0, abs=0.3)
+
+
+def test_lk_on_a_constant_curvature_road_stays_on_the_lane_centre():
+    kappa = 1.0 / 250.0
+    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    z, u = np.array([0.0, 0.3, 0.0, 12.0]), np.zeros(2)
+    dt = CFG.planner.dt
+    for _ in range(200):
+        req = PlanRequest(z0=z, u_prev=u, mode=Mode.LK, y_des=0.0, v_des=12.0,
+                          kappa=np.full(N, kappa), front_ub=FREE, ey_lb=-0.9, ey_ub=0.9)
+        res = planner.solve(req)
+        assert res.success, res.status
+        u = res.inputs[0]
+        z = euler_step(z, u, kappa, dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+    assert abs(z[1]) < 0.02 and abs(z[2]) < 0.01
+    # steady state steering is the curvature feed-forward atan(L kappa)
+    assert u[1] == pytest.approx(np.arctan(CFG.vehicle.wheelbase * kappa), abs=2e-3)

@@ -58,3 +58,14 @@ def test_npcs_keep_their_lanes_and_never_reverse(facilitator_run):
     npc = facilitator_run.log[facilitator_run.log.role == "npc"]
     assert npc.v.min() >= 0.0
     assert (npc.groupby("vehicle_id").e_y.agg(lambda e: e.max() - e.min()) < 0.05).all()
+
+
+def test_closed_loop_on_a_constant_curvature_road():
+    from platoonlc.models.road import Road
+    cfg = short(2.0).replace(road=Road(curvature=1.0 / 300.0))
+    res = simulate(builtin_scene(), "passive", cfg)
+    assert res.summary.collisions == 0
+    assert res.summary.solver.failures == 0
+    spread = res.log.groupby(["role", "vehicle_id"]).e_y.agg(lambda e: e.max() - e.min())
+    assert (spread.loc["npc"] < 0.05).all()
+    assert (spread.loc["cav"] < 0.3).all()  # starting with delta = 0 on the curve
