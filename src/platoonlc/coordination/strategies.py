@@ -223,39 +223,27 @@ class Coordinator:
         return rows[in_tl]
 
     # ---------------------------------------------------------------- LC_feasible
-    def _precheck(self, req: PlanRequest, z0) -> bool:
+    def _precheck(self, req: PlanRequest) -> bool:
         """Cheap necessary condition for LC feasibility: the TL corridor is open at every
         stage and reachable with the acceleration limits."""
         lb, ub = req.tl_lb[1:], req.tl_ub[1:]
         if np.any(lb > ub):
             return False
+        z0 = req.z0
         veh = self.cfg.vehicle
         t = self.cfg.planner.dt * np.arange(1, self.n + 1)
         s_hi = z0[0] + z0[3] * t + 0.5 * veh.a_max * t**2
         s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
         return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
 
-    def _trial(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
-               group: set[int]) -> PlanResult | None:
-        """LC_feasible^a as a plan (None if infeasible). Does not touch the warm start."""
-        req = self._request(a, Mode.LC, snap, pred, group)
-        if not self._precheck(req, req.z0):
-            a.stats.prechecks_rejected += 1
-            return None
-        a.stats.lc_trials += 1
-        res = a.planner.solve(req, commit=False)
-        a.record(res)
-        if res.success:
-            a.stats.lc_trials_feasible += 1
-            return res
-        return None
-
     def _group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
-        """Trial LC plans for a group changing together (each sees the others' virtual
-        vehicles). With ``all_or_nothing`` no solve runs unless every pre-check passes."""
+        """LC_feasible of each CAV of a group changing together, as its trial LC plan (None
+        if infeasible); each sees the others' virtual vehicles, a group of one is a solo
+        trial. With ``all_or_nothing`` no solve runs unless every pre-check passes.
+        Trials do not touch the warm start."""
         idx = {a.index for a in group}
         reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
-        ok = {a.index: self._precheck(reqs[a.index], reqs[a.index].z0) for a in group}
+        ok = {a.index: self._precheck(reqs[a.index]) for a in group}
         for a in group:
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
@@ -323,7 +311,7 @@ class Coordinator:
                         a.mode = Mode.LC
                         adopted[a.index] = trials[a.index]
                     return
-            res = trials.get(1) or self._trial(f, snap, pred, set())
+            res = trials.get(1) or self._group_trial([f], snap, pred, False)[1]
             f.mode = facilitator_transition(f.mode, lc_feasible=res is not None,
                                             lc_complete=False, lc_complete_p=lc_p,
                                             in_target_lane=False)

@@ -344,7 +344,6 @@ class MPCPlanner:
 
     def _failure(self, status: str) -> PlanResult:
         n = self.n
-        nan = np.full
-        return PlanResult(False, nan((n + 1, 4), np.nan), nan((n, 2), np.nan),
-                          nan(n, np.nan), float("nan"), 0.0, status, 0)
+        return PlanResult(False, np.full((n + 1, 4), np.nan), np.full((n, 2), np.nan),
+                          np.full(n, np.nan), float("nan"), 0.0, status, 0)
 
