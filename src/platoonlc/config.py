@@ -24,6 +24,9 @@ from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.traffic.eidm import EIDMParams
 
+#: Planner backends (see :mod:`platoonlc.planning.backends`).
+SOLVERS = ("fast", "ipopt")
+
 
 @dataclass(frozen=True)
 class PlannerParams:
@@ -49,9 +52,16 @@ class PlannerParams:
         r_da: input-rate weight on a_k - a_{k-1} [s^2/m].
         r_ddelta: input-rate weight on delta_k - delta_{k-1} [1/rad].
         sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
-        solver: planner backend, ``ipopt`` (reference).
-        max_iter: iteration limit of the NLP solver [-].
-        tol: convergence tolerance of the NLP solver [-].
+        solver: planner backend: ``fast`` (real-time SQP iterations with HPIPM) or
+            ``ipopt`` (the reference, solved to convergence); see
+            :mod:`platoonlc.planning.backends`.
+        max_iter: iteration limit of IPOPT [-].
+        tol: convergence tolerance of IPOPT [-].
+        rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
+            usually takes one (a real-time iteration).
+        rti_tol: ``fast``: largest violation of the nonlinear constraints (dynamics,
+            terminal ACC row) accepted after an SQP step [m, m/s or rad]; above it the
+            solve takes another step.
     """
 
     horizon: int = 40
@@ -72,6 +82,8 @@ class PlannerParams:
     solver: str = "ipopt"
     max_iter: int = 100
     tol: float = 1e-6
+    rti_max_iter: int = 3
+    rti_tol: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -80,8 +92,13 @@ class PlannerParams:
             raise ConfigError(f"planner.dt must be > 0, got {self.dt!r}")
         if not self.terminal_brake > 0:
             raise ConfigError(f"planner.terminal_brake must be > 0, got {self.terminal_brake!r}")
-        if self.solver not in ("ipopt",):
-            raise ConfigError(f"planner.solver must be 'ipopt', got {self.solver!r}")
+        if self.solver not in SOLVERS:
+            raise ConfigError(f"planner.solver must be one of {', '.join(SOLVERS)}, "
+                              f"got {self.solver!r}")
+        if self.rti_max_iter < 1:
+            raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
+        if not self.rti_tol > 0:
+            raise ConfigError(f"planner.rti_tol must be > 0, got {self.rti_tol!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
                   "r_da", "r_ddelta", "sigma2"):
             if getattr(self, f) < 0:

@@ -1,42 +1,32 @@
-"""The MPC path planner of paper eq. (6), one instance per CAV, CasADi + IPOPT.
+"""The MPC path planner of paper eq. (6), one instance per CAV.
 
-Formulation (multiple shooting, stage-wise variables ``x0 u0 x1 u1 ... x_{N-1} u_{N-1} xN``):
+The problem (stage-wise multiple shooting, least-squares cost, slacked ACC rows) is built in
+:mod:`platoonlc.planning.problem`; the solver behind it is a backend of
+:mod:`platoonlc.planning.backends` (``planner.solver``: ``fast`` real-time SQP iterations
+with HPIPM, or the ``ipopt`` reference). Mode-specific parts enter through bounds only, so one
+prebuilt solver serves all three modes:
 
-* state ``x = [s, e_y, e_psi, v, a_prev, delta_prev]``: the Frenet bicycle state of eq. (1)
-  plus the previous input, so that the input-rate bounds (6c) are stage-local;
-* input ``u = [a, delta, eps]``: acceleration, steering and the ACC slack eps of (6i)-(6j);
-* dynamics (6b): ``x_{k+1} = F(x_k, u_k)``, forward Euler of eq. (1) (eq. 2), from the one
-  model definition in :mod:`platoonlc.models.vehicle`;
-* cost (6a): ``sum_k ||Q (z_k - z_des)||^2 + c_s eps_k + ||R_u u_k||^2 + ||R_du du_k||^2``,
-  with ``Q = diag(0, c_y, c_psi, c_v, c_d)`` and the gap ``d_k = s_ref_k - s_k``;
-* the ACC row of the last input stage also counts the own braking distance
-  ``v^2 / (2 b_term)`` (terminal safe-stopping condition, not in the paper);
-* mode-specific parts enter through bounds only, so one solver serves all three modes:
-  LC terminal set (6g) is a bound on ``e_y, e_psi`` at stage N; the TL free-space constraint
-  (6h) is a bound on ``s_k``; the slacked ACC constraint (6i) is a bound on ``s_k - eps_k``.
+* LC terminal set (6g): bounds on ``e_y, e_psi`` (and ``delta_{N-1} = 0``) at stage N;
+* TL free-space constraint (6h): bounds on ``s_k``;
+* slacked ACC constraint (6i): the upper bound of the row ``s_k - eps_k``;
+* the lateral set Z: bounds on ``e_y_k``.
 
-The solver is built once per parameter set (``functools.lru_cache``) and reused by every
-planner instance, every step, every mode and every scene.
+The planner works in ``s`` relative to the CAV's current position and keeps the previous plan,
+shifted one step, as the next initial guess.
 """
 
 from __future__ import annotations
 
 import enum
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import lru_cache
 
-import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams, euler_step
-
-NX = 6  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev]
-NU = 3  #: planner input size [a, delta, eps]
-NP_FIXED = 4  #: fixed parameters [v_des, y_des, w_d, d_des]
-#: Largest constraint violation accepted in a returned plan [m or m/s or rad].
-FEASIBILITY_TOL = 1e-4
+from platoonlc.models.vehicle import VehicleParams
+from platoonlc.planning.backends import NLPData, make_backend
+from platoonlc.planning.problem import NG_STAGE, NU, NX, Layout
 
 
 class Mode(enum.StrEnum):
@@ -111,95 +101,6 @@ class PlanResult:
     w: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """Index bookkeeping of the stage-wise decision vector."""
-
-    n: int
-
-    @property
-    def nw(self) -> int:
-        return (self.n + 1) * NX + self.n * NU
-
-    def x_idx(self, k: int) -> slice:
-        start = k * (NX + NU)
-        return slice(start, start + NX)
-
-    def u_idx(self, k: int) -> slice:
-        start = k * (NX + NU) + NX
-        return slice(start, start + NU)
-
-    def x_rows(self) -> np.ndarray:
-        """Indices into w of every state, shape (N+1, NX)."""
-        return np.array([np.arange(self.x_idx(k).start, self.x_idx(k).stop)
-                         for k in range(self.n + 1)])
-
-    def u_rows(self) -> np.ndarray:
-        """Indices into w of every input, shape (N, NU)."""
-        return np.array([np.arange(self.u_idx(k).start, self.u_idx(k).stop)
-                         for k in range(self.n)])
-
-
-#: Constraint rows per stage k < N: dynamics (NX), then rate of a, rate of delta, ACC.
-NG_STAGE = NX + 3
-
-
-def _symbolic_problem(pp: PlannerParams, vp: VehicleParams):
-    """The NLP of eq. (6) as CasADi SX expressions: (w, p, f, g)."""
-    n = pp.horizon
-    lay = _Layout(n)
-    w = ca.SX.sym("w", lay.nw)
-    p = ca.SX.sym("p", NP_FIXED + n + (n + 1))
-    v_des, y_des, w_d, d_des = p[0], p[1], p[2], p[3]
-    kappa = p[NP_FIXED:NP_FIXED + n]
-    s_ref = p[NP_FIXED + n:]
-    f = 0
-    g = []
-    for k in range(n + 1):
-        x = w[lay.x_idx(k)]
-        # Speed is tracked along the road (ds/dt), so weaving cannot "save" speed error.
-        kap = kappa[min(k, n - 1)]
-        v_road = x[3] * ca.cos(x[2]) / (1 - x[1] * kap)
-        f += (pp.c_y**2 * (x[1] - y_des) ** 2 + pp.c_psi**2 * x[2] ** 2
-              + pp.c_v**2 * (v_road - v_des) ** 2 + w_d * (s_ref[k] - x[0] - d_des) ** 2)
-        if k == n:
-            break
-        u = w[lay.u_idx(k)]
-        f += (pp.c_s * u[2] + pp.c_s_quad * u[2] ** 2
-              + pp.r_a**2 * u[0] ** 2 + pp.r_delta**2 * u[1] ** 2
-              + pp.r_da**2 * (u[0] - x[4]) ** 2 + pp.r_ddelta**2 * (u[1] - x[5]) ** 2)
-        z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, vp.l_f, vp.l_r, lib=ca)
-        x_next = w[lay.x_idx(k + 1)]
-        g.append(x_next - ca.vertcat(z_next, u[0], u[1]))
-        g.append(u[0] - x[4])
-        g.append(u[1] - x[5])
-        if k < n - 1:
-            g.append(x[0] - u[2])
-        else:
-            # Terminal safe-stopping condition: own braking distance counted in.
-            g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake) - u[2])
-    return w, p, f, ca.vertcat(*g)
-
-
-@lru_cache(maxsize=8)
-def build_ipopt_solver(pp: PlannerParams, vp: VehicleParams) -> ca.Function:
-    """IPOPT through a prebuilt ``nlpsol`` Function (``expand=True``), cached."""
-    w, p, f, g = _symbolic_problem(pp, vp)
-    opts = {
-        "expand": True,
-        "print_time": False,
-        "error_on_fail": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.max_iter": pp.max_iter,
-        "ipopt.tol": pp.tol,
-        "ipopt.acceptable_tol": 1e-4,
-        "ipopt.acceptable_iter": 5,
-        "ipopt.mu_strategy": "adaptive",
-    }
-    return ca.nlpsol("mpc_ipopt", "ipopt", {"x": w, "p": p, "f": f, "g": g}, opts)
-
-
 class MPCPlanner:
     """One CAV's MPC path planner: holds the warm start, calls the shared solver.
 
@@ -211,11 +112,13 @@ class MPCPlanner:
         self.pp = planner
         self.vp = vehicle
         self.n = planner.horizon
-        self._lay = _Layout(self.n)
+        self._lay = Layout(self.n)
         self._xi = self._lay.x_rows()
         self._ui = self._lay.u_rows()
-        self._solver = build_ipopt_solver(planner, vehicle)
+        self._backend = make_backend(planner, vehicle)
         self._w_prev: np.ndarray | None = None
+        #: called with the :class:`NLPData` of every solve (used by ``bench-solver``)
+        self.recorder: Callable[[NLPData], None] | None = None
         self._lbx_base, self._ubx_base = self._base_bounds()
         ng = self.n * NG_STAGE
         self._lbg_base = np.zeros(ng)
@@ -303,25 +206,18 @@ class MPCPlanner:
         if np.any(lbx > ubx):
             return self._failure("infeasible_bounds")
         if req.mode is Mode.GR and req.s_ref is not None:
-            w_d, s_ref = self.pp.q_d**2, np.asarray(req.s_ref, float) - s0
+            q_d, s_ref = self.pp.q_d, np.asarray(req.s_ref, float) - s0
         else:
-            w_d, s_ref = 0.0, np.zeros(n + 1)
-        p = np.concatenate([[req.v_des, req.y_des, w_d, req.d_des],
+            q_d, s_ref = 0.0, np.zeros(n + 1)
+        p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des],
                             np.broadcast_to(req.kappa, (n,)), s_ref])
-        w0 = self._initial_guess(x0, s0)
-        t0 = time.perf_counter()
-        sol = self._solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg_base, ubg=ubg)
-        solve_ms = 1e3 * (time.perf_counter() - t0)
-        stats = self._solver.stats()
-        w = np.asarray(sol["x"]).ravel()
-        gval = np.asarray(sol["g"]).ravel()
-        viol = max(
-            float(np.max(np.maximum(self._lbg_base - gval, 0.0), initial=0.0)),
-            float(np.max(np.maximum(gval - ubg, 0.0), initial=0.0)),
-            float(np.max(np.maximum(lbx - w, 0.0))),
-            float(np.max(np.maximum(w - ubx, 0.0))),
-        )
-        ok = bool(stats.get("success", False)) and viol <= FEASIBILITY_TOL
+        data = NLPData(w0=self._initial_guess(x0, s0), p=p, lbx=lbx, ubx=ubx,
+                       lbg=self._lbg_base, ubg=ubg)
+        if self.recorder is not None:
+            self.recorder(data)
+        out = self._backend.solve(data)
+        ok = out.converged and out.violation <= self._backend.feasibility_tol
+        w = out.w
         w[xi[:, 0]] += s0
         if ok and commit:
             self._w_prev = w
@@ -330,10 +226,10 @@ class MPCPlanner:
             states=w[xi[:, :4]],
             inputs=w[self._ui[:, :2]],
             slack=w[self._ui[:, 2]],
-            cost=float(sol["f"]) if ok else float("nan"),
-            solve_ms=solve_ms,
-            status=str(stats.get("return_status", "unknown")),
-            iterations=int(stats.get("iter_count", -1)),
+            cost=out.f if ok else float("nan"),
+            solve_ms=out.solve_ms,
+            status=out.status,
+            iterations=out.iterations,
             w=w if ok else None,
         )
 

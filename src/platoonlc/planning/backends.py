@@ -1,0 +1,254 @@
+"""Solver backends for the NLP of :mod:`platoonlc.planning.problem`.
+
+Two backends solve the same problem behind one interface (:meth:`solve` on an
+:class:`NLPData`, returning a :class:`BackendResult`):
+
+* ``ipopt``, the reference: IPOPT through a prebuilt ``nlpsol`` (``expand=True``), exact
+  Hessian, solved to convergence.
+* ``fast``, real-time iterations: sequential quadratic programming with the Gauss-Newton
+  Hessian ``2 J_r^T J_r`` of the least-squares cost, each QP solved by HPIPM (a Riccati
+  interior-point solver for optimal-control QPs) with the stage structure given explicitly.
+  A solve starts from the shifted previous plan and takes one SQP step; it takes another
+  (at most ``planner.rti_max_iter``) only while the nonlinear constraints (dynamics and the
+  terminal ACC row) are violated by more than ``planner.rti_tol``.
+
+Both backends are built once per parameter set (``functools.lru_cache``) and reused by every
+planner, step, mode and scene. Python-to-CasADi marshalling dominates a sub-millisecond solve,
+so the fast backend evaluates its CasADi Functions through zero-copy buffers bound to
+preallocated numpy arrays.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from platoonlc.config import PlannerParams
+from platoonlc.models.vehicle import VehicleParams
+from platoonlc.planning.problem import NG_PATH, NU, NX, Layout, symbolic_problem
+
+#: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
+IPOPT_FEASIBILITY_TOL = 1e-4
+
+#: HPIPM settings of the fast backend: ``speed_abs`` (absolute residual tests, no
+#: predictor-corrector safeguards) with residual tolerances 1e-6 converges in 6-10
+#: interior-point iterations on this problem; 30 iterations bound the time spent on an
+#: infeasible QP (which is how an infeasible lane change shows up).
+HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
+                 "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
+
+
+@dataclass(frozen=True)
+class NLPData:
+    """Numeric data of one solve: initial guess, parameters and bounds (numpy, float64)."""
+
+    w0: np.ndarray
+    p: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+
+@dataclass(frozen=True)
+class BackendResult:
+    """What a backend returns.
+
+    Attributes:
+        w: decision vector found.
+        f: cost (6a) at ``w`` [-].
+        g: constraint rows at ``w``.
+        converged: the solver reports success.
+        violation: largest violation of any bound or constraint row at ``w``.
+        status: solver status text.
+        iterations: solver iterations (IPOPT iterations, or SQP steps) [-].
+        solve_ms: wall time of the backend call, numpy in to numpy out [ms].
+    """
+
+    w: np.ndarray
+    f: float
+    g: np.ndarray
+    converged: bool
+    violation: float
+    status: str
+    iterations: int
+    solve_ms: float
+
+
+def constraint_violation(w: np.ndarray, g: np.ndarray, d: NLPData) -> float:
+    """Largest violation of ``lbx <= w <= ubx`` and ``lbg <= g <= ubg``."""
+    return float(max(np.max(d.lbg - g, initial=0.0), np.max(g - d.ubg, initial=0.0),
+                     np.max(d.lbx - w, initial=0.0), np.max(w - d.ubx, initial=0.0)))
+
+
+class Backend(Protocol):
+    """A solver for eq. (6)."""
+
+    name: str
+    #: violation above which a returned plan is rejected
+    feasibility_tol: float
+
+    def solve(self, data: NLPData) -> BackendResult: ...
+
+
+class IpoptBackend:
+    """IPOPT through a prebuilt ``nlpsol`` with ``expand=True`` (the reference)."""
+
+    name = "ipopt"
+    feasibility_tol = IPOPT_FEASIBILITY_TOL
+
+    def __init__(self, pp: PlannerParams, vp: VehicleParams):
+        prob = symbolic_problem(pp, vp)
+        opts = {
+            "expand": True,
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": pp.max_iter,
+            "ipopt.tol": pp.tol,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.acceptable_iter": 5,
+            "ipopt.mu_strategy": "adaptive",
+        }
+        self._solver = ca.nlpsol("mpc_ipopt", "ipopt",
+                                 {"x": prob.w, "p": prob.p, "f": prob.f, "g": prob.g}, opts)
+
+    def solve(self, data: NLPData) -> BackendResult:
+        t0 = time.perf_counter()
+        sol = self._solver(x0=data.w0, p=data.p, lbx=data.lbx, ubx=data.ubx,
+                           lbg=data.lbg, ubg=data.ubg)
+        w = np.asarray(sol["x"]).ravel()
+        g = np.asarray(sol["g"]).ravel()
+        f = float(sol["f"])
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+        stats = self._solver.stats()
+        return BackendResult(w=w, f=f, g=g, converged=bool(stats.get("success", False)),
+                             violation=constraint_violation(w, g, data),
+                             status=str(stats.get("return_status", "unknown")),
+                             iterations=int(stats.get("iter_count", -1)), solve_ms=solve_ms)
+
+
+class _Buffered:
+    """A CasADi Function evaluated through zero-copy buffers on preallocated arrays."""
+
+    def __init__(self, fun: ca.Function, inputs: list[np.ndarray] | None = None):
+        self.fun = fun
+        self.inputs = inputs if inputs is not None else [
+            np.zeros(fun.sparsity_in(i).nnz()) for i in range(fun.n_in())]
+        self.outputs = [np.zeros(fun.sparsity_out(i).nnz()) for i in range(fun.n_out())]
+        self.buf, self._eval = self._bind()
+
+    def _bind(self):
+        buf, ev = self.fun.buffer()
+        for i, a in enumerate(self.inputs):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outputs):
+            buf.set_res(i, memoryview(a))
+        return buf, ev
+
+    def __call__(self) -> None:
+        self._eval()
+
+
+class RTIBackend:
+    """Real-time SQP iterations, Gauss-Newton Hessian, HPIPM on the stage structure."""
+
+    name = "fast"
+
+    def __init__(self, pp: PlannerParams, vp: VehicleParams):
+        self.feasibility_tol = pp.rti_tol
+        self.max_iter = pp.rti_max_iter
+        n = pp.horizon
+        lay = Layout(n)
+        prob = symbolic_problem(pp, vp)
+        w, p, g = prob.w, prob.p, prob.g
+        lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
+        lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
+        jr = ca.jacobian(prob.residual, w)
+        hess = 2 * ca.mtimes(jr.T, jr)
+        grad = ca.gradient(prob.f, w)
+        jg = ca.jacobian(g, w)
+        # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
+        # lbx - w <= dw <= ubx - w.
+        qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
+                              [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w])
+        eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
+        structure = {"N": n, "nx": [NX] * (n + 1), "nu": [NU] * n + [0],
+                     "ng": [NG_PATH] * n + [0]}
+        self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
+                            {**structure, "error_on_fail": False,
+                             "hpipm": dict(HPIPM_OPTIONS)})
+        self._data = _Buffered(qp_data)
+        self._w, self._p, self._lbx, self._ubx, self._lbg, self._ubg = self._data.inputs
+        self._fg = _Buffered(eval_fg, inputs=[self._w, self._p])
+        qp_inputs = {name: np.zeros(self._qp.sparsity_in(i).nnz())
+                     for i, name in enumerate(self._qp.name_in())}
+        for name, arr in zip(("h", "g", "a", "lba", "uba", "lbx", "ubx"),
+                             self._data.outputs, strict=True):
+            qp_inputs[name] = arr
+        self._qp_inputs = [qp_inputs[name] for name in self._qp.name_in()]
+        self._qp_outputs = [np.zeros(self._qp.sparsity_out(i).nnz())
+                            for i in range(self._qp.n_out())]
+        self._qp_x = self._qp_outputs[self._qp.name_out().index("x")]
+
+    def _solve_qp(self) -> bool:
+        # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
+        # relies on zeroed work memory, which only a newly made buffer guarantees.
+        buf, ev = self._qp.buffer()
+        for i, a in enumerate(self._qp_inputs):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._qp_outputs):
+            a.fill(0.0)
+            buf.set_res(i, memoryview(a))
+        ev()
+        return bool(buf.stats().get("success", False))
+
+    def solve(self, data: NLPData) -> BackendResult:
+        t0 = time.perf_counter()
+        self._w[:] = data.w0
+        self._p[:] = data.p
+        self._lbx[:] = data.lbx
+        self._ubx[:] = data.ubx
+        self._lbg[:] = data.lbg
+        self._ubg[:] = data.ubg
+        converged, status, iterations, viol = False, "max_iter", 0, np.inf
+        while iterations < self.max_iter:
+            iterations += 1
+            self._data()
+            if not self._solve_qp():
+                status = "qp_failed"
+                break
+            self._w += self._qp_x
+            self._fg()
+            viol = constraint_violation(self._w, self._fg.outputs[1], data)
+            if viol <= self.feasibility_tol:
+                converged, status = True, "ok"
+                break
+        if status == "qp_failed":
+            self._fg()
+        w = self._w.copy()
+        g = self._fg.outputs[1].copy()
+        f = float(self._fg.outputs[0][0])
+        solve_ms = 1e3 * (time.perf_counter() - t0)
+        if status == "qp_failed":
+            viol = constraint_violation(w, g, data)
+        return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
+                             status=status, iterations=iterations, solve_ms=solve_ms)
+
+
+BACKENDS = {"ipopt": IpoptBackend, "fast": RTIBackend}
+
+
+@lru_cache(maxsize=8)
+def make_backend(pp: PlannerParams, vp: VehicleParams, name: str | None = None) -> Backend:
+    """The backend ``name`` (default ``pp.solver``), built once per parameter set.
+
+    One instance is shared by all planners of a process (solves are sequential).
+    """
+    return BACKENDS[name or pp.solver](pp, vp)

@@ -1,0 +1,133 @@
+"""The NLP of paper eq. (6) as CasADi expressions, shared by every solver backend.
+
+Decision vector, stage-wise: ``w = x0 u0 x1 u1 ... x_{N-1} u_{N-1} xN`` with
+
+* state ``x = [s, e_y, e_psi, v, a_prev, delta_prev]``: the Frenet bicycle state of eq. (1)
+  plus the previous input, so that the input-rate bounds (6c) are stage-local;
+* input ``u = [a, delta, eps]``: acceleration, steering and the ACC slack eps of (6i)-(6j).
+
+Constraint rows per stage k < N: dynamics (6b) ``x_{k+1} - F(x_k, u_k)`` (NX rows, forward
+Euler of eq. (1) from :mod:`platoonlc.models.vehicle`), the rate of a, the rate of delta, and
+the ACC row ``s_k - eps_k`` (the last one ``s + v^2 / (2 b_term) - eps``).
+
+Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
+vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
+its exact Hessian; the real-time backend uses the Gauss-Newton Hessian ``2 J_r^T J_r``.
+Parameters ``p = [v_des, y_des, q_d, d_des, kappa_0..kappa_{N-1}, s_ref_0..s_ref_N]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from platoonlc.config import PlannerParams
+from platoonlc.models.vehicle import VehicleParams, euler_step
+
+NX = 6  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev]
+NU = 3  #: planner input size [a, delta, eps]
+NP_FIXED = 4  #: fixed parameters [v_des, y_des, q_d, d_des]
+NG_STAGE = NX + 3  #: constraint rows per stage k < N: dynamics, rate a, rate delta, ACC
+NG_PATH = 3  #: the non-dynamics rows of a stage
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Index bookkeeping of the stage-wise decision vector for horizon ``n``."""
+
+    n: int
+
+    @property
+    def nw(self) -> int:
+        """Number of decision variables."""
+        return (self.n + 1) * NX + self.n * NU
+
+    @property
+    def ng(self) -> int:
+        """Number of constraint rows."""
+        return self.n * NG_STAGE
+
+    @property
+    def np(self) -> int:
+        """Number of parameters."""
+        return NP_FIXED + self.n + (self.n + 1)
+
+    def x_idx(self, k: int) -> slice:
+        start = k * (NX + NU)
+        return slice(start, start + NX)
+
+    def u_idx(self, k: int) -> slice:
+        start = k * (NX + NU) + NX
+        return slice(start, start + NU)
+
+    def x_rows(self) -> np.ndarray:
+        """Indices into w of every state, shape (N+1, NX)."""
+        return np.array([np.arange(self.x_idx(k).start, self.x_idx(k).stop)
+                         for k in range(self.n + 1)])
+
+    def u_rows(self) -> np.ndarray:
+        """Indices into w of every input, shape (N, NU)."""
+        return np.array([np.arange(self.u_idx(k).start, self.u_idx(k).stop)
+                         for k in range(self.n)])
+
+    def dynamics_rows(self) -> np.ndarray:
+        """Indices into g of the dynamics rows (6b), shape (N * NX,)."""
+        return (np.arange(self.n)[:, None] * NG_STAGE + np.arange(NX)[None, :]).ravel()
+
+
+@dataclass(frozen=True)
+class SymbolicProblem:
+    """Eq. (6) as SX expressions: decision vector, parameters, residuals, cost, constraints."""
+
+    w: ca.SX
+    p: ca.SX
+    residual: ca.SX
+    linear_cost: ca.SX
+    g: ca.SX
+
+    @property
+    def f(self) -> ca.SX:
+        """The cost (6a): ``||r||^2 + c_s * sum eps``."""
+        return ca.dot(self.residual, self.residual) + self.linear_cost
+
+
+def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
+    """Build eq. (6) for the planner and vehicle parameters."""
+    n = pp.horizon
+    lay = Layout(n)
+    w = ca.SX.sym("w", lay.nw)
+    p = ca.SX.sym("p", lay.np)
+    v_des, y_des, q_d, d_des = p[0], p[1], p[2], p[3]
+    kappa = p[NP_FIXED:NP_FIXED + n]
+    s_ref = p[NP_FIXED + n:]
+    res = []
+    lin = 0
+    g = []
+    sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
+    for k in range(n + 1):
+        x = w[lay.x_idx(k)]
+        # Speed is tracked along the road (ds/dt), so weaving cannot "save" speed error.
+        kap = kappa[min(k, n - 1)]
+        v_road = x[3] * ca.cos(x[2]) / (1 - x[1] * kap)
+        res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_road - v_des),
+                q_d * (s_ref[k] - x[0] - d_des)]
+        if k == n:
+            break
+        u = w[lay.u_idx(k)]
+        res += [sqrt_cs_quad * u[2], pp.r_a * u[0], pp.r_delta * u[1],
+                pp.r_da * (u[0] - x[4]), pp.r_ddelta * (u[1] - x[5])]
+        lin += pp.c_s * u[2]
+        z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, vp.l_f, vp.l_r, lib=ca)
+        x_next = w[lay.x_idx(k + 1)]
+        g.append(x_next - ca.vertcat(z_next, u[0], u[1]))
+        g.append(u[0] - x[4])
+        g.append(u[1] - x[5])
+        if k < n - 1:
+            g.append(x[0] - u[2])
+        else:
+            # Terminal safe-stopping condition: own braking distance counted in.
+            g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake) - u[2])
+    return SymbolicProblem(w=w, p=p, residual=ca.vertcat(*res), linear_cost=lin,
+                           g=ca.vertcat(*g))
