@@ -15,7 +15,7 @@ import click
 from tqdm import tqdm
 
 from platoonlc import __version__
-from platoonlc.config import Config, load_config
+from platoonlc.config import SOLVERS, Config, load_config
 from platoonlc.coordination.strategies import STRATEGIES
 from platoonlc.errors import ConfigError, PlatoonLCError
 from platoonlc.scenarios.builtin import builtin_scene
@@ -26,12 +26,22 @@ from platoonlc.viz.plots import plot_snapshots, plot_states
 EXIT_USAGE = 2
 
 
-def _with_duration(cfg: Config, duration: float | None) -> Config:
-    if duration is None:
-        return cfg
-    if not duration > 0:
-        raise ConfigError(f"--duration must be > 0, got {duration!r}")
-    return cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
+def _with_options(cfg: Config, duration: float | None = None,
+                  solver: str | None = None) -> Config:
+    """Apply the command-line overrides of the config file."""
+    if duration is not None:
+        if not duration > 0:
+            raise ConfigError(f"--duration must be > 0, got {duration!r}")
+        cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
+    if solver is not None:
+        cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver=solver))
+    return cfg
+
+
+def _solver_option(fn):
+    return click.option(
+        "--solver", type=click.Choice(SOLVERS), default=None,
+        help="Planner backend (default: planner.solver of the config, 'fast').")(fn)
 
 
 def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
@@ -83,9 +93,10 @@ def cli() -> None:
 @click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding parameters.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-def demo(out: Path, config: Path | None, duration: float | None) -> None:
+@_solver_option
+def demo(out: Path, config: Path | None, duration: float | None, solver: str | None) -> None:
     """Run the built-in dense scene with both strategies and compare them."""
-    cfg = _with_duration(load_config(config), duration)
+    cfg = _with_options(load_config(config), duration, solver)
     scene = builtin_scene(cfg.coordination.n_cavs)
     results = {}
     for strategy in ("facilitator", "passive"):
@@ -105,10 +116,11 @@ def demo(out: Path, config: Path | None, duration: float | None) -> None:
               default=None, help="TOML file overriding parameters.")
 @click.option("--scene", "scene_spec", default=None,
               help="Scene FILE.jsonl:INDEX or FILE.json (default: the built-in scene).")
+@_solver_option
 def simulate_cmd(strategy: str, out: Path, duration: float | None, config: Path | None,
-                 scene_spec: str | None) -> None:
+                 scene_spec: str | None, solver: str | None) -> None:
     """Run one strategy on one scene and write its results."""
-    cfg = _with_duration(load_config(config), duration)
+    cfg = _with_options(load_config(config), duration, solver)
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))

@@ -79,11 +79,11 @@ class PlannerParams:
     r_da: float = 5.0
     r_ddelta: float = 50.0
     sigma2: float = 0.2
-    solver: str = "ipopt"
+    solver: str = "fast"
     max_iter: int = 100
     tol: float = 1e-6
-    rti_max_iter: int = 3
-    rti_tol: float = 1e-3
+    rti_max_iter: int = 10
+    rti_tol: float = 0.05
 
     def __post_init__(self) -> None:
         if self.horizon < 2:

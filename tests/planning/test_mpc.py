@@ -1,9 +1,11 @@
-"""The MPC planner of eq. (6) against known answers."""
+"""The MPC planner of eq. (6) against known answers, with every solver backend."""
+
+import dataclasses
 
 import numpy as np
 import pytest
 
-from platoonlc.config import Config
+from platoonlc.config import SOLVERS, Config
 from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
 
@@ -11,6 +13,12 @@ CFG = Config()
 N = CFG.planner.horizon
 FREE = np.full(N + 1, np.inf)
 ZK = np.zeros(N)
+
+pytestmark = pytest.mark.parametrize("solver", SOLVERS)
+
+
+def make_planner(solver: str) -> MPCPlanner:
+    return MPCPlanner(dataclasses.replace(CFG.planner, solver=solver), CFG.vehicle)
 
 
 def request(z, u, mode, y_des, v_des, **kw):
@@ -30,15 +38,15 @@ def closed_loop(planner, z, mode, y_des, v_des, steps, **kw):
     return z, u
 
 
-def test_lk_on_an_empty_road_converges_to_v_des_and_the_lane_centre():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_lk_on_an_empty_road_converges_to_v_des_and_the_lane_centre(solver):
+    planner = make_planner(solver)
     z, _ = closed_loop(planner, np.array([0.0, 0.5, 0.02, 10.0]), Mode.LK, 0.0, 14.0, 200)
     assert z[3] == pytest.approx(14.0, abs=0.05)
     assert abs(z[1]) < 0.02 and abs(z[2]) < 0.01
 
 
-def test_lc_plan_reaches_the_tl_centre_at_k_equals_n():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_lc_plan_reaches_the_tl_centre_at_k_equals_n(solver):
+    planner = make_planner(solver)
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
                                 15.0))
     assert res.success
@@ -47,14 +55,14 @@ def test_lc_plan_reaches_the_tl_centre_at_k_equals_n():
     assert res.states[N // 4, 1] < 3.8  # it actually moves across, not jumps
 
 
-def test_lc_closed_loop_settles_in_the_target_lane():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_lc_closed_loop_settles_in_the_target_lane(solver):
+    planner = make_planner(solver)
     z, _ = closed_loop(planner, np.array([0.0, 0.0, 0.0, 15.0]), Mode.LC, 3.8, 15.0, 80)
     assert z[1] == pytest.approx(3.8, abs=0.05) and abs(z[2]) < 0.01
 
 
-def test_input_and_rate_bounds_hold():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_input_and_rate_bounds_hold(solver):
+    planner = make_planner(solver)
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), Mode.LK, 0.0,
                                 30.0))
     veh, dt = CFG.vehicle, CFG.planner.dt
@@ -65,8 +73,8 @@ def test_input_and_rate_bounds_hold():
     assert np.abs(np.diff(d)).max() <= veh.ddelta_max * dt + 1e-6
 
 
-def test_acc_constraint_keeps_d_safe_behind_a_slower_leader():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_acc_constraint_keeps_d_safe_behind_a_slower_leader(solver):
+    planner = make_planner(solver)
     d_safe = 2.0 + 4.47
     k = np.arange(N + 1) * CFG.planner.dt
     s_front = 30.0 + 10.0 * k
@@ -83,8 +91,8 @@ def test_acc_constraint_keeps_d_safe_behind_a_slower_leader():
     assert np.all(s_front[:N] - res.states[:N, 0] >= d_safe - 1e-3)
 
 
-def test_closed_tl_corridor_is_infeasible_without_a_solve():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_closed_tl_corridor_is_infeasible_without_a_solve(solver):
+    planner = make_planner(solver)
     lb = np.full(N + 1, 10.0)
     ub = np.full(N + 1, 5.0)
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
@@ -92,8 +100,8 @@ def test_closed_tl_corridor_is_infeasible_without_a_solve():
     assert not res.success and res.status == "infeasible_bounds"
 
 
-def test_lc_into_a_too_short_gap_is_infeasible():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_lc_into_a_too_short_gap_is_infeasible(solver):
+    planner = make_planner(solver)
     k = np.arange(N + 1) * CFG.planner.dt
     lb = -5.0 + 15.0 * k + 6.47  # rear TL car 5 m behind at the same speed
     ub = 5.0 + 15.0 * k - 6.47  # front TL car 5 m ahead
@@ -102,8 +110,8 @@ def test_lc_into_a_too_short_gap_is_infeasible():
     assert not res.success
 
 
-def test_gr_tracks_the_gap_to_the_reference():
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+def test_gr_tracks_the_gap_to_the_reference(solver):
+    planner = make_planner(solver)
     z, u = np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2)
     s_ref0 = 25.0
     dt = CFG.planner.dt
@@ -116,9 +124,9 @@ def test_gr_tracks_the_gap_to_the_reference():
     assert s_ref0 + 14.0 * 300 * dt - z[0] == pytest.approx(10.0, abs=0.3)
 
 
-def test_lk_on_a_constant_curvature_road_stays_on_the_lane_centre():
+def test_lk_on_a_constant_curvature_road_stays_on_the_lane_centre(solver):
     kappa = 1.0 / 250.0
-    planner = MPCPlanner(CFG.planner, CFG.vehicle)
+    planner = make_planner(solver)
     z, u = np.array([0.0, 0.3, 0.0, 12.0]), np.zeros(2)
     dt = CFG.planner.dt
     for _ in range(200):

@@ -43,6 +43,13 @@ HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
                  "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
 
 
+#: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
+#: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
+MERIT_MARGIN = 2.0
+LINE_SEARCH_STEPS = 3
+LINE_SEARCH_FIRST = True
+
+
 @dataclass(frozen=True)
 class NLPData:
     """Numeric data of one solve: initial guess, parameters and bounds (numpy, float64)."""
@@ -209,6 +216,17 @@ class RTIBackend:
         ev()
         return bool(buf.stats().get("success", False))
 
+    def _merit(self, data: NLPData, mu: float) -> tuple[float, float]:
+        """Exact L1 merit ``f + mu * (total violation)`` at the current iterate, and the
+        largest violation."""
+        self._fg()
+        g = self._fg.outputs[1]
+        total = (np.sum(np.maximum(data.lbg - g, 0.0)) + np.sum(np.maximum(g - data.ubg, 0.0))
+                 + np.sum(np.maximum(data.lbx - self._w, 0.0))
+                 + np.sum(np.maximum(self._w - data.ubx, 0.0)))
+        return float(self._fg.outputs[0][0]) + mu * total, constraint_violation(
+            self._w, g, data)
+
     def solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
         self._w[:] = data.w0
@@ -218,26 +236,42 @@ class RTIBackend:
         self._lbg[:] = data.lbg
         self._ubg[:] = data.ubg
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
+        lam_a = self._qp_outputs[self._qp.name_out().index("lam_a")]
+        lam_x = self._qp_outputs[self._qp.name_out().index("lam_x")]
         while iterations < self.max_iter:
             iterations += 1
             self._data()
             if not self._solve_qp():
                 status = "qp_failed"
                 break
-            self._w += self._qp_x
-            self._fg()
-            viol = constraint_violation(self._w, self._fg.outputs[1], data)
+            # Backtracking on the L1 merit function (weight above the largest multiplier):
+            # a full Gauss-Newton step is taken whenever it does not increase the merit,
+            # which is almost always; damping stops the rare two-cycles of an undamped
+            # iteration on the weakly non-convex parts of the problem.
+            mu = MERIT_MARGIN * max(float(np.max(np.abs(lam_a), initial=0.0)),
+                                    float(np.max(np.abs(lam_x), initial=0.0)), 1.0)
+            phi0, _ = self._merit(data, mu) if iterations > 1 or LINE_SEARCH_FIRST else (
+                np.inf, np.inf)
+            dx = self._qp_x.copy()
+            alpha = 1.0
+            self._w += dx
+            phi, viol = self._merit(data, mu)
+            for _ in range(LINE_SEARCH_STEPS):
+                if phi <= phi0:
+                    break
+                alpha *= 0.5
+                self._w -= alpha * dx
+                phi, viol = self._merit(data, mu)
             if viol <= self.feasibility_tol:
                 converged, status = True, "ok"
                 break
         if status == "qp_failed":
             self._fg()
+            viol = constraint_violation(self._w, self._fg.outputs[1], data)
         w = self._w.copy()
         g = self._fg.outputs[1].copy()
         f = float(self._fg.outputs[0][0])
         solve_ms = 1e3 * (time.perf_counter() - t0)
-        if status == "qp_failed":
-            viol = constraint_violation(w, g, data)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
                              status=status, iterations=iterations, solve_ms=solve_ms)
 

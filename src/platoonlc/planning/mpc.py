@@ -28,6 +28,13 @@ from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.backends import NLPData, make_backend
 from platoonlc.planning.problem import NG_STAGE, NU, NX, Layout
 
+#: An LC solve whose warm start ends farther than this from the TL centre starts from a
+#: quintic lane-change guess instead [m].
+LC_GUESS_TOL = 0.5
+#: Floor of the speed used to build that guess [m/s] and bound of its heading [-] (sin).
+V_GUESS_MIN = 1.0
+PSI_GUESS_MAX = 0.5
+
 
 class Mode(enum.StrEnum):
     """Planner / FSM modes of the paper: Lane Keeping, Lane Change, Gap Regulation."""
@@ -144,11 +151,8 @@ class MPCPlanner:
         lb[ui[:, 2]] = 0.0
         return lb, ub
 
-    def reset(self) -> None:
-        """Forget the warm start (e.g. at the start of a new scene)."""
-        self._w_prev = None
-
-    def _initial_guess(self, x0: np.ndarray, s0: float) -> np.ndarray:
+    def _shifted_guess(self, x0: np.ndarray, s0: float) -> np.ndarray:
+        """The previous plan shifted one step, else constant speed straight ahead."""
         if self._w_prev is not None:
             w = self._w_prev.copy()
             w[self._xi[:, 0]] -= s0
@@ -169,6 +173,37 @@ class MPCPlanner:
         us[:, 0], us[:, 1] = x0[4], x0[5]
         w[self._ui] = us
         return w
+
+    def reset(self) -> None:
+        """Forget the warm start (e.g. at the start of a new scene)."""
+        self._w_prev = None
+
+    def _initial_guess(self, x0: np.ndarray, s0: float, req: PlanRequest) -> np.ndarray:
+        w = self._shifted_guess(x0, s0)
+        if req.mode is Mode.LC and abs(w[self._xi[self.n, 1]] - req.y_des) > LC_GUESS_TOL:
+            self._lateral_guess(w, x0, req.y_des)
+        return w
+
+    def _lateral_guess(self, w: np.ndarray, x0: np.ndarray, y_des: float) -> None:
+        """Overwrite the lateral part of ``w`` with a quintic lane change to ``y_des``.
+
+        A lane-keeping plan is a poor linearisation point for a lane change: at zero heading
+        and steering the model's lateral motion does not depend on the speed (the products
+        v sin(e_psi) and v tan(delta) lose their speed terms), so a real-time iteration from
+        it misses that a little acceleration makes a tight lane change feasible.
+        """
+        n, dt, xi, ui = self.n, self.pp.dt, self._xi, self._ui
+        tau = np.arange(n + 1) / n
+        span = y_des - x0[1]
+        ey = x0[1] + span * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        ey_rate = span / (n * dt) * (30 * tau**2 - 60 * tau**3 + 30 * tau**4)
+        v = np.maximum(w[xi[:, 3]], V_GUESS_MIN)
+        psi = np.arcsin(np.clip(ey_rate / v, -PSI_GUESS_MAX, PSI_GUESS_MAX))
+        delta = np.arctan(self.vp.wheelbase * np.diff(psi) / (dt * v[:-1]))
+        w[xi[1:, 1]] = ey[1:]
+        w[xi[1:, 2]] = psi[1:]
+        w[ui[:, 1]] = delta
+        w[xi[1:, 5]] = delta
 
     def solve(self, req: PlanRequest, commit: bool = True) -> PlanResult:
         """Solve eq. (6) for ``req``.
@@ -211,7 +246,7 @@ class MPCPlanner:
             q_d, s_ref = 0.0, np.zeros(n + 1)
         p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des],
                             np.broadcast_to(req.kappa, (n,)), s_ref])
-        data = NLPData(w0=self._initial_guess(x0, s0), p=p, lbx=lbx, ubx=ubx,
+        data = NLPData(w0=self._initial_guess(x0, s0, req), p=p, lbx=lbx, ubx=ubx,
                        lbg=self._lbg_base, ubg=ubg)
         if self.recorder is not None:
             self.recorder(data)
