@@ -62,6 +62,8 @@ class PlannerParams:
         rti_tol: ``fast``: largest violation of the nonlinear constraints (dynamics,
             terminal ACC row) accepted after an SQP step [m, m/s or rad]; above it the
             solve takes another step.
+        rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
+            steps to IPOPT (started from the last iterate) instead of failing it.
     """
 
     horizon: int = 40
@@ -84,6 +86,7 @@ class PlannerParams:
     tol: float = 1e-6
     rti_max_iter: int = 10
     rti_tol: float = 0.05
+    rti_rescue: bool = True
 
     def __post_init__(self) -> None:
         if self.horizon < 2:

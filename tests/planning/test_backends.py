@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from platoonlc.config import Config
+from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.backends import NLPData, RTIBackend, make_backend
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
 
@@ -39,16 +40,40 @@ CASES = {
 }
 
 
+#: The fast backend iterated to convergence: it must find IPOPT's solution of the same NLP.
+CONVERGED = dataclasses.replace(CFG.planner, rti_tol=1e-6, rti_max_iter=50)
+U0 = slice(6, 8)  # [a_0, delta_0] in w
+
+
 @pytest.mark.parametrize("case", CASES)
-def test_fast_agrees_with_ipopt(case):
+def test_fast_iterated_to_convergence_finds_the_ipopt_solution(case):
     data = recorded(*CASES[case])
     ref = make_backend(CFG.planner, CFG.vehicle, "ipopt").solve(data)
-    fast = make_backend(CFG.planner, CFG.vehicle, "fast").solve(data)
-    assert ref.converged and fast.converged
-    lay_u0 = slice(6, 8)  # [a_0, delta_0]
-    assert np.max(np.abs(fast.w[lay_u0] - ref.w[lay_u0])) < 5e-3
-    assert abs(fast.f - ref.f) <= 1e-2 * max(abs(ref.f), 1.0)
-    assert fast.violation <= CFG.planner.rti_tol
+    fast = RTIBackend(CONVERGED, CFG.vehicle).solve(data)
+    assert ref.converged and fast.converged, fast.status
+    assert np.max(np.abs(fast.w[U0] - ref.w[U0])) < 1e-3
+    assert abs(fast.f - ref.f) <= 1e-4 * max(abs(ref.f), 1.0)
+
+
+@pytest.mark.parametrize("mode, y_des", [(Mode.LK, 0.0), (Mode.LC, 3.8)])
+def test_real_time_closed_loop_tracks_the_ipopt_closed_loop(mode, y_des):
+    """With the default real-time settings (few SQP steps per solve), the closed loop follows
+    the converged IPOPT closed loop closely."""
+    runs = {}
+    for solver in ("ipopt", "fast"):
+        planner = MPCPlanner(dataclasses.replace(CFG.planner, solver=solver), CFG.vehicle)
+        z, u, traj = np.array([0.0, 0.3, 0.0, 12.0]), np.zeros(2), []
+        for _ in range(60):
+            res = planner.solve(PlanRequest(z0=z, u_prev=u, mode=mode, y_des=y_des,
+                                            v_des=15.0, kappa=np.zeros(N), front_ub=FREE,
+                                            ey_lb=-0.9, ey_ub=4.7))
+            assert res.success, (solver, res.status)
+            u = res.inputs[0]
+            z = euler_step(z, u, 0.0, CFG.planner.dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+            traj.append(z)
+        runs[solver] = np.array(traj)
+    gap = np.abs(runs["fast"] - runs["ipopt"]).max(axis=0)
+    assert gap[0] < 0.1 and gap[1] < 0.05 and gap[2] < 0.01 and gap[3] < 0.05, gap
 
 
 def test_fast_results_do_not_depend_on_earlier_solves():

@@ -65,12 +65,13 @@ def test_input_and_rate_bounds_hold(solver):
     planner = make_planner(solver)
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 5.0]), np.zeros(2), Mode.LK, 0.0,
                                 30.0))
-    veh, dt = CFG.vehicle, CFG.planner.dt
+    veh = CFG.vehicle
+    _, da_hi, _, dd_hi = veh.step_rate_bounds(CFG.planner.dt)
     a = np.r_[0.0, res.inputs[:, 0]]
     d = np.r_[0.0, res.inputs[:, 1]]
     assert res.inputs[:, 0].max() <= veh.a_max + 1e-6
-    assert np.diff(a).max() <= veh.da_max * dt + 1e-6
-    assert np.abs(np.diff(d)).max() <= veh.ddelta_max * dt + 1e-6
+    assert np.diff(a).max() <= da_hi + 1e-6
+    assert np.abs(np.diff(d)).max() <= dd_hi + 1e-6
 
 
 def test_acc_constraint_keeps_d_safe_behind_a_slower_leader(solver):

@@ -22,10 +22,11 @@ def facilitator_run():
 
 def test_golden_facilitator_changes_lanes_first(facilitator_run):
     s = facilitator_run.summary
-    # Golden values of the reference run (IPOPT, default config): the facilitator settles in
-    # the TL at 7.80 s and the others are in GR behind it. Tolerance: 0.5 s.
-    assert s.cav_completion_s[0] == pytest.approx(7.80, abs=0.5), (
-        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 7.80 s)")
+    # Golden values of the reference run (IPOPT, default config: per-step rate bounds): the
+    # facilitator settles in the TL at 5.25 s (the fast backend: 5.30 s) and the others are
+    # in GR behind it. Tolerance: 0.5 s.
+    assert s.cav_completion_s[0] == pytest.approx(5.25, abs=0.5), (
+        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 5.25 s)")
     assert s.cav_completion_s[1:] == [None, None]
     assert s.collisions == 0
     assert s.min_gap_m > 0.5

@@ -412,11 +412,11 @@ class Coordinator:
             return a.last_plan.inputs[a.plan_age].copy()
         sim = self.cfg.simulation
         lane = self.tl if a.in_tl else 0.0
-        acc = max(veh.a_min, snap.a[r] + veh.da_min * dt)
+        da_lo, _, dd_lo, dd_hi = veh.step_rate_bounds(dt)
+        acc = max(veh.a_min, snap.a[r] + da_lo)
         steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
                  - sim.npc_heading_gain * snap.e_psi[r])
-        steer = np.clip(steer, snap.delta[r] + veh.ddelta_min * dt,
-                        snap.delta[r] + veh.ddelta_max * dt)
+        steer = np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)
         steer = float(np.clip(steer, veh.delta_min, veh.delta_max))
         k = np.arange(self.n + 1) * dt
         v = np.maximum(snap.v[r] + acc * k, 0.0)

@@ -22,6 +22,10 @@ S, EY, EPSI, V = 0, 1, 2, 3
 A, DELTA = 0, 1
 
 
+#: Readings of Table 2's input-rate bounds (see :class:`VehicleParams`).
+RATE_BOUND_READINGS = ("per_step", "per_second")
+
+
 @dataclass(frozen=True)
 class VehicleParams:
     """Vehicle parameters of the CAVs (paper, Table 2).
@@ -36,10 +40,17 @@ class VehicleParams:
         a_max: strongest acceleration [m/s^2].
         delta_min: smallest steering angle [rad].
         delta_max: largest steering angle [rad].
-        da_min: lower bound of the acceleration rate [m/s^3].
-        da_max: upper bound of the acceleration rate [m/s^3].
-        ddelta_min: lower bound of the steering rate [rad/s].
-        ddelta_max: upper bound of the steering rate [rad/s].
+        da_min: lower bound of the change of a between steps (Table 2's Delta a_min)
+            [m/s^2 per step, or m/s^3 with ``rate_bounds = "per_second"``].
+        da_max: upper bound of that change.
+        ddelta_min: lower bound of the change of delta between steps (Table 2's
+            Delta delta_min) [rad per step, or rad/s with ``rate_bounds = "per_second"``].
+        ddelta_max: upper bound of that change.
+        rate_bounds: how Table 2's input-rate bounds are read: ``per_step`` (the default:
+            |delta_k - delta_{k-1}| <= 0.3 rad, the reading under which the paper's
+            congested-traffic lane changes are feasible within its 2 s horizon) or
+            ``per_second`` (the units printed in Table 2 and the DESIGN-NOTES reading: the
+            bound times dt per step). See docs/deviations.md.
     """
 
     l_f: float = 2.235
@@ -55,8 +66,12 @@ class VehicleParams:
     da_max: float = 2.0
     ddelta_min: float = -0.3
     ddelta_max: float = 0.3
+    rate_bounds: str = "per_step"
 
     def __post_init__(self) -> None:
+        if self.rate_bounds not in RATE_BOUND_READINGS:
+            raise ConfigError(f"vehicle.rate_bounds must be one of "
+                              f"{', '.join(RATE_BOUND_READINGS)}, got {self.rate_bounds!r}")
         for lo, hi in (
             ("v_min", "v_max"),
             ("a_min", "a_max"),
@@ -71,6 +86,12 @@ class VehicleParams:
                 )
         if self.l_f <= 0 or self.l_r <= 0 or self.width <= 0:
             raise ConfigError("vehicle.l_f, vehicle.l_r and vehicle.width must be > 0")
+
+    def step_rate_bounds(self, dt: float) -> tuple[float, float, float, float]:
+        """(da_lo, da_hi, ddelta_lo, ddelta_hi): bounds on the input change per step of
+        length ``dt`` [s], in m/s^2 and rad."""
+        f = dt if self.rate_bounds == "per_second" else 1.0
+        return self.da_min * f, self.da_max * f, self.ddelta_min * f, self.ddelta_max * f
 
     @property
     def wheelbase(self) -> float:

@@ -10,7 +10,11 @@ Two backends solve the same problem behind one interface (:meth:`solve` on an
   interior-point solver for optimal-control QPs) with the stage structure given explicitly.
   A solve starts from the shifted previous plan and takes one SQP step; it takes another
   (at most ``planner.rti_max_iter``) only while the nonlinear constraints (dynamics and the
-  terminal ACC row) are violated by more than ``planner.rti_tol``.
+  terminal ACC row) are violated by more than ``planner.rti_tol``. Steps are damped by a
+  backtracking line search on an L1 merit function. A solve that still misses the tolerance
+  after ``rti_max_iter`` steps (rare; squeezed CAVs on curved roads) is handed to IPOPT,
+  started from the last iterate (``planner.rti_rescue``); an infeasible QP is not (it is how
+  an infeasible lane change shows up, and IPOPT would only spend longer saying so).
 
 Both backends are built once per parameter set (``functools.lru_cache``) and reused by every
 planner, step, mode and scene. Python-to-CasADi marshalling dominates a sub-millisecond solve,
@@ -171,6 +175,7 @@ class RTIBackend:
     def __init__(self, pp: PlannerParams, vp: VehicleParams):
         self.feasibility_tol = pp.rti_tol
         self.max_iter = pp.rti_max_iter
+        self._pp, self._vp = pp, vp
         n = pp.horizon
         lay = Layout(n)
         prob = symbolic_problem(pp, vp)
@@ -271,6 +276,13 @@ class RTIBackend:
         w = self._w.copy()
         g = self._fg.outputs[1].copy()
         f = float(self._fg.outputs[0][0])
+        if status == "max_iter" and self._pp.rti_rescue:
+            ref = make_backend(self._pp, self._vp, "ipopt").solve(
+                NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
+                        ubg=data.ubg))
+            w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
+            converged = ref.converged and viol <= self.feasibility_tol
+            status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
                              status=status, iterations=iterations, solve_ms=solve_ms)

@@ -131,11 +131,11 @@ class MPCPlanner:
         self._lbg_base = np.zeros(ng)
         self._ubg_base = np.zeros(ng)
         rows = np.arange(self.n) * NG_STAGE + NX
-        dt = planner.dt
-        self._lbg_base[rows] = vehicle.da_min * dt
-        self._ubg_base[rows] = vehicle.da_max * dt
-        self._lbg_base[rows + 1] = vehicle.ddelta_min * dt
-        self._ubg_base[rows + 1] = vehicle.ddelta_max * dt
+        da_lo, da_hi, dd_lo, dd_hi = vehicle.step_rate_bounds(planner.dt)
+        self._lbg_base[rows] = da_lo
+        self._ubg_base[rows] = da_hi
+        self._lbg_base[rows + 1] = dd_lo
+        self._ubg_base[rows + 1] = dd_hi
         self._lbg_base[rows + 2] = -np.inf
         self._ubg_base[rows + 2] = np.inf
         self._acc_rows = rows + 2

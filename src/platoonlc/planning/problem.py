@@ -108,10 +108,11 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
-        # Speed is tracked along the road (ds/dt), so weaving cannot "save" speed error.
-        kap = kappa[min(k, n - 1)]
-        v_road = x[3] * ca.cos(x[2]) / (1 - x[1] * kap)
-        res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_road - v_des),
+        # Speed is tracked along the lane (v cos e_psi), so weaving cannot "save" speed
+        # error. (Not ds/dt: its factor 1 / (1 - e_y kappa) would reward the inside of a
+        # curve, and a CAV short of speed would bang between its lane edges.)
+        v_lane = x[3] * ca.cos(x[2])
+        res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
                 q_d * (s_ref[k] - x[0] - d_des)]
         if k == n:
             break

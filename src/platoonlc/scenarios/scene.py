@@ -54,6 +54,7 @@ class Scene:
         vehicles: all vehicles.
         frame: data-set frame the scene was taken from (None if not from data).
         lanes: data-set lane ids {"original": .., "target": ..} (None if not from data).
+        draws: draws the scene rule took to find this scene (None if not drawn).
     """
 
     id: str
@@ -62,6 +63,7 @@ class Scene:
     vehicles: tuple[VehicleSpec, ...]
     frame: int | None = None
     lanes: dict | None = field(default=None, hash=False)
+    draws: int | None = None
 
     def __post_init__(self) -> None:
         validate_scene(self)
@@ -73,7 +75,7 @@ class Scene:
 
     def to_dict(self) -> dict:
         return {"id": self.id, "source": self.source, "frame": self.frame,
-                "lanes": self.lanes, "v_des": self.v_des,
+                "lanes": self.lanes, "v_des": self.v_des, "draws": self.draws,
                 "vehicles": [asdict(v) for v in self.vehicles]}
 
     @classmethod
@@ -88,7 +90,8 @@ class Scene:
             return cls(id=str(d["id"]), source=str(d.get("source", "unknown")),
                        v_des=float(d["v_des"]), vehicles=vehicles,
                        frame=None if d.get("frame") is None else int(d["frame"]),
-                       lanes=d.get("lanes"))
+                       lanes=d.get("lanes"),
+                       draws=None if d.get("draws") is None else int(d["draws"]))
         except KeyError as exc:
             raise SceneError(f"{where}: missing field {exc.args[0]!r}") from None
         except (TypeError, ValueError) as exc:
