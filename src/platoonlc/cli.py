@@ -1,4 +1,5 @@
-"""Command-line interface: ``platoonlc demo`` and ``platoonlc simulate``.
+"""Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``calibrate``,
+``bench-solver``.
 
 Bad input (an unknown strategy, a malformed config or scene file, a negative duration)
 prints one line ``platoonlc: error: ...`` and exits with status 2.
@@ -124,6 +125,116 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, config: Path 
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
+
+
+SOURCES = ("synthetic", "ngsim")
+
+
+def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,
+                max_gap: float, n_cavs: int) -> tuple[list[Scene], int, str]:
+    """Scenes of a source: (scenes, draws made, a label of the source)."""
+    import numpy as np
+
+    from platoonlc.scenarios.extract import ExtractionRule, extract_scenes
+    from platoonlc.scenarios.ngsim import read_ngsim
+    from platoonlc.scenarios.synthetic import synthetic_scenes
+
+    if count < 1:
+        raise ConfigError(f"--count must be >= 1, got {count}")
+    if not max_gap > 0:
+        raise ConfigError(f"--max-gap must be > 0, got {max_gap}")
+    if source == "synthetic":
+        if data is not None:
+            raise ConfigError("--data is for --source ngsim")
+        scenes = synthetic_scenes(count, seed, n_cavs=n_cavs, max_gap=max_gap)
+        return scenes, sum(sc.draws or 1 for sc in scenes), "synthetic (calibrated to I-80 cam 6)"
+    if data is None:
+        raise ConfigError("--source ngsim needs --data PATH")
+    traj = read_ngsim(data, location)
+    rule = ExtractionRule(n_cavs=n_cavs, max_gap=max_gap)
+    scenes, draws = extract_scenes(traj, count, np.random.default_rng(seed), rule)
+    return scenes, draws, f"NGSIM {data.name}" + (f" ({traj.location})" if traj.location else "")
+
+
+def _write_jsonl(path: Path, scenes: list[Scene]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as fh:
+        for sc in scenes:
+            fh.write(json.dumps(sc.to_dict()) + "\n")
+    tmp.replace(path)
+
+
+def _source_options(fn):
+    fn = click.option("--n-cavs", type=int, default=3, show_default=True,
+                      help="Platoon size.")(fn)
+    fn = click.option("--max-gap", type=float, default=9.0, show_default=True,
+                      help="Every bumper gap inside the platoon is below this [m].")(fn)
+    fn = click.option("--seed", type=int, default=0, show_default=True)(fn)
+    fn = click.option("--count", type=int, required=True, help="Number of scenes.")(fn)
+    fn = click.option("--location", default=None,
+                      help="Site of a combined NGSIM file (default: the only one).")(fn)
+    fn = click.option("--data", type=click.Path(dir_okay=False, path_type=Path), default=None,
+                      help="NGSIM trajectory file (any public layout).")(fn)
+    fn = click.option("--source", type=click.Choice(SOURCES), default="synthetic",
+                      show_default=True)(fn)
+    return fn
+
+
+@cli.command("scenes")
+@_source_options
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Scenes file to write (JSON lines).")
+def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, out) -> None:
+    """Draw scenes by the paper's rule (NGSIM) or from the calibrated generator."""
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    _write_jsonl(out, scenes)
+    click.echo(f"wrote {len(scenes)} scenes to {out} ({label}; {draws} draws)")
+
+
+@cli.command("benchmark")
+@_source_options
+@click.option("--strategies", default="passive,facilitator", show_default=True,
+              help="Comma-separated strategies.")
+@click.option("--workers", type=int, default=1, show_default=True)
+@click.option("--backend", type=click.Choice(("local", "ray")), default="local",
+              show_default=True, help="Worker processes, or a Ray cluster.")
+@click.option("--ray-address", default=None, help="Join this Ray cluster (default: start one).")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
+@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding parameters.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_solver_option
+def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategies, workers,
+                  backend, ray_address, out, resume, config, duration, solver) -> None:
+    """Run every scene with every strategy and write the Table-3 report."""
+    import time
+
+    from platoonlc.experiment.report import write_report
+    from platoonlc.experiment.runner import run_benchmark
+
+    names = [x.strip() for x in strategies.split(",") if x.strip()]
+    bad = [x for x in names if x not in STRATEGIES]
+    if bad or not names:
+        raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
+                          f"choose from {', '.join(STRATEGIES)}")
+    cfg = _with_options(load_config(config), duration, solver)
+    cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    t0 = time.perf_counter()
+    store = run_benchmark(scenes, names, cfg, out, workers=workers, backend=backend,
+                          resume=resume, ray_address=ray_address)
+    try:
+        _write_jsonl(out / "scenes.jsonl", scenes)
+        summary = write_report(store.rows(), names, out, f"Table 3: {label}",
+                               f"{label}, seed {seed}, {draws} draws")
+    finally:
+        store.close()
+    click.echo((out / "summary.md").read_text(encoding="utf-8"))
+    click.echo(f"{summary['scenes']} scenes x {len(names)} strategies in "
+               f"{time.perf_counter() - t0:.0f} s wall ({workers} {backend} workers); "
+               f"wrote {out}/results.csv, summary.json, summary.md, completion_times.png")
 
 
 def main(argv: list[str] | None = None) -> int:

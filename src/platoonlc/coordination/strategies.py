@@ -240,7 +240,7 @@ class Coordinator:
         """LC_feasible of each CAV of a group changing together, as its trial LC plan (None
         if infeasible); each sees the others' virtual vehicles, a group of one is a solo
         trial. With ``all_or_nothing`` no solve runs unless every pre-check passes.
-        Trials do not touch the warm start."""
+        Trials do not touch the warm start. Returns (results, indices that were solved)."""
         idx = {a.index for a in group}
         reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
         ok = {a.index: self._precheck(reqs[a.index]) for a in group}
@@ -248,13 +248,15 @@ class Coordinator:
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
         if all_or_nothing and not all(ok.values()):
-            return {a.index: None for a in group}
+            return {a.index: None for a in group}, set()
         out = {}
+        solved = set()
         for a in group:
             if not ok[a.index]:
                 out[a.index] = None
                 continue
             a.stats.lc_trials += 1
+            solved.add(a.index)
             res = a.planner.solve(reqs[a.index], commit=False)
             a.record(res)
             out[a.index] = res if res.success else None
@@ -264,7 +266,7 @@ class Coordinator:
                 for b in group:
                     out.setdefault(b.index, None)
                 break
-        return out
+        return out, solved
 
     # ---------------------------------------------------------------- the step
     def step(self, snap: Snapshot, step: int, t: float) -> np.ndarray:
@@ -303,15 +305,20 @@ class Coordinator:
         # LK -> LC of the facilitator (or of the whole platoon at once, if feasible).
         if f.mode is Mode.LK and not f.in_tl:
             fresh = [a for a in self.agents if a.mode is Mode.LK and not a.in_tl]
-            trials = {}
+            trials, solved = {}, set()
             if len(fresh) == len(self.agents) > 1:
-                trials = self._group_trial(fresh, snap, pred, all_or_nothing=True)
+                trials, solved = self._group_trial(fresh, snap, pred, all_or_nothing=True)
                 if all(trials.values()):
                     for a in fresh:
                         a.mode = Mode.LC
                         adopted[a.index] = trials[a.index]
                     return
-            res = trials.get(1) or self._group_trial([f], snap, pred, False)[1]
+            # At most one trial solve per CAV and step: if the platoon trial already solved
+            # the facilitator's problem, its answer stands for this step.
+            if 1 in solved:
+                res = trials[1]
+            else:
+                res = self._group_trial([f], snap, pred, False)[0][1]
             f.mode = facilitator_transition(f.mode, lc_feasible=res is not None,
                                             lc_complete=False, lc_complete_p=lc_p,
                                             in_target_lane=False)
@@ -330,7 +337,7 @@ class Coordinator:
             else:
                 break
         if ready:
-            trials = self._group_trial(ready, snap, pred, all_or_nothing=False)
+            trials, _ = self._group_trial(ready, snap, pred, all_or_nothing=False)
             for b in ready:
                 b.mode = follower_transition(b.mode, lc_feasible=trials[b.index] is not None,
                                              lc_complete=False, lc_complete_1=f.in_tl,
@@ -347,7 +354,7 @@ class Coordinator:
                                             any_infeasible=False, in_target_lane=True)
         waiting = [a for a in self.agents if not a.in_tl]
         if waiting and all(a.mode is Mode.LK for a in waiting):
-            trials = self._group_trial(waiting, snap, pred, all_or_nothing=True)
+            trials, _ = self._group_trial(waiting, snap, pred, all_or_nothing=True)
             go = all(trials.values())
             for a in waiting:
                 a.mode = passive_transition(a.mode, all_feasible=go, lc_complete=False,

@@ -69,8 +69,11 @@ def collisions(s, e_y, psi, length, width) -> list[tuple[int, int]]:
     s = np.asarray(s, float)
     ds = np.abs(s[:, None] - s[None, :])
     dy = np.abs(e_y[:, None] - e_y[None, :])
-    reach = 0.5 * np.hypot(length, width)
-    near = (ds < reach[:, None] + reach[None, :]) & (dy < reach[:, None] + reach[None, :])
+    # Broad phase: the axis-aligned boxes around the rotated footprints must overlap.
+    c, si = np.abs(np.cos(psi)), np.abs(np.sin(psi))
+    hx = 0.5 * (c * length + si * width)
+    hy = 0.5 * (si * length + c * width)
+    near = (ds < hx[:, None] + hx[None, :]) & (dy < hy[:, None] + hy[None, :])
     ii, jj = np.nonzero(np.triu(near, k=1))
     out = []
     for i, j in zip(ii.tolist(), jj.tolist(), strict=True):

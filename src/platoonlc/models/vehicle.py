@@ -56,7 +56,7 @@ class VehicleParams:
     l_f: float = 2.235
     l_r: float = 2.235
     width: float = 2.0
-    v_min: float = 1.0
+    v_min: float = 0.0
     v_max: float = 32.0
     a_min: float = -3.0
     a_max: float = 2.0

@@ -1,0 +1,155 @@
+"""Benchmark report: results.csv, summary.json, summary.md (Table 3) and completion_times.png.
+
+Table 3 of the paper counts, per strategy, the runs in which every CAV completed the lane
+change and the mean completion time over those runs; it adds that the facilitator completed
+in every scene the baseline completed (the superset check). Here the table also carries
+collisions and solver failures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+#: The paper's Table 3 (200 NGSIM I-80 scenes).
+PAPER_TABLE3 = {"passive": {"completions": 27, "mean_completion_s": 12.20},
+                "facilitator": {"completions": 57, "mean_completion_s": 12.64}}
+
+
+def _flatten(summary: dict) -> dict:
+    row = {}
+    for k, v in summary.items():
+        if k in ("collision_pairs", "mode_time_s"):
+            row[k] = json.dumps(v)
+        elif k == "cav_completion_s":
+            for i, t in enumerate(v, start=1):
+                row[f"cav{i}_completion_s"] = t
+        elif k == "solver":
+            for sk, sv in v.items():
+                row[f"solver_{sk}"] = sv
+        else:
+            row[k] = v
+    return row
+
+
+def results_frame(rows: list[tuple[int, str, str, dict]]) -> pd.DataFrame:
+    """One row per (scene, strategy): the scene index and id plus every summary metric."""
+    recs = []
+    for index, scene_id, strategy, summary in rows:
+        rec = {"scene_index": index, "scene_id": scene_id}
+        rec.update(_flatten({**summary, "strategy": strategy}))
+        recs.append(rec)
+    df = pd.DataFrame(recs)
+    if not df.empty:
+        df = df.sort_values(["scene_index", "strategy"], kind="stable").reset_index(drop=True)
+    return df
+
+
+def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
+    """Per-strategy Table-3 figures and the paired superset check."""
+    out: dict = {"scenes": int(df["scene_index"].nunique()) if not df.empty else 0,
+                 "strategies": {}}
+    for s in strategies:
+        d = df[df["strategy"] == s]
+        done = d[d["completed"].astype(bool)]
+        times = done["completion_time_s"].astype(float)
+        out["strategies"][s] = {
+            "runs": int(len(d)),
+            "completions": int(len(done)),
+            "mean_completion_s": round(float(times.mean()), 3) if len(done) else None,
+            "median_completion_s": round(float(times.median()), 3) if len(done) else None,
+            "runs_with_collisions": int((d["collisions"] > 0).sum()),
+            "collisions": int(d["collisions"].sum()),
+            "solver_failures": int(d["solver_failures"].sum()),
+            "solves": int(d["solver_solves"].sum()),
+            "median_solve_ms": round(float(d["solver_median_ms"].median()), 3) if len(d) else None,
+        }
+    if {"passive", "facilitator"} <= set(strategies):
+        comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
+                              aggfunc="first")
+        if {"passive", "facilitator"} <= set(comp.columns):
+            only_passive = comp.index[comp["passive"].astype(bool)
+                                      & ~comp["facilitator"].astype(bool)]
+            out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
+            out["facilitator_superset"] = len(only_passive) == 0
+    return out
+
+
+def _fmt(x, nd=2) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def summary_markdown(summary: dict, title: str, source: str) -> str:
+    """Table 3 with the paper's figures beside it."""
+    lines = [f"# {title}", "", f"Source: {source}; {summary['scenes']} scenes.", "",
+             "| strategy | completions | mean completion time [s] | paper: completions "
+             "| paper: mean [s] | runs with collisions | solver failures |",
+             "|---|---|---|---|---|---|---|"]
+    for s, r in summary["strategies"].items():
+        paper = PAPER_TABLE3.get(s, {})
+        lines.append(f"| {s} | {r['completions']} / {r['runs']} | "
+                     f"{_fmt(r['mean_completion_s'])} | {paper.get('completions', '-')} | "
+                     f"{_fmt(paper.get('mean_completion_s'))} | {r['runs_with_collisions']} | "
+                     f"{r['solver_failures']} |")
+    if "facilitator_superset" in summary:
+        lines += ["", "Superset check (every scene the passive baseline completed, the "
+                  f"facilitator completed too): "
+                  f"{'holds' if summary['facilitator_superset'] else 'fails'}."]
+        if summary["passive_only_scenes"]:
+            lines.append("Scenes completed by the baseline only: "
+                         + ", ".join(summary["passive_only_scenes"]))
+    return "\n".join(lines) + "\n"
+
+
+def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
+                          title: str) -> None:
+    """Completions per strategy and the distribution of completion times."""
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
+    colours = {"passive": "tab:gray", "facilitator": "tab:orange"}
+    for s in strategies:
+        d = df[(df["strategy"] == s) & df["completed"].astype(bool)]
+        t = np.sort(d["completion_time_s"].astype(float).to_numpy())
+        n = int((df["strategy"] == s).sum())
+        ax0.bar(s, len(t), color=colours.get(s))
+        if len(t):
+            ax1.step(t, np.arange(1, len(t) + 1) / max(n, 1), where="post",
+                     label=f"{s} ({len(t)}/{n})", color=colours.get(s))
+    ax0.set_ylabel("runs with every CAV in the TL")
+    ax0.set_title("completions")
+    ax1.set_xlabel("completion time [s]")
+    ax1.set_ylabel("share of runs completed by then")
+    ax1.set_title("completion times")
+    ax1.legend(loc="upper left")
+    ax1.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+
+
+def write_report(rows, strategies: list[str], out: Path, title: str, source: str) -> dict:
+    """Write results.csv, summary.json, summary.md and completion_times.png into ``out``."""
+    df = results_frame(rows)
+    tmp = out / "results.csv.tmp"
+    df.to_csv(tmp, index=False)
+    tmp.replace(out / "results.csv")
+    summary = summarise_results(df, strategies)
+    summary["source"] = source
+    _atomic_write(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    _atomic_write(out / "summary.md", summary_markdown(summary, title, source))
+    plot_completion_times(df, strategies, out / "completion_times.png", title)
+    return summary

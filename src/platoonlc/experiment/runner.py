@@ -1,0 +1,151 @@
+"""The paired benchmark: every (scene, strategy) run, on local worker processes or on Ray.
+
+Runs are independent and deterministic (the simulation has no hidden randomness), so the
+order in which workers finish does not change any result. Each finished run is stored at
+once (:mod:`platoonlc.experiment.store`); ``resume`` skips the runs already stored.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from collections.abc import Callable, Iterable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from platoonlc.config import Config
+from platoonlc.errors import ConfigError
+from platoonlc.experiment.store import ResultStore
+from platoonlc.scenarios.scene import Scene
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run: a scene (by its index in the scene list) and a strategy."""
+
+    index: int
+    strategy: str
+
+
+def run_job(scene_dict: dict, strategy: str, cfg: Config) -> dict:
+    """Simulate one (scene, strategy) pair and return its summary (a worker's task)."""
+    from platoonlc.simulation.simulator import simulate
+
+    scene = Scene.from_dict(scene_dict)
+    return simulate(scene, strategy, cfg).summary.to_dict()
+
+
+def fingerprint(scenes: list[Scene], cfg: Config) -> str:
+    """Hash of everything the results depend on."""
+    h = hashlib.sha256()
+    for s in scenes:
+        h.update(json.dumps(s.to_dict(), sort_keys=True).encode())
+    h.update(json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode())
+    return h.hexdigest()
+
+
+def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
+           on_done: Callable[[Job, dict], None]) -> None:
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        todo = iter(jobs)
+        running = {}
+
+        def submit() -> bool:
+            job = next(todo, None)
+            if job is None:
+                return False
+            running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy, cfg)] = job
+            return True
+
+        for _ in range(2 * workers):
+            if not submit():
+                break
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                job = running.pop(fut)
+                on_done(job, fut.result())
+                submit()
+
+
+def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
+         address: str | None, on_done: Callable[[Job, dict], None]) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--backend ray needs Ray: pip install 'platoonlc[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False, include_dashboard=False)
+        else:
+            ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(run_job)
+        cfg_ref = ray.put(cfg)
+        pending = {}
+        todo = iter(jobs)
+
+        def submit() -> bool:
+            job = next(todo, None)
+            if job is None:
+                return False
+            ref = remote.remote(scenes[job.index].to_dict(), job.strategy, cfg_ref)
+            pending[ref] = job
+            return True
+
+        for _ in range(2 * workers):
+            if not submit():
+                break
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                job = pending.pop(ref)
+                on_done(job, ray.get(ref))
+                submit()
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, out: Path,
+                  workers: int = 1, backend: str = "local", resume: bool = False,
+                  ray_address: str | None = None, show_progress: bool = True) -> ResultStore:
+    """Run every missing (scene, strategy) pair and store it; returns the open store."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    strategies = list(strategies)
+    store = ResultStore.open(out, fingerprint(scenes, cfg), resume)
+    done = store.done()
+    jobs = [Job(i, s) for i in range(len(scenes)) for s in strategies if (i, s) not in done]
+    total = len(scenes) * len(strategies)
+    if done:
+        print(f"resuming: {total - len(jobs)} of {total} runs already stored, "
+              f"{len(jobs)} to run", file=sys.stderr)
+    bar = tqdm(total=total, initial=total - len(jobs), unit="run", desc="benchmark",
+               disable=not show_progress, file=sys.stderr, smoothing=0.05)
+
+    def on_done(job: Job, summary: dict) -> None:
+        store.add(job.index, scenes[job.index].id, job.strategy, summary)
+        bar.update(1)
+
+    try:
+        if jobs:
+            if backend == "local":
+                _local(jobs, scenes, cfg, workers, on_done)
+            else:
+                _ray(jobs, scenes, cfg, workers, ray_address, on_done)
+    finally:
+        bar.close()
+    return store

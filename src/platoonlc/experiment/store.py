@@ -1,0 +1,94 @@
+"""The result store of a benchmark: one SQLite file, one row per finished (scene, strategy).
+
+Why SQLite: every finished run is one transaction, so a run killed at any moment leaves
+either the whole row or none (no half-written files, no lost runs); ``--resume`` reads the
+keys that are there and runs only the rest. Only the parent process writes (workers return
+their summaries), so there is no write contention. Parquet parts would need one file per
+run plus a compaction step for the same guarantee.
+
+The store also keeps a fingerprint of what the runs depend on (the scenes and the config):
+resuming with other scenes or another config is refused instead of mixing results.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+from platoonlc.errors import PlatoonLCError
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS runs (
+    scene_index INTEGER NOT NULL,
+    scene_id TEXT NOT NULL,
+    strategy TEXT NOT NULL,
+    summary TEXT NOT NULL,
+    PRIMARY KEY (scene_index, strategy)
+);
+"""
+
+
+class StoreError(PlatoonLCError):
+    """The result folder cannot be used as asked (exists without --resume, or mismatch)."""
+
+
+class ResultStore:
+    """Append-only store of run summaries in ``DIR/results.sqlite``."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.executescript(SCHEMA)
+
+    @classmethod
+    def open(cls, out: Path, fingerprint: str, resume: bool) -> ResultStore:
+        """Open the store of ``out``: new (refusing to overwrite), or resumed (refusing a
+        different fingerprint)."""
+        path = out / "results.sqlite"
+        existed = path.exists()
+        if existed and not resume:
+            raise StoreError(f"{out} already holds benchmark results; pass --resume to "
+                             f"continue them or choose another --out")
+        out.mkdir(parents=True, exist_ok=True)
+        store = cls(path)
+        old = store.meta("fingerprint")
+        if old is None:
+            store.set_meta("fingerprint", fingerprint)
+        elif old != fingerprint:
+            store.close()
+            raise StoreError(f"{out} holds results of other scenes or another config; "
+                             f"resume with the same options or choose another --out")
+        return store
+
+    def meta(self, key: str) -> str | None:
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    def set_meta(self, key: str, value: str) -> None:
+        self._db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
+
+    def done(self) -> set[tuple[int, str]]:
+        """Keys (scene_index, strategy) of the finished runs."""
+        return {(i, s) for i, s in self._db.execute("SELECT scene_index, strategy FROM runs")}
+
+    def add(self, scene_index: int, scene_id: str, strategy: str, summary: dict) -> None:
+        """Store one finished run, atomically."""
+        with self._db:
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute(
+                "INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary) "
+                "VALUES (?, ?, ?, ?)",
+                (scene_index, scene_id, strategy, json.dumps(summary)))
+
+    def rows(self) -> list[tuple[int, str, str, dict]]:
+        """Every stored run, ordered by scene and strategy."""
+        cur = self._db.execute("SELECT scene_index, scene_id, strategy, summary FROM runs "
+                               "ORDER BY scene_index, strategy")
+        return [(i, sid, s, json.loads(js)) for i, sid, s, js in cur]
+
+    def close(self) -> None:
+        self._db.close()

@@ -1,0 +1,225 @@
+"""Synthetic dense two-lane traffic calibrated to congested I-80 (the embedded default).
+
+NGSIM data cannot be shipped, so the default scenes come from a generative model whose
+distributions were fitted to the I-80 camera-6 file (4:00-4:15 pm) by :func:`calibrate`:
+
+* the mean speed of a lane (per frame, main lanes), and the difference between the mean
+  speeds of two adjacent lanes, as quantile tables (inverse-CDF sampling);
+* each vehicle's deviation from its lane mean, normal with the fitted standard deviation;
+* the front-to-front spacing of consecutive vehicles as ``a + b v_follower`` plus a residual
+  drawn from its quantile table (at least a bumper gap of :data:`MIN_GAP`).
+
+The camera-6 file records no vehicle sizes, so lengths are not calibrated: they follow
+:data:`LENGTH_MODEL` (passenger cars with a few long vehicles), stated as an assumption.
+
+A scene: the platoon (three CAVs whose bumper gaps are below ``max_gap``, as the NGSIM rule
+demands) in the original lane, queues of NPCs in both lanes reaching :data:`AHEAD` metres
+ahead and :data:`BEHIND` metres behind it (traffic surrounds the platoon for the whole 25 s
+run; the road is then about as long as the I-80 study area, 1650 ft), and the desired speed
+of everyone set to the largest speed of all vehicles of the scene, as in the paper.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from platoonlc.errors import DataError, SceneError
+from platoonlc.scenarios.extract import I80_MAIN_LANES
+from platoonlc.scenarios.ngsim import Trajectories
+from platoonlc.scenarios.scene import Scene, VehicleSpec
+
+#: Probability levels of every quantile table.
+LEVELS = tuple(np.round(np.linspace(0.0, 1.0, 21), 2))
+MIN_GAP = 1.0  #: smallest bumper-to-bumper gap of a generated queue [m]
+AHEAD = 300.0  #: length of the queues ahead of the facilitator [m]
+BEHIND = 200.0  #: length of the queues behind the last CAV [m]
+#: Vehicle lengths (assumed): cars ~ N(4.5, 0.45) m clipped to [3.6, 6.0]; a share of long
+#: vehicles uniform in [8, 13] m. Widths: 1.9 m (cars), 2.5 m (long vehicles).
+LENGTH_MODEL = {"car_mean": 4.5, "car_sd": 0.45, "car_min": 3.6, "car_max": 6.0,
+                "long_share": 0.03, "long_min": 8.0, "long_max": 13.0,
+                "car_width": 1.9, "long_width": 2.5}
+MAX_PLATOON_TRIES = 100_000  #: rejection-sampling bound for the platoon's gaps
+
+
+@dataclass(frozen=True)
+class TrafficModel:
+    """Fitted parameters of the generator (see the module docstring).
+
+    Attributes:
+        lane_speed_q: quantiles of a lane's mean speed at :data:`LEVELS` [m/s].
+        lane_diff_q: quantiles of (adjacent lane's mean speed - this lane's) [m/s].
+        speed_sd: standard deviation of a vehicle's speed about its lane mean [m/s].
+        spacing_a: spacing at standstill of the linear spacing-speed fit [m].
+        spacing_b: slope of the fit (a time headway) [s].
+        spacing_res_q: quantiles of the fit's residual [m].
+        source: what it was fitted to.
+    """
+
+    lane_speed_q: tuple[float, ...]
+    lane_diff_q: tuple[float, ...]
+    speed_sd: float
+    spacing_a: float
+    spacing_b: float
+    spacing_res_q: tuple[float, ...]
+    source: str
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2)
+
+
+#: Fitted by ``platoonlc calibrate --data ../shared/data/ngsim-i80-cam6/
+#: i80-0400-0415-camera6.csv`` (main lanes 1-5); tests/scenarios check it against the file.
+I80_CAM6 = TrafficModel(
+    lane_speed_q=(0.358, 3.562, 4.662, 5.316, 5.856, 6.278, 6.632, 6.985, 7.398, 7.786, 8.13,
+                  8.432, 8.743, 9.066, 9.523, 10.127, 11.054, 14.704, 16.929, 19.217, 26.448),
+    lane_diff_q=(-20.842, -9.937, -5.97, -3.557, -2.565, -1.958, -1.499, -1.095, -0.706,
+                 -0.347, 0.0, 0.347, 0.706, 1.095, 1.499, 1.958, 2.565, 3.557, 5.97, 9.937,
+                 20.842),
+    speed_sd=0.991,
+    spacing_a=8.563,
+    spacing_b=1.29,
+    spacing_res_q=(-20.441, -7.94, -6.439, -5.405, -4.647, -4.027, -3.485, -2.917, -2.386,
+                   -1.893, -1.335, -0.735, -0.055, 0.702, 1.553, 2.601, 3.834, 5.498, 7.989,
+                   12.258, 59.534),
+    source="ngsim:i80-0400-0415-camera6.csv lanes 1-5",
+)
+
+
+def _q(levels_values: np.ndarray) -> tuple[float, ...]:
+    return tuple(round(float(x), 3) for x in levels_values)
+
+
+def lane_statistics(traj: Trajectories, lanes=I80_MAIN_LANES) -> dict[str, np.ndarray]:
+    """Raw samples the model is fitted to: lane mean speeds, adjacent-lane differences,
+    speed deviations, and (follower speed, spacing) pairs."""
+    t = traj.table[traj.table["lane"].isin(lanes)]
+    if t.empty:
+        raise DataError(f"{traj.path}: no rows in lanes {', '.join(map(str, lanes))}")
+    means = t.groupby(["frame", "lane"])["v"].mean().unstack()
+    diffs = [means[b] - means[a] for a, b in zip(lanes, lanes[1:], strict=False)
+             if a in means and b in means]
+    diff = np.concatenate([d.dropna().to_numpy() for d in diffs]) if diffs else np.array([])
+    dev = (t["v"] - t.groupby(["frame", "lane"])["v"].transform("mean")).to_numpy()
+    s = t["s"].to_numpy()
+    same = ((t["frame"].to_numpy()[1:] == t["frame"].to_numpy()[:-1])
+            & (t["lane"].to_numpy()[1:] == t["lane"].to_numpy()[:-1]))
+    spacing = (s[1:] - s[:-1])[same]
+    v_follower = t["v"].to_numpy()[:-1][same]
+    return {"lane_speed": means.to_numpy().ravel()[~np.isnan(means.to_numpy().ravel())],
+            "lane_diff": np.concatenate([diff, -diff]), "speed_dev": dev,
+            "spacing": spacing, "v_follower": v_follower}
+
+
+def calibrate(traj: Trajectories, lanes=I80_MAIN_LANES) -> TrafficModel:
+    """Fit the :class:`TrafficModel` to trajectory data."""
+    st = lane_statistics(traj, lanes)
+    if st["spacing"].size < 10 or st["lane_diff"].size < 10:
+        raise DataError(f"{traj.path}: too few vehicles to calibrate the traffic model")
+    b, a = np.polyfit(st["v_follower"], st["spacing"], 1)
+    res = st["spacing"] - (a + b * st["v_follower"])
+    lv = np.asarray(LEVELS)
+    return TrafficModel(
+        lane_speed_q=_q(np.quantile(st["lane_speed"], lv)),
+        lane_diff_q=_q(np.quantile(st["lane_diff"], lv)),
+        speed_sd=round(float(np.std(st["speed_dev"])), 3),
+        spacing_a=round(float(a), 3), spacing_b=round(float(b), 3),
+        spacing_res_q=_q(np.quantile(res, lv)),
+        source=f"ngsim:{traj.path.name} lanes {lanes[0]}-{lanes[-1]}")
+
+
+def _draw(rng: np.random.Generator, table: tuple[float, ...], size=None):
+    return np.interp(rng.random(size), LEVELS, table)
+
+
+def _length(rng: np.random.Generator) -> tuple[float, float]:
+    m = LENGTH_MODEL
+    if rng.random() < m["long_share"]:
+        return float(rng.uniform(m["long_min"], m["long_max"])), m["long_width"]
+    length = float(np.clip(rng.normal(m["car_mean"], m["car_sd"]), m["car_min"], m["car_max"]))
+    return length, m["car_width"]
+
+
+def _speed(rng, mean, model: TrafficModel) -> float:
+    return float(max(mean + rng.normal(0.0, model.speed_sd), 0.0))
+
+
+def _spacing(rng, v_follower, len_a, len_b, model: TrafficModel) -> float:
+    s = model.spacing_a + model.spacing_b * v_follower + float(_draw(rng, model.spacing_res_q))
+    return max(s, 0.5 * (len_a + len_b) + MIN_GAP)
+
+
+def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = I80_CAM6,
+                    n_cavs: int = 3, max_gap: float = 9.0) -> Scene:
+    """One scene (see the module docstring); ``index`` only names it."""
+    # The platoon, drawn with its lane's mean speed until every gap is below max_gap, as the
+    # NGSIM rule keeps only such scenes (tight platoons come with slow traffic).
+    draws = 0
+    while True:
+        draws += 1
+        if draws > MAX_PLATOON_TRIES:
+            raise SceneError(f"no platoon with gaps below {max_gap} m in "
+                             f"{MAX_PLATOON_TRIES} draws")
+        mean_ol = float(_draw(rng, model.lane_speed_q))
+        cav = [dict(zip(("length", "width"), _length(rng), strict=True))
+               for _ in range(n_cavs)]
+        for c in cav:
+            c["v"] = _speed(rng, mean_ol, model)
+        cav[0]["s"] = 0.0
+        gaps = []
+        for i in range(1, n_cavs):
+            a, b = cav[i - 1], cav[i]
+            sp = _spacing(rng, b["v"], a["length"], b["length"], model)
+            b["s"] = a["s"] - sp
+            gaps.append(sp - 0.5 * (a["length"] + b["length"]))
+        if max(gaps) < max_gap:
+            break
+    mean_tl = max(mean_ol + float(_draw(rng, model.lane_diff_q)), 0.0)
+    vehicles: list[dict] = []
+    for i, c in enumerate(cav):
+        vehicles.append({**c, "role": "cav", "cav_index": i + 1, "lane": "OL"})
+    _queue(rng, vehicles, "OL", mean_ol, model, front=cav[0], rear=cav[-1])
+    # TL: a queue through a random point next to the platoon.
+    length, width = _length(rng)
+    seed_v = {"s": float(rng.uniform(cav[-1]["s"], cav[0]["s"])), "length": length,
+              "width": width, "v": _speed(rng, mean_tl, model), "role": "npc",
+              "cav_index": None, "lane": "TL"}
+    vehicles.append(seed_v)
+    _queue(rng, vehicles, "TL", mean_tl, model, front=seed_v, rear=seed_v)
+    v_des = max(v["v"] for v in vehicles)
+    shift = -min(v["s"] for v in vehicles)
+    specs = tuple(VehicleSpec(id=k + 1, role=v["role"], cav_index=v["cav_index"], lane=v["lane"],
+                              s=round(v["s"] + shift, 3), v=round(v["v"], 3),
+                              length=round(v["length"], 3), width=v["width"])
+                  for k, v in enumerate(sorted(vehicles, key=lambda v: (v["lane"], v["s"]))))
+    return Scene(id=f"synthetic-{index:04d}", source=f"synthetic:{model.source}",
+                 v_des=round(max(v_des, 0.1), 3), vehicles=specs, draws=draws)
+
+
+def _queue(rng, vehicles: list[dict], lane: str, mean: float, model: TrafficModel,
+           front: dict, rear: dict) -> None:
+    lead = front
+    while lead["s"] - front["s"] < AHEAD:
+        length, width = _length(rng)
+        v = {"length": length, "width": width, "v": _speed(rng, mean, model), "role": "npc",
+             "cav_index": None, "lane": lane}
+        v["s"] = lead["s"] + _spacing(rng, lead["v"], lead["length"], length, model)
+        vehicles.append(v)
+        lead = v
+    follower = rear
+    while rear["s"] - follower["s"] < BEHIND:
+        length, width = _length(rng)
+        v = {"length": length, "width": width, "v": _speed(rng, mean, model), "role": "npc",
+             "cav_index": None, "lane": lane}
+        v["s"] = follower["s"] - _spacing(rng, v["v"], follower["length"], length, model)
+        vehicles.append(v)
+        follower = v
+
+
+def synthetic_scenes(count: int, seed: int, model: TrafficModel = I80_CAM6,
+                     n_cavs: int = 3, max_gap: float = 9.0) -> list[Scene]:
+    """``count`` scenes from one seeded generator: the same seed gives the same scenes."""
+    rng = np.random.default_rng(seed)
+    return [synthetic_scene(rng, i, model, n_cavs, max_gap) for i in range(count)]
