@@ -3,11 +3,13 @@
 NGSIM data cannot be shipped, so the default scenes come from a generative model whose
 distributions were fitted to the I-80 camera-6 file (4:00-4:15 pm) by :func:`calibrate`:
 
-* the mean speed of a lane (per frame, main lanes), and the difference between the mean
-  speeds of two adjacent lanes, as quantile tables (inverse-CDF sampling);
+* the mean speed of a lane (per frame, main lanes) as a quantile table (inverse-CDF
+  sampling), the mean speeds of two adjacent lanes coupled by a Gaussian copula with the
+  fitted correlation of their normal scores;
 * each vehicle's deviation from its lane mean, normal with the fitted standard deviation;
-* the front-to-front spacing of consecutive vehicles as ``a + b v_follower`` plus a residual
-  drawn from its quantile table (at least a bumper gap of :data:`MIN_GAP`).
+* the front-to-front spacing of consecutive vehicles as ``(a + b v_follower) exp(r)``, the
+  log-residual ``r`` drawn from its quantile table (at least a bumper gap of
+  :data:`MIN_GAP`).
 
 The camera-6 file records no vehicle sizes, so lengths are not calibrated: they follow
 :data:`LENGTH_MODEL` (passenger cars with a few long vehicles), stated as an assumption.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -50,20 +53,20 @@ class TrafficModel:
 
     Attributes:
         lane_speed_q: quantiles of a lane's mean speed at :data:`LEVELS` [m/s].
-        lane_diff_q: quantiles of (adjacent lane's mean speed - this lane's) [m/s].
+        lane_rho: correlation of the normal scores of two adjacent lanes' mean speeds [-].
         speed_sd: standard deviation of a vehicle's speed about its lane mean [m/s].
         spacing_a: spacing at standstill of the linear spacing-speed fit [m].
         spacing_b: slope of the fit (a time headway) [s].
-        spacing_res_q: quantiles of the fit's residual [m].
+        spacing_logres_q: quantiles of log(spacing / fit) [-].
         source: what it was fitted to.
     """
 
     lane_speed_q: tuple[float, ...]
-    lane_diff_q: tuple[float, ...]
+    lane_rho: float
     speed_sd: float
     spacing_a: float
     spacing_b: float
-    spacing_res_q: tuple[float, ...]
+    spacing_logres_q: tuple[float, ...]
     source: str
 
     def to_json(self) -> str:
@@ -75,15 +78,13 @@ class TrafficModel:
 I80_CAM6 = TrafficModel(
     lane_speed_q=(0.358, 3.562, 4.662, 5.316, 5.856, 6.278, 6.632, 6.985, 7.398, 7.786, 8.13,
                   8.432, 8.743, 9.066, 9.523, 10.127, 11.054, 14.704, 16.929, 19.217, 26.448),
-    lane_diff_q=(-20.842, -9.937, -5.97, -3.557, -2.565, -1.958, -1.499, -1.095, -0.706,
-                 -0.347, 0.0, 0.347, 0.706, 1.095, 1.499, 1.958, 2.565, 3.557, 5.97, 9.937,
-                 20.842),
+    lane_rho=0.435,
     speed_sd=0.991,
     spacing_a=8.563,
     spacing_b=1.29,
-    spacing_res_q=(-20.441, -7.94, -6.439, -5.405, -4.647, -4.027, -3.485, -2.917, -2.386,
-                   -1.893, -1.335, -0.735, -0.055, 0.702, 1.553, 2.601, 3.834, 5.498, 7.989,
-                   12.258, 59.534),
+    spacing_logres_q=(-1.921, -0.527, -0.435, -0.365, -0.314, -0.272, -0.233, -0.197, -0.159,
+                      -0.122, -0.086, -0.046, -0.003, 0.042, 0.09, 0.142, 0.197, 0.271,
+                      0.368, 0.515, 1.538),
     source="ngsim:i80-0400-0415-camera6.csv lanes 1-5",
 )
 
@@ -93,40 +94,48 @@ def _q(levels_values: np.ndarray) -> tuple[float, ...]:
 
 
 def lane_statistics(traj: Trajectories, lanes=I80_MAIN_LANES) -> dict[str, np.ndarray]:
-    """Raw samples the model is fitted to: lane mean speeds, adjacent-lane differences,
-    speed deviations, and (follower speed, spacing) pairs."""
+    """Raw samples the model is fitted to: lane mean speeds, pairs of adjacent lanes' mean
+    speeds (same frame), speed deviations, and (follower speed, spacing) pairs."""
     t = traj.table[traj.table["lane"].isin(lanes)]
     if t.empty:
         raise DataError(f"{traj.path}: no rows in lanes {', '.join(map(str, lanes))}")
     means = t.groupby(["frame", "lane"])["v"].mean().unstack()
-    diffs = [means[b] - means[a] for a, b in zip(lanes, lanes[1:], strict=False)
+    pairs = [means[[a, b]].dropna().to_numpy() for a, b in zip(lanes, lanes[1:], strict=False)
              if a in means and b in means]
-    diff = np.concatenate([d.dropna().to_numpy() for d in diffs]) if diffs else np.array([])
+    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2))
     dev = (t["v"] - t.groupby(["frame", "lane"])["v"].transform("mean")).to_numpy()
     s = t["s"].to_numpy()
     same = ((t["frame"].to_numpy()[1:] == t["frame"].to_numpy()[:-1])
             & (t["lane"].to_numpy()[1:] == t["lane"].to_numpy()[:-1]))
-    spacing = (s[1:] - s[:-1])[same]
-    v_follower = t["v"].to_numpy()[:-1][same]
-    return {"lane_speed": means.to_numpy().ravel()[~np.isnan(means.to_numpy().ravel())],
-            "lane_diff": np.concatenate([diff, -diff]), "speed_dev": dev,
-            "spacing": spacing, "v_follower": v_follower}
+    flat = means.to_numpy().ravel()
+    return {"lane_speed": flat[~np.isnan(flat)], "lane_pairs": pairs, "speed_dev": dev,
+            "spacing": (s[1:] - s[:-1])[same], "v_follower": t["v"].to_numpy()[:-1][same]}
+
+
+_NORMAL = NormalDist()
+
+
+def _normal_scores(x: np.ndarray, table: tuple[float, ...]) -> np.ndarray:
+    u = np.clip(np.interp(x, table, LEVELS), 1e-4, 1 - 1e-4)
+    return np.array([_NORMAL.inv_cdf(float(p)) for p in u])
 
 
 def calibrate(traj: Trajectories, lanes=I80_MAIN_LANES) -> TrafficModel:
     """Fit the :class:`TrafficModel` to trajectory data."""
     st = lane_statistics(traj, lanes)
-    if st["spacing"].size < 10 or st["lane_diff"].size < 10:
+    if st["spacing"].size < 10 or len(st["lane_pairs"]) < 10:
         raise DataError(f"{traj.path}: too few vehicles to calibrate the traffic model")
-    b, a = np.polyfit(st["v_follower"], st["spacing"], 1)
-    res = st["spacing"] - (a + b * st["v_follower"])
     lv = np.asarray(LEVELS)
+    speed_q = _q(np.quantile(st["lane_speed"], lv))
+    z = _normal_scores(st["lane_pairs"].ravel(), speed_q).reshape(-1, 2)
+    b, a = np.polyfit(st["v_follower"], st["spacing"], 1)
+    logres = np.log(st["spacing"] / (a + b * st["v_follower"]))
     return TrafficModel(
-        lane_speed_q=_q(np.quantile(st["lane_speed"], lv)),
-        lane_diff_q=_q(np.quantile(st["lane_diff"], lv)),
+        lane_speed_q=speed_q,
+        lane_rho=round(float(np.corrcoef(z[:, 0], z[:, 1])[0, 1]), 3),
         speed_sd=round(float(np.std(st["speed_dev"])), 3),
         spacing_a=round(float(a), 3), spacing_b=round(float(b), 3),
-        spacing_res_q=_q(np.quantile(res, lv)),
+        spacing_logres_q=_q(np.quantile(logres, lv)),
         source=f"ngsim:{traj.path.name} lanes {lanes[0]}-{lanes[-1]}")
 
 
@@ -147,8 +156,13 @@ def _speed(rng, mean, model: TrafficModel) -> float:
 
 
 def _spacing(rng, v_follower, len_a, len_b, model: TrafficModel) -> float:
-    s = model.spacing_a + model.spacing_b * v_follower + float(_draw(rng, model.spacing_res_q))
+    fit = model.spacing_a + model.spacing_b * v_follower
+    s = fit * float(np.exp(_draw(rng, model.spacing_logres_q)))
     return max(s, 0.5 * (len_a + len_b) + MIN_GAP)
+
+
+def _lane_mean(z: float, model: TrafficModel) -> float:
+    return float(np.interp(_NORMAL.cdf(z), LEVELS, model.lane_speed_q))
 
 
 def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = I80_CAM6,
@@ -162,7 +176,8 @@ def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = 
         if draws > MAX_PLATOON_TRIES:
             raise SceneError(f"no platoon with gaps below {max_gap} m in "
                              f"{MAX_PLATOON_TRIES} draws")
-        mean_ol = float(_draw(rng, model.lane_speed_q))
+        z_ol = float(rng.normal())
+        mean_ol = _lane_mean(z_ol, model)
         cav = [dict(zip(("length", "width"), _length(rng), strict=True))
                for _ in range(n_cavs)]
         for c in cav:
@@ -176,7 +191,8 @@ def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = 
             gaps.append(sp - 0.5 * (a["length"] + b["length"]))
         if max(gaps) < max_gap:
             break
-    mean_tl = max(mean_ol + float(_draw(rng, model.lane_diff_q)), 0.0)
+    rho = model.lane_rho
+    mean_tl = _lane_mean(rho * z_ol + float(np.sqrt(1 - rho**2) * rng.normal()), model)
     vehicles: list[dict] = []
     for i, c in enumerate(cav):
         vehicles.append({**c, "role": "cav", "cav_index": i + 1, "lane": "OL"})
