@@ -1,0 +1,105 @@
+"""The benchmark runner: report files, resume after a kill, refusal to mix, the Ray backend."""
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+
+import pandas as pd
+import pytest
+
+from tests.test_cli import EXE, run
+
+#: A tiny benchmark: 3 synthetic scenes x 2 strategies, 2 s each.
+ARGS = ["benchmark", "--source", "synthetic", "--count", "3", "--seed", "4", "--duration", "2"]
+#: Columns that measure time and so differ between two runs of the same job.
+TIMING = ("wall_s", "solver_median_ms", "solver_p99_ms")
+
+
+def stored(out) -> int:
+    db = out / "results.sqlite"
+    if not db.exists():
+        return 0
+    try:
+        with sqlite3.connect(db, timeout=5) as con:
+            return con.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+def results(out) -> pd.DataFrame:
+    return pd.read_csv(out / "results.csv").drop(columns=list(TIMING))
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "full"
+    r = run(*ARGS, "--workers", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_report_files(uninterrupted):
+    out, r = uninterrupted
+    for name in ("results.csv", "summary.json", "summary.md", "completion_times.png",
+                 "scenes.jsonl"):
+        assert (out / name).stat().st_size > 0
+    df = pd.read_csv(out / "results.csv")
+    assert len(df) == 6 and set(df.strategy) == {"passive", "facilitator"}
+    assert {"scene_id", "completed", "completion_time_s", "collisions", "min_gap_m",
+            "solver_failures"} <= set(df.columns)
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["strategies"]) == {"passive", "facilitator"}
+    assert "facilitator_superset" in summary
+    assert "| passive |" in (out / "summary.md").read_text() and "| passive |" in r.stdout
+
+
+def test_resume_after_a_kill_redoes_nothing_and_loses_nothing(uninterrupted, tmp_path):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([EXE, *ARGS, "--workers", "1", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 240
+    while stored(out) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the runner and its worker processes, mid-run
+    proc.wait()
+    done = stored(out)
+    assert 1 <= done < 6, f"the kill should land mid-run, {done} runs were stored"
+    again = run(*ARGS, "--workers", "1", "--out", str(out))
+    assert again.returncode == 2 and "--resume" in again.stderr  # refuses to overwrite
+    r = run(*ARGS, "--workers", "1", "--out", str(out), "--resume")
+    assert r.returncode == 0, r.stderr
+    assert f"resuming: {done} of 6 runs already stored, {6 - done} to run" in r.stderr
+    pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
+
+
+def test_resume_with_other_scenes_is_refused(uninterrupted, tmp_path):
+    out = tmp_path / "mix"
+    assert run(*ARGS, "--out", str(out)).returncode == 0
+    r = run(*ARGS[:-2], "--duration", "2", "--seed", "5", "--out", str(out), "--resume")
+    assert r.returncode == 2 and "other scenes or another config" in r.stderr
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--strategies", "passive,bogus"], "--strategies"),
+    (["--workers", "0"], "--workers"),
+    (["--count", "0"], "--count"),
+    (["--source", "ngsim"], "--data"),
+    (["--backend", "slurm"], "--backend"),
+])
+def test_bad_benchmark_options(tmp_path, extra, needle):
+    args = [a for a in ARGS if a not in ("--count", "3")] if "--count" in extra else list(ARGS)
+    r = run(*args, "--out", str(tmp_path / "x"), *extra)
+    assert r.returncode == 2
+    assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_ray_backend_on_two_local_cpus(uninterrupted, tmp_path):
+    pytest.importorskip("ray", reason="Ray is the optional extra platoonlc[ray]")
+    out = tmp_path / "ray"
+    r = run(*ARGS, "--workers", "2", "--backend", "ray", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
