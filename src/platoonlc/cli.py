@@ -237,6 +237,44 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
                f"wrote {out}/results.csv, summary.json, summary.md, completion_times.png")
 
 
+@cli.command("calibrate")
+@click.option("--data", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="NGSIM trajectory file (any public layout).")
+@click.option("--location", default=None, help="Site of a combined NGSIM file.")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("out/calibration"), show_default=True)
+def calibrate_cmd(data: Path, location: str | None, out: Path) -> None:
+    """Fit the synthetic traffic model to NGSIM data and compare the scenes."""
+    from platoonlc.experiment.calibration import run_calibration
+
+    res = run_calibration(data, out, location)
+    click.echo(json.dumps(res["model"], indent=2))
+    click.echo(f"embedded model {'matches' if res['embedded_model_matches'] else 'differs'}; "
+               f"wrote {out}/model.json, comparison.md, comparison.png")
+
+
+@cli.command("bench-solver")
+@click.option("--scenes", "k", type=int, default=5, show_default=True,
+              help="Number of fixed synthetic scenes (both strategies each).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding parameters.")
+def bench_solver_cmd(k: int, as_json: bool, duration: float | None,
+                     config: Path | None) -> None:
+    """Replay the planner problems of K scenes through both backends; compare them."""
+    from platoonlc.experiment.solverbench import bench_solver, report_markdown
+
+    if k < 1:
+        raise ConfigError(f"--scenes must be >= 1, got {k}")
+    cfg = _with_options(load_config(config), duration)
+    report = bench_solver(k, cfg)
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        click.echo(report_markdown(report))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``platoonlc`` console script."""
     try:

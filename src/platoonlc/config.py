@@ -37,7 +37,11 @@ class PlannerParams:
         dt: sampling time of the planner [s].
         d_gap: the fixed part of d_safe [m]; d_safe = d_gap + (L_self + L_other) / 2,
             which is 2 m + (l_f + l_r) between two CAVs as in Table 2.
-        c_s: linear cost of the ACC slack [1/m] (paper: 20).
+        c_s: linear cost of the ACC slack [1/m] (paper: 20). 1000 here: an exact penalty,
+            above the multipliers the gap-regulation and speed terms put on the ACC rows,
+            so a CAV uses slack only where d_safe cannot be kept at all. With 20 a follower
+            in GR drove into the OL car ahead of its slot (36 of 200 synthetic runs had a
+            collision).
         c_s_quad: quadratic cost of the ACC slack [1/m^2]. Not in the paper: with the
             paper's c_s alone the speed-tracking cost outweighs the slack whenever v_des is
             well above the leader's speed, and the CAV drives through its leader.
@@ -62,6 +66,11 @@ class PlannerParams:
         rti_tol: ``fast``: largest violation of the nonlinear constraints (dynamics,
             terminal ACC row) accepted after an SQP step [m, m/s or rad]; above it the
             solve takes another step.
+        heading_max: bound on |e_psi| in LK and GR mode [rad] (not in the paper). Without it
+            a CAV that must slow down faster than a_min allows (a facilitator opening its
+            gap, a CAV squeezed behind its leader) "brakes" by weaving, since heading costs
+            forward progress (cos e_psi); the weave grows until the lane bound makes the
+            problem infeasible. 0.1 rad costs at most 0.5 % of forward speed.
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
     """
@@ -69,7 +78,7 @@ class PlannerParams:
     horizon: int = 40
     dt: float = 0.05
     d_gap: float = 2.0
-    c_s: float = 20.0
+    c_s: float = 1000.0
     c_s_quad: float = 100.0
     terminal_brake: float = 3.0
     c_y: float = 3.0
@@ -87,6 +96,7 @@ class PlannerParams:
     rti_max_iter: int = 10
     rti_tol: float = 0.05
     rti_rescue: bool = True
+    heading_max: float = 0.1
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -100,6 +110,8 @@ class PlannerParams:
                               f"got {self.solver!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
+        if not self.heading_max > 0:
+            raise ConfigError(f"planner.heading_max must be > 0, got {self.heading_max!r}")
         if not self.rti_tol > 0:
             raise ConfigError(f"planner.rti_tol must be > 0, got {self.rti_tol!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",

@@ -19,7 +19,7 @@ def recorded(mode: Mode, v0: float, front_ub=FREE) -> NLPData:
     """The NLP data a planner hands to its backend for one request."""
     out = []
     planner = MPCPlanner(dataclasses.replace(CFG.planner, solver="ipopt"), CFG.vehicle)
-    planner.recorder = out.append
+    planner.recorder = lambda mode, data: out.append(data)
     planner.solve(PlanRequest(z0=np.array([0.0, 0.0, 0.0, v0]), u_prev=np.zeros(2), mode=mode,
                               y_des=3.8 if mode is Mode.LC else 0.0, v_des=16.0,
                               kappa=np.zeros(N), front_ub=front_ub, ey_lb=-0.9, ey_ub=4.7))

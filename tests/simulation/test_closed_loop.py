@@ -23,10 +23,10 @@ def facilitator_run():
 def test_golden_facilitator_changes_lanes_first(facilitator_run):
     s = facilitator_run.summary
     # Golden values of the reference run (IPOPT, default config: per-step rate bounds): the
-    # facilitator settles in the TL at 5.25 s (the fast backend: 5.30 s) and the others are
+    # facilitator settles in the TL at 4.65 s (the fast backend: 4.70 s) and the others are
     # in GR behind it. Tolerance: 0.5 s.
-    assert s.cav_completion_s[0] == pytest.approx(5.25, abs=0.5), (
-        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 5.25 s)")
+    assert s.cav_completion_s[0] == pytest.approx(4.65, abs=0.5), (
+        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 4.65 s)")
     assert s.cav_completion_s[1:] == [None, None]
     assert s.collisions == 0
     assert s.min_gap_m > 0.5

@@ -124,8 +124,8 @@ class MPCPlanner:
         self._ui = self._lay.u_rows()
         self._backend = make_backend(planner, vehicle)
         self._w_prev: np.ndarray | None = None
-        #: called with the :class:`NLPData` of every solve (used by ``bench-solver``)
-        self.recorder: Callable[[NLPData], None] | None = None
+        #: called as ``recorder(mode, nlp_data)`` before every solve (``bench-solver``)
+        self.recorder: Callable[[Mode, NLPData], None] | None = None
         self._lbx_base, self._ubx_base = self._base_bounds()
         ng = self.n * NG_STAGE
         self._lbg_base = np.zeros(ng)
@@ -229,6 +229,9 @@ class MPCPlanner:
         ubx[xi[1:, 3]] = max(self.vp.v_max, v0)
         ubg = self._ubg_base.copy()
         ubg[self._acc_rows] = req.front_ub[:n] - s0
+        if req.mode is not Mode.LC:
+            psi_max = max(self.pp.heading_max, abs(x0[2]))
+            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
         if req.mode is Mode.LC:
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
             lbx[xi[n, 2]] = ubx[xi[n, 2]] = 0.0
@@ -249,7 +252,7 @@ class MPCPlanner:
         data = NLPData(w0=self._initial_guess(x0, s0, req), p=p, lbx=lbx, ubx=ubx,
                        lbg=self._lbg_base, ubg=ubg)
         if self.recorder is not None:
-            self.recorder(data)
+            self.recorder(req.mode, data)
         out = self._backend.solve(data)
         ok = out.converged and out.violation <= self._backend.feasibility_tol
         w = out.w

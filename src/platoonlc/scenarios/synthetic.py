@@ -6,7 +6,10 @@ distributions were fitted to the I-80 camera-6 file (4:00-4:15 pm) by :func:`cal
 * the mean speed of a lane (per frame, main lanes) as a quantile table (inverse-CDF
   sampling), the mean speeds of two adjacent lanes coupled by a Gaussian copula with the
   fitted correlation of their normal scores;
-* each vehicle's deviation from its lane mean, normal with the fitted standard deviation;
+* each vehicle's deviation from its lane mean, normal with the fitted standard deviation and
+  correlated with its neighbour's in the queue (fitted correlation); no follower starts
+  faster than it could brake from, at 3 m/s^2, within its gap (true of 99.96 % of the
+  data's consecutive pairs);
 * the front-to-front spacing of consecutive vehicles as ``(a + b v_follower) exp(r)``, the
   log-residual ``r`` drawn from its quantile table (at least a bumper gap of
   :data:`MIN_GAP`).
@@ -44,6 +47,9 @@ BEHIND = 200.0  #: length of the queues behind the last CAV [m]
 LENGTH_MODEL = {"car_mean": 4.5, "car_sd": 0.45, "car_min": 3.6, "car_max": 6.0,
                 "long_share": 0.03, "long_min": 8.0, "long_max": 13.0,
                 "car_width": 1.9, "long_width": 2.5}
+#: Deceleration [m/s^2] and margin [m] of the initial-condition consistency rule.
+CONSISTENT_BRAKE = 3.0
+CONSISTENT_MARGIN = 0.5
 MAX_PLATOON_TRIES = 100_000  #: rejection-sampling bound for the platoon's gaps
 
 
@@ -55,6 +61,7 @@ class TrafficModel:
         lane_speed_q: quantiles of a lane's mean speed at :data:`LEVELS` [m/s].
         lane_rho: correlation of the normal scores of two adjacent lanes' mean speeds [-].
         speed_sd: standard deviation of a vehicle's speed about its lane mean [m/s].
+        speed_rho: correlation of consecutive vehicles' deviations from the lane mean [-].
         spacing_a: spacing at standstill of the linear spacing-speed fit [m].
         spacing_b: slope of the fit (a time headway) [s].
         spacing_logres_q: quantiles of log(spacing / fit) [-].
@@ -64,6 +71,7 @@ class TrafficModel:
     lane_speed_q: tuple[float, ...]
     lane_rho: float
     speed_sd: float
+    speed_rho: float
     spacing_a: float
     spacing_b: float
     spacing_logres_q: tuple[float, ...]
@@ -80,6 +88,7 @@ I80_CAM6 = TrafficModel(
                   8.432, 8.743, 9.066, 9.523, 10.127, 11.054, 14.704, 16.929, 19.217, 26.448),
     lane_rho=0.435,
     speed_sd=0.991,
+    speed_rho=0.297,
     spacing_a=8.563,
     spacing_b=1.29,
     spacing_logres_q=(-1.921, -0.527, -0.435, -0.365, -0.314, -0.272, -0.233, -0.197, -0.159,
@@ -108,7 +117,9 @@ def lane_statistics(traj: Trajectories, lanes=I80_MAIN_LANES) -> dict[str, np.nd
     same = ((t["frame"].to_numpy()[1:] == t["frame"].to_numpy()[:-1])
             & (t["lane"].to_numpy()[1:] == t["lane"].to_numpy()[:-1]))
     flat = means.to_numpy().ravel()
+    dev_pairs = np.column_stack([dev[:-1][same], dev[1:][same]])
     return {"lane_speed": flat[~np.isnan(flat)], "lane_pairs": pairs, "speed_dev": dev,
+            "dev_pairs": dev_pairs,
             "spacing": (s[1:] - s[:-1])[same], "v_follower": t["v"].to_numpy()[:-1][same]}
 
 
@@ -134,6 +145,8 @@ def calibrate(traj: Trajectories, lanes=I80_MAIN_LANES) -> TrafficModel:
         lane_speed_q=speed_q,
         lane_rho=round(float(np.corrcoef(z[:, 0], z[:, 1])[0, 1]), 3),
         speed_sd=round(float(np.std(st["speed_dev"])), 3),
+        speed_rho=round(float(np.corrcoef(st["dev_pairs"][:, 0], st["dev_pairs"][:, 1])[0, 1]),
+                        3),
         spacing_a=round(float(a), 3), spacing_b=round(float(b), 3),
         spacing_logres_q=_q(np.quantile(logres, lv)),
         source=f"ngsim:{traj.path.name} lanes {lanes[0]}-{lanes[-1]}")
@@ -151,8 +164,21 @@ def _length(rng: np.random.Generator) -> tuple[float, float]:
     return length, m["car_width"]
 
 
-def _speed(rng, mean, model: TrafficModel) -> float:
-    return float(max(mean + rng.normal(0.0, model.speed_sd), 0.0))
+def _speed(rng, mean, model: TrafficModel, neighbour: float | None = None) -> float:
+    """A speed about the lane mean, correlated (speed_rho) with the neighbour in the queue."""
+    e = rng.normal(0.0, model.speed_sd)
+    if neighbour is None:
+        return float(max(mean + e, 0.0))
+    r = model.speed_rho
+    return float(max(mean + r * (neighbour - mean) + np.sqrt(1 - r**2) * e, 0.0))
+
+
+def _consistent(v_follower: float, v_leader: float, gap: float) -> float:
+    """The follower's speed, capped so that it can match the leader's speed braking at
+    CONSISTENT_BRAKE within the bumper gap less CONSISTENT_MARGIN (true of 99.96 % of the
+    consecutive pairs of the camera-6 file)."""
+    room = max(gap - CONSISTENT_MARGIN, 0.0)
+    return float(min(v_follower, np.sqrt(v_leader**2 + 2 * CONSISTENT_BRAKE * room)))
 
 
 def _spacing(rng, v_follower, len_a, len_b, model: TrafficModel) -> float:
@@ -180,15 +206,15 @@ def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = 
         mean_ol = _lane_mean(z_ol, model)
         cav = [dict(zip(("length", "width"), _length(rng), strict=True))
                for _ in range(n_cavs)]
-        for c in cav:
-            c["v"] = _speed(rng, mean_ol, model)
-        cav[0]["s"] = 0.0
+        cav[0]["v"], cav[0]["s"] = _speed(rng, mean_ol, model), 0.0
         gaps = []
         for i in range(1, n_cavs):
             a, b = cav[i - 1], cav[i]
+            b["v"] = _speed(rng, mean_ol, model, a["v"])
             sp = _spacing(rng, b["v"], a["length"], b["length"], model)
             b["s"] = a["s"] - sp
             gaps.append(sp - 0.5 * (a["length"] + b["length"]))
+            b["v"] = _consistent(b["v"], a["v"], gaps[-1])
         if max(gaps) < max_gap:
             break
     rho = model.lane_rho
@@ -219,17 +245,25 @@ def _queue(rng, vehicles: list[dict], lane: str, mean: float, model: TrafficMode
     lead = front
     while lead["s"] - front["s"] < AHEAD:
         length, width = _length(rng)
-        v = {"length": length, "width": width, "v": _speed(rng, mean, model), "role": "npc",
-             "cav_index": None, "lane": lane}
+        v = {"length": length, "width": width, "v": _speed(rng, mean, model, lead["v"]),
+             "role": "npc", "cav_index": None, "lane": lane}
         v["s"] = lead["s"] + _spacing(rng, lead["v"], lead["length"], length, model)
+        gap = v["s"] - lead["s"] - 0.5 * (length + lead["length"])
+        # The new vehicle leads: raise its speed where the follower could not stop behind.
+        floor = np.sqrt(max(lead["v"] ** 2 - 2 * CONSISTENT_BRAKE
+                            * max(gap - CONSISTENT_MARGIN, 0.0), 0.0))
+        v["v"] = float(max(v["v"], floor))
         vehicles.append(v)
         lead = v
     follower = rear
     while rear["s"] - follower["s"] < BEHIND:
         length, width = _length(rng)
-        v = {"length": length, "width": width, "v": _speed(rng, mean, model), "role": "npc",
-             "cav_index": None, "lane": lane}
+        v = {"length": length, "width": width,
+             "v": _speed(rng, mean, model, follower["v"]), "role": "npc", "cav_index": None,
+             "lane": lane}
         v["s"] = follower["s"] - _spacing(rng, v["v"], follower["length"], length, model)
+        v["v"] = _consistent(v["v"], follower["v"],
+                             follower["s"] - v["s"] - 0.5 * (length + follower["length"]))
         vehicles.append(v)
         follower = v
 

@@ -38,7 +38,8 @@ class RunResult:
 
 
 def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
-             progress: Callable[[int, int], None] | None = None) -> RunResult:
+             progress: Callable[[int, int], None] | None = None,
+             recorder: Callable | None = None) -> RunResult:
     """Run ``strategy`` on ``scene`` in closed loop.
 
     Args:
@@ -46,6 +47,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         strategy: ``facilitator`` or ``passive``.
         cfg: parameters (default: the paper's).
         progress: called as ``progress(step, n_steps)`` after every step.
+        recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
+            (``bench-solver`` replays them).
     """
     cfg = cfg or Config()
     sim = cfg.simulation
@@ -67,6 +70,9 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     u = np.zeros((2, nv))
     cav_rows = [int(np.nonzero(cav_index == i)[0][0]) for i in range(1, cav_index.max() + 1)]
     coord = Coordinator(strategy, cfg, cav_rows, scene.v_des)
+    if recorder is not None:
+        for agent in coord.agents:
+            agent.planner.recorder = recorder
     eidm = dataclasses.replace(cfg.eidm, v0=scene.v_des)
     npc = ~is_cav
     band_lo = home - 0.5 * road.lane_width

@@ -1,0 +1,132 @@
+"""``bench-solver``: the fast backend against the IPOPT reference, in one process.
+
+1. Closed loop with IPOPT on K fixed synthetic scenes (seed 0), both strategies, recording
+   every planner problem (mode and NLP data, trial solves included).
+2. Closed loop with the fast backend on the same scene-strategy pairs: the outcome agreement
+   is the share of pairs whose completion outcome (every CAV in the TL, or not) is the same,
+   and collisions are counted.
+3. Replay: every recorded problem is solved by both backends, one right after the other (in
+   alternating order), so that both see the same machine load; per backend and mode: solves,
+   failures, median, p90 and p99 wall time; agreement of the first input and the objective
+   where both succeed. The speedup is the ratio of the medians of this same replay.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections import defaultdict
+
+import numpy as np
+from tqdm import tqdm
+
+from platoonlc.config import Config
+from platoonlc.planning.backends import make_backend
+from platoonlc.planning.problem import Layout
+from platoonlc.scenarios.synthetic import synthetic_scenes
+from platoonlc.simulation.simulator import simulate
+
+STRATEGY_PAIR = ("passive", "facilitator")
+SCENE_SEED = 0  #: the fixed scenes of the solver benchmark
+
+
+def _stats(ms: list[float], failures: int) -> dict:
+    a = np.asarray(ms, float)
+    return {"solves": int(a.size), "failures": int(failures),
+            "median_ms": round(float(np.median(a)), 4) if a.size else None,
+            "p90_ms": round(float(np.percentile(a, 90)), 4) if a.size else None,
+            "p99_ms": round(float(np.percentile(a, 99)), 4) if a.size else None}
+
+
+def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool = True) -> dict:
+    """Run the three parts of the module docstring; returns the report as a dict."""
+    cfg = cfg or Config()
+    ipopt_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="ipopt"))
+    fast_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="fast"))
+    scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
+    records = []
+    pairs = [(sc, st) for sc in scenes for st in STRATEGY_PAIR]
+    outcomes = []
+    bar = tqdm(total=2 * len(pairs), desc="closed loops", unit="run",
+               disable=not show_progress, file=sys.stderr)
+    for sc, st in pairs:
+        ref = simulate(sc, st, ipopt_cfg,
+                       recorder=lambda mode, data: records.append((mode.value, data))).summary
+        bar.update(1)
+        fast = simulate(sc, st, fast_cfg).summary
+        bar.update(1)
+        outcomes.append({"scene": sc.id, "strategy": st, "ipopt_completed": ref.completed,
+                         "fast_completed": fast.completed,
+                         "ipopt_completion_s": ref.completion_time_s,
+                         "fast_completion_s": fast.completion_time_s,
+                         "ipopt_collisions": ref.collisions, "fast_collisions": fast.collisions})
+    bar.close()
+    backends = {"ipopt": make_backend(ipopt_cfg.planner, cfg.vehicle, "ipopt"),
+                "fast": make_backend(fast_cfg.planner, cfg.vehicle, "fast")}
+    u0 = Layout(cfg.planner.horizon).u_idx(0)
+    times = {b: defaultdict(list) for b in backends}
+    fails = {b: defaultdict(int) for b in backends}
+    du, gap = defaultdict(list), defaultdict(list)
+    order = (("ipopt", "fast"), ("fast", "ipopt"))
+    for i, (mode, data) in enumerate(tqdm(records, desc="replay", unit="problem",
+                                          disable=not show_progress, file=sys.stderr)):
+        out = {}
+        for name in order[i % 2]:
+            be = backends[name]
+            res = be.solve(data)
+            out[name] = res
+            times[name][mode].append(res.solve_ms)
+            ok = res.converged and res.violation <= be.feasibility_tol
+            fails[name][mode] += 0 if ok else 1
+            out[name + "_ok"] = ok
+        if out["ipopt_ok"] and out["fast_ok"]:
+            du[mode].append(float(np.max(np.abs(out["fast"].w[u0][:2] - out["ipopt"].w[u0][:2]))))
+            gap[mode].append(abs(out["fast"].f - out["ipopt"].f) / max(abs(out["ipopt"].f), 1.0))
+    report: dict = {}
+    for name in backends:
+        all_ms = [t for m in times[name].values() for t in m]
+        report[name] = _stats(all_ms, sum(fails[name].values()))
+        report[name]["by_mode"] = {m: _stats(times[name][m], fails[name][m])
+                                   for m in sorted(times[name])}
+    all_du = [x for v in du.values() for x in v]
+    all_gap = [x for v in gap.values() for x in v]
+    report["agreement"] = {
+        "max_first_input_diff": round(max(all_du), 6) if all_du else None,
+        "median_first_input_diff": round(float(np.median(all_du)), 8) if all_du else None,
+        "median_rel_objective_gap": round(float(np.median(all_gap)), 8) if all_gap else None,
+        "p99_rel_objective_gap": round(float(np.percentile(all_gap, 99)), 6) if all_gap
+        else None,
+        "by_mode": {m: {"max_first_input_diff": round(max(du[m]), 6),
+                        "median_rel_objective_gap": round(float(np.median(gap[m])), 8)}
+                    for m in sorted(du)},
+    }
+    same = [o["ipopt_completed"] == o["fast_completed"] for o in outcomes]
+    report["speedup"] = (round(report["ipopt"]["median_ms"] / report["fast"]["median_ms"], 2)
+                         if report["fast"]["median_ms"] else None)
+    report["outcome_agreement"] = round(float(np.mean(same)), 4) if same else None
+    report["new_collisions"] = int(sum(max(o["fast_collisions"] - o["ipopt_collisions"], 0)
+                                       for o in outcomes))
+    report["scenes"] = k_scenes
+    report["problems"] = len(records)
+    report["outcomes"] = outcomes
+    return report
+
+
+def report_markdown(r: dict) -> str:
+    """The backend x mode table and the agreement figures."""
+    lines = ["| backend | mode | solves | failures | median [ms] | p90 [ms] | p99 [ms] |",
+             "|---|---|---|---|---|---|---|"]
+    for name in ("ipopt", "fast"):
+        for mode, s in [("all", r[name])] + list(r[name]["by_mode"].items()):
+            lines.append(f"| {name} | {mode} | {s['solves']} | {s['failures']} | "
+                         f"{s['median_ms']:.3f} | {s['p90_ms']:.3f} | {s['p99_ms']:.3f} |")
+    a = r["agreement"]
+    lines += ["", f"speedup (IPOPT median / fast median, same replay): {r['speedup']}",
+              f"first input, largest difference where both succeed: "
+              f"{a['max_first_input_diff']} (median {a['median_first_input_diff']})",
+              f"relative objective gap: median {a['median_rel_objective_gap']}, "
+              f"p99 {a['p99_rel_objective_gap']}",
+              f"closed-loop outcome agreement: {r['outcome_agreement']} over "
+              f"{len(r['outcomes'])} scene-strategy pairs; new collisions: "
+              f"{r['new_collisions']}"]
+    return "\n".join(lines) + "\n"
