@@ -196,9 +196,34 @@ class Coordinator:
                 s_ref, v_des = pred.s[ref], float(min(pred.v[ref, 0], self.v_des))
         lo, hi = cfg.road.lane_bounds(lane)
         half = 0.5 * snap.width[r]
-        return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=lane, v_des=v_des,
+        y_des = lane
+        if self._return_blocked(a, lane, snap, pred):
+            # Back from an aborted lane change while a car is alongside in the lane to
+            # return to: hold the lateral position until it is clear.
+            y_des = float(snap.e_y[r])
+        return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=y_des, v_des=v_des,
                            kappa=kappa, front_ub=front, s_ref=s_ref, d_des=d_des,
                            ey_lb=lo + half, ey_ub=hi - half)
+
+    def _return_blocked(self, a: CAVAgent, lane: float, snap: Snapshot,
+                        pred: Predictions) -> bool:
+        """True if CAV ``a`` is outside ``lane`` and a vehicle in that lane is predicted
+        within d_safe of it (longitudinally) during the horizon."""
+        r = a.row
+        road = self.cfg.road
+        if abs(snap.e_y[r] - lane) <= 0.5 * road.lane_width:
+            return False
+        rows = np.arange(snap.s.size)
+        in_lane = occupies(pred, rows, snap.width, road.lane_bounds(lane))
+        in_lane[r] = False
+        others = rows[in_lane]
+        if others.size == 0:
+            return False
+        t = self.cfg.planner.dt * np.arange(self.n + 1)
+        own = snap.s[r] + snap.v[r] * t
+        near = np.abs(pred.s[others] - own[None, :]) < d_safe(
+            self.cfg.planner.d_gap, snap.length[r], snap.length[others])[:, None]
+        return bool(near.any())
 
     def _ey_guess(self, a: CAVAgent, snap: Snapshot) -> np.ndarray:
         """Expected lateral path over the horizon: the last LC plan, else a straight ramp."""

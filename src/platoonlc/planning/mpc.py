@@ -174,6 +174,18 @@ class MPCPlanner:
         w[self._ui] = us
         return w
 
+    def _heading_bounds(self, x0: np.ndarray) -> tuple[float, float]:
+        """Bounds on e_psi in LK and GR: +-heading_max, widened to what the CAV reaches while
+        it unwinds its current steering at the rate limit (else the bound is infeasible
+        right after a lane change or an abort)."""
+        vp, dt = self.vp, self.pp.dt
+        _, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+        unwind = int(np.ceil(abs(x0[5]) / min(-dd_lo, dd_hi))) + 1
+        growth = unwind * dt * abs(x0[3]) * np.tan(max(abs(vp.delta_min), vp.delta_max)) \
+            / vp.wheelbase
+        psi_max = max(self.pp.heading_max, abs(x0[2]) + growth)
+        return -psi_max, psi_max
+
     def reset(self) -> None:
         """Forget the warm start (e.g. at the start of a new scene)."""
         self._w_prev = None
@@ -230,8 +242,7 @@ class MPCPlanner:
         ubg = self._ubg_base.copy()
         ubg[self._acc_rows] = req.front_ub[:n] - s0
         if req.mode is not Mode.LC:
-            psi_max = max(self.pp.heading_max, abs(x0[2]))
-            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
+            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = self._heading_bounds(x0)
         if req.mode is Mode.LC:
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
             lbx[xi[n, 2]] = ubx[xi[n, 2]] = 0.0
