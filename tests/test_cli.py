@@ -56,3 +56,47 @@ def test_bad_config_field_is_named(tmp_path):
     assert r.returncode == 2
     assert "planner.horizon" in r.stderr and "'long'" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_scenes_then_simulate_one_of_them(tmp_path):
+    scenes = tmp_path / "scenes.jsonl"
+    r = run("scenes", "--source", "synthetic", "--count", "2", "--seed", "3", "--out",
+            str(scenes))
+    assert r.returncode == 0, r.stderr
+    assert "wrote 2 scenes" in r.stdout and "draws" in r.stdout
+    lines = scenes.read_text().splitlines()
+    assert len(lines) == 2
+    scene = json.loads(lines[1])
+    assert {"id", "source", "frame", "lanes", "v_des", "vehicles"} <= set(scene)
+    assert {"id", "role", "cav_index", "lane", "s", "v", "length", "width"} == set(
+        scene["vehicles"][0])
+    out = tmp_path / "run"
+    r = run("simulate", "--strategy", "facilitator", "--duration", "1.0", "--scene",
+            f"{scenes}:1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["scene_id"] == scene["id"]
+
+
+def test_scenes_from_a_malformed_ngsim_file(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("Vehicle_ID,Frame_ID,Local_Y\n1,2,3\n")
+    r = run("scenes", "--source", "ngsim", "--data", str(bad), "--count", "1", "--out",
+            str(tmp_path / "s.jsonl"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "missing column" in r.stderr
+    assert not (tmp_path / "s.jsonl").exists()
+
+
+def test_bench_solver_smoke_run_works_and_agrees():
+    """The CI smoke run: it works and the backends agree; its speed is never checked."""
+    r = run("bench-solver", "--scenes", "1", "--duration", "1.5", "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    for name in ("ipopt", "fast"):
+        assert {"solves", "failures", "median_ms", "p90_ms", "p99_ms"} <= set(rep[name])
+        assert rep[name]["solves"] == rep["problems"] > 0
+    assert rep["speedup"] > 0
+    assert rep["outcome_agreement"] == 1.0 and rep["new_collisions"] == 0
+    assert rep["fast"]["failures"] <= rep["ipopt"]["failures"] + 0.01 * rep["problems"]
+    assert rep["agreement"]["median_first_input_diff"] < 1e-2
+    assert rep["agreement"]["median_rel_objective_gap"] < 1e-2
