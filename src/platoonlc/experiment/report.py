@@ -127,7 +127,8 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     ax1.set_xlabel("completion time [s]")
     ax1.set_ylabel("share of runs completed by then")
     ax1.set_title("completion times")
-    ax1.legend(loc="upper left")
+    if ax1.get_legend_handles_labels()[0]:
+        ax1.legend(loc="upper left")
     ax1.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()

@@ -51,7 +51,6 @@ HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
 MERIT_MARGIN = 2.0
 LINE_SEARCH_STEPS = 3
-LINE_SEARCH_FIRST = True
 
 
 @dataclass(frozen=True)
@@ -255,8 +254,7 @@ class RTIBackend:
             # iteration on the weakly non-convex parts of the problem.
             mu = MERIT_MARGIN * max(float(np.max(np.abs(lam_a), initial=0.0)),
                                     float(np.max(np.abs(lam_x), initial=0.0)), 1.0)
-            phi0, _ = self._merit(data, mu) if iterations > 1 or LINE_SEARCH_FIRST else (
-                np.inf, np.inf)
+            phi0, _ = self._merit(data, mu)
             dx = self._qp_x.copy()
             alpha = 1.0
             self._w += dx
