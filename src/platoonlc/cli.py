@@ -19,6 +19,7 @@ from platoonlc import __version__
 from platoonlc.config import SOLVERS, Config, load_config
 from platoonlc.coordination.strategies import STRATEGIES
 from platoonlc.errors import ConfigError, PlatoonLCError
+from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import Scene, load_scene
 from platoonlc.simulation.simulator import RunResult, simulate
@@ -57,9 +58,7 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
     result.log.to_csv(out / "trajectories.csv", index=False, float_format="%.6g")
     summary = result.summary.to_dict()
     summary["config"] = cfg.to_dict()
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     title = f"{scene.id}: {strategy}"
     plot_states(result.log, out / "states.png", title)
     plot_snapshots(result.log, cfg.road, out / "snapshots.png",
@@ -158,11 +157,7 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
 
 def _write_jsonl(path: Path, scenes: list[Scene]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", encoding="utf-8") as fh:
-        for sc in scenes:
-            fh.write(json.dumps(sc.to_dict()) + "\n")
-    tmp.replace(path)
+    write_text_atomic(path, "".join(json.dumps(sc.to_dict()) + "\n" for sc in scenes))
 
 
 def _source_options(fn):

@@ -101,19 +101,14 @@ class PlannerParams:
     def __post_init__(self) -> None:
         if self.horizon < 2:
             raise ConfigError(f"planner.horizon must be >= 2, got {self.horizon!r}")
-        if not self.dt > 0:
-            raise ConfigError(f"planner.dt must be > 0, got {self.dt!r}")
-        if not self.terminal_brake > 0:
-            raise ConfigError(f"planner.terminal_brake must be > 0, got {self.terminal_brake!r}")
+        for f in ("dt", "terminal_brake", "heading_max", "rti_tol"):
+            if not getattr(self, f) > 0:
+                raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")
         if self.solver not in SOLVERS:
             raise ConfigError(f"planner.solver must be one of {', '.join(SOLVERS)}, "
                               f"got {self.solver!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
-        if not self.heading_max > 0:
-            raise ConfigError(f"planner.heading_max must be > 0, got {self.heading_max!r}")
-        if not self.rti_tol > 0:
-            raise ConfigError(f"planner.rti_tol must be > 0, got {self.rti_tol!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
                   "r_da", "r_ddelta", "sigma2"):
             if getattr(self, f) < 0:

@@ -19,6 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from platoonlc.fileio import write_text_atomic  # noqa: E402
+
 #: The paper's Table 3 (200 NGSIM I-80 scenes).
 PAPER_TABLE3 = {"passive": {"completions": 27, "mean_completion_s": 12.20},
                 "facilitator": {"completions": 57, "mean_completion_s": 12.64}}
@@ -136,21 +138,13 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     plt.close(fig)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_report(rows, strategies: list[str], out: Path, title: str, source: str) -> dict:
     """Write results.csv, summary.json, summary.md and completion_times.png into ``out``."""
     df = results_frame(rows)
-    tmp = out / "results.csv.tmp"
-    df.to_csv(tmp, index=False)
-    tmp.replace(out / "results.csv")
+    write_text_atomic(out / "results.csv", df.to_csv(index=False))
     summary = summarise_results(df, strategies)
     summary["source"] = source
-    _atomic_write(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    _atomic_write(out / "summary.md", summary_markdown(summary, title, source))
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_text_atomic(out / "summary.md", summary_markdown(summary, title, source))
     plot_completion_times(df, strategies, out / "completion_times.png", title)
     return summary

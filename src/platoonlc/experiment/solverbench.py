@@ -76,7 +76,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
             res = be.solve(data)
             out[name] = res
             times[name][mode].append(res.solve_ms)
-            ok = res.converged and res.violation <= be.feasibility_tol
+            ok = res.accepted(be.feasibility_tol)
             fails[name][mode] += 0 if ok else 1
             out[name + "_ok"] = ok
         if out["ipopt_ok"] and out["fast_ok"]:

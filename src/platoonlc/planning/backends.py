@@ -89,6 +89,10 @@ class BackendResult:
     iterations: int
     solve_ms: float
 
+    def accepted(self, tol: float) -> bool:
+        """The solver converged and no bound or row is violated by more than ``tol``."""
+        return self.converged and self.violation <= tol
+
 
 def constraint_violation(w: np.ndarray, g: np.ndarray, d: NLPData) -> float:
     """Largest violation of ``lbx <= w <= ubx`` and ``lbg <= g <= ubg``."""
@@ -279,7 +283,7 @@ class RTIBackend:
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))
             w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
-            converged = ref.converged and viol <= self.feasibility_tol
+            converged = ref.accepted(self.feasibility_tol)
             status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,

@@ -265,7 +265,7 @@ class MPCPlanner:
         if self.recorder is not None:
             self.recorder(req.mode, data)
         out = self._backend.solve(data)
-        ok = out.converged and out.violation <= self._backend.feasibility_tol
+        ok = out.accepted(self._backend.feasibility_tol)
         w = out.w
         w[xi[:, 0]] += s0
         if ok and commit:
