@@ -1,5 +1,7 @@
 """Physics sanity of the Frenet kinematic bicycle (eq. 1) and its Euler step (eq. 2)."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -55,6 +57,10 @@ def test_numpy_and_casadi_share_one_model():
     f = ca.Function("f", [zs, us], [euler_step(zs, us, 0.004, DT, LF, LR, lib=ca)])
     np.testing.assert_allclose(np.asarray(f(z, u)).ravel(),
                                euler_step(z, u, 0.004, DT, LF, LR), rtol=1e-14)
+    # The planner's scalar rollouts (its heading funnel) use the same model on floats.
+    scalar = euler_step(tuple(z), tuple(u), 0.004, DT, LF, LR, lib=math)
+    assert all(isinstance(x, float) for x in scalar)
+    np.testing.assert_allclose(scalar, euler_step(z, u, 0.004, DT, LF, LR), rtol=1e-14)
 
 
 def test_vectorised_over_vehicles():

@@ -140,3 +140,33 @@ def test_lk_on_a_constant_curvature_road_stays_on_the_lane_centre(solver):
     assert abs(z[1]) < 0.02 and abs(z[2]) < 0.01
     # steady state steering is the curvature feed-forward atan(L kappa)
     assert u[1] == pytest.approx(np.arctan(CFG.vehicle.wheelbase * kappa), abs=2e-3)
+
+
+def test_gr_that_must_brake_harder_than_a_min_does_not_weave(solver):
+    # The reference is 30 m behind where the CAV stands and already stopped: the gap term
+    # wants more deceleration than a_min gives. Heading costs forward progress (v cos e_psi),
+    # so an unbounded planner "brakes" by steering; the funnel keeps |e_psi| <= heading_max.
+    planner = make_planner(solver)
+    z, u = np.array([0.0, 3.8, 0.0, 10.0]), np.zeros(2)
+    dt, psi_max = CFG.planner.dt, CFG.planner.heading_max
+    worst = 0.0
+    for _ in range(60):
+        res = planner.solve(request(z, u, Mode.GR, 3.8, 0.0, s_ref=np.full(N + 1, -30.0),
+                                    d_des=0.0, ey_lb=2.9, ey_ub=4.7))
+        assert res.success, res.status
+        worst = max(worst, float(np.abs(res.states[:, 2]).max()))
+        u = res.inputs[0]
+        z = euler_step(z, u, 0.0, dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+    assert worst <= psi_max + 1e-4
+
+
+def test_lk_returns_a_large_heading_within_the_horizon(solver):
+    # Right after an abort: heading 0.3 rad and steering still turned. The plan exists and
+    # is back within heading_max by the end of the horizon.
+    planner = make_planner(solver)
+    res = planner.solve(request(np.array([0.0, 1.0, 0.3, 10.0]), np.array([0.0, 0.3]),
+                                Mode.LK, 0.0, 10.0, ey_ub=2.5))
+    assert res.success, res.status
+    psi = np.abs(res.states[:, 2])
+    assert psi[-1] <= CFG.planner.heading_max + 1e-4
+    assert psi[N // 2:].max() <= CFG.planner.heading_max + 1e-4

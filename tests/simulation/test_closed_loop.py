@@ -38,6 +38,20 @@ def test_golden_facilitator_changes_lanes_first(facilitator_run):
     assert s.solver.failures <= 5
 
 
+def test_facilitator_holds_its_heading_in_gap_regulation(facilitator_run):
+    # Opening the gap asks for more braking than a_min; the heading funnel keeps the
+    # facilitator from "braking" by weaving (before it, |e_psi| reached 0.34 rad here).
+    cfg = Config()
+    log = facilitator_run.log
+    t1 = facilitator_run.summary.cav_completion_s[0]
+    f = log[(log.cav_index == 1) & (log.t > t1)]
+    assert len(f) > 50
+    assert f.e_psi.abs().max() <= cfg.planner.heading_max + 1e-6
+    lo, hi = cfg.road.lane_bounds(cfg.road.tl_offset)
+    half = 0.5 * cfg.vehicle.width
+    assert f.e_y.min() >= lo + half - 1e-3 and f.e_y.max() <= hi - half + 1e-3
+
+
 def test_log_has_every_vehicle_at_every_step(facilitator_run):
     log = facilitator_run.log
     assert list(log.columns) == LOG_COLUMNS

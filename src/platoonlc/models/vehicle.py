@@ -1,7 +1,8 @@
 """The kinematic bicycle model in the Frenet frame (paper eq. 1) and its Euler step (eq. 2).
 
-One definition serves both the numpy simulator and the CasADi planner: the functions take
-the math backend (``numpy`` or ``casadi``) as an argument, so the two can never drift apart.
+One definition serves the numpy simulator, the CasADi planner and the planner's scalar
+rollouts: the functions take the math backend (``numpy``, ``casadi`` or ``math``) as an
+argument, so they can never drift apart.
 
 State ``z = [s, e_y, e_psi, v]``: arc length [m], lateral offset [m], heading error [rad],
 speed at the centre of gravity [m/s]. Input ``u = [a, delta]``: acceleration [m/s^2] and
@@ -10,6 +11,7 @@ front steering angle [rad].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,7 +114,8 @@ def bicycle_rhs(z, u, kappa, l_f, l_r, lib=np):
         u: input [a, delta].
         kappa: curvature of the reference line at s [1/m].
         l_f, l_r: axle distances [m].
-        lib: ``numpy`` or ``casadi`` (the math backend).
+        lib: ``numpy``, ``casadi`` or ``math`` (the math backend; ``math`` takes and gives
+            sequences of floats).
 
     Returns:
         [ds/dt, de_y/dt, de_psi/dt, dv/dt] in the backend's array type.
@@ -124,10 +127,15 @@ def bicycle_rhs(z, u, kappa, l_f, l_r, lib=np):
     dv = u[A]
     if lib is np:
         return np.stack([ds, dey, depsi, dv * np.ones_like(ds)])
+    if lib is math:
+        return (ds, dey, depsi, dv)
     return lib.vertcat(ds, dey, depsi, dv)
 
 
 def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):
     """One forward-Euler step of eq. (1) with sampling time ``dt`` [s], paper eq. (2)."""
-    return z + dt * bicycle_rhs(z, u, kappa, l_f, l_r, lib)
+    rhs = bicycle_rhs(z, u, kappa, l_f, l_r, lib)
+    if lib is math:
+        return tuple(zi + dt * ri for zi, ri in zip(z, rhs, strict=True))
+    return z + dt * rhs
 

@@ -18,13 +18,14 @@ shifted one step, as the next initial guess.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams
+from platoonlc.models.vehicle import VehicleParams, euler_step
 from platoonlc.planning.backends import NLPData, make_backend
 from platoonlc.planning.problem import NG_STAGE, NU, NX, Layout
 
@@ -34,6 +35,9 @@ LC_GUESS_TOL = 0.5
 #: Floor of the speed used to build that guess [m/s] and bound of its heading [-] (sin).
 V_GUESS_MIN = 1.0
 PSI_GUESS_MAX = 0.5
+#: Time constant of the heading return of the reference rollout behind the LK/GR heading
+#: funnel [s].
+HEADING_RETURN_TIME = 0.5
 
 
 class Mode(enum.StrEnum):
@@ -174,17 +178,45 @@ class MPCPlanner:
         w[self._ui] = us
         return w
 
-    def _heading_bounds(self, x0: np.ndarray) -> tuple[float, float]:
-        """Bounds on e_psi in LK and GR: +-heading_max, widened to what the CAV reaches while
-        it unwinds its current steering at the rate limit (else the bound is infeasible
-        right after a lane change or an abort)."""
-        vp, dt = self.vp, self.pp.dt
+    def _heading_bounds(self, x0: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+        """Bound on |e_psi_k|, k = 1..N, in LK and GR: a funnel from the CAV's current heading
+        down to ``heading_max``.
+
+        A fixed +-heading_max is infeasible right after a lane change or an abort, when the
+        heading or the steering is still large. The funnel is the heading of a reference
+        rollout of the model that unwinds the steering at the rate limit and returns the
+        heading to 0 with time constant HEADING_RETURN_TIME, braking at a_min: the lowest
+        speed, hence the least yaw authority, the CAV can have, so any speed the plan takes
+        can follow it. It is reachable by construction, reaches heading_max within the
+        horizon, and has no margin: a margin would let a plan that rides the bound raise
+        the heading by that much at every step. A bound that only widened with the current
+        heading, and did not shrink along the horizon, let a CAV that must slow faster than
+        a_min keep "braking" by weaving (forward speed v cos e_psi).
+        """
+        vp, pp, n = self.vp, self.pp, self.n
+        dt, wb = pp.dt, vp.wheelbase
         _, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
-        unwind = int(np.ceil(abs(x0[5]) / min(-dd_lo, dd_hi))) + 1
-        growth = unwind * dt * abs(x0[3]) * np.tan(max(abs(vp.delta_min), vp.delta_max)) \
-            / vp.wheelbase
-        psi_max = max(self.pp.heading_max, abs(x0[2]) + growth)
-        return -psi_max, psi_max
+        z = (0.0, float(x0[1]), float(x0[2]), float(x0[3]))
+        delta = float(x0[5])
+        bound = np.zeros(n)
+        for k in range(n):
+            kap = float(kappa[k])
+            _, ey, psi, v = z
+            if v > V_GUESS_MIN:
+                yaw_rate = kap * v * math.cos(psi) / (1.0 - ey * kap) - psi / HEADING_RETURN_TIME
+                target = math.atan(wb * yaw_rate / v)
+            else:
+                target = delta
+            delta_k = min(max(target, delta + dd_lo, vp.delta_min), delta + dd_hi, vp.delta_max)
+            a = vp.a_min if v + vp.a_min * dt > vp.v_min else (vp.v_min - v) / dt
+            z = euler_step(z, (a, delta_k), kap, dt, vp.l_f, vp.l_r, lib=math)
+            bound[k] = abs(z[2])
+            if delta_k == target and bound[k] <= pp.heading_max:
+                # Steering no longer rate-limited: the heading decays monotonically from
+                # here, so the rest of the funnel is heading_max.
+                break
+            delta = delta_k
+        return np.maximum(bound, pp.heading_max)
 
     def reset(self) -> None:
         """Forget the warm start (e.g. at the start of a new scene)."""
@@ -242,7 +274,8 @@ class MPCPlanner:
         ubg = self._ubg_base.copy()
         ubg[self._acc_rows] = req.front_ub[:n] - s0
         if req.mode is not Mode.LC:
-            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = self._heading_bounds(x0)
+            psi_max = self._heading_bounds(x0, req.kappa)
+            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
         if req.mode is Mode.LC:
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
             lbx[xi[n, 2]] = ubx[xi[n, 2]] = 0.0
