@@ -170,3 +170,33 @@ def test_lk_returns_a_large_heading_within_the_horizon(solver):
     psi = np.abs(res.states[:, 2])
     assert psi[-1] <= CFG.planner.heading_max + 1e-4
     assert psi[N // 2:].max() <= CFG.planner.heading_max + 1e-4
+
+
+def test_lk_right_after_an_abort_may_leave_the_lane_only_as_far_as_it_must(solver):
+    # Heading 0.33 rad towards the lane edge, 0.1 m from it: the next position alone is
+    # outside the lane, so the lane cannot bound e_y; the funnel widens it to the least
+    # excursion, and the plan turns back into the lane.
+    planner = make_planner(solver)
+    z, u = np.array([0.0, 0.84, 0.329, 9.3]), np.array([1.4, 0.36])
+    res = planner.solve(request(z, u, Mode.LK, 0.0, 9.3, ey_lb=-0.95, ey_ub=0.95))
+    assert res.success, res.status
+    assert res.states[1, 1] > 0.95
+    assert res.states[-1, 1] < res.states[:, 1].max()
+
+
+def test_lateral_funnel_cannot_be_ridden_out_of_the_lane(solver):
+    # The cost pulls the CAV 2 m beyond its lane edge (as when it holds a position outside
+    # its lane): it may not get there by re-widening the bound step after step.
+    planner = make_planner(solver)
+    z, u = np.array([0.0, 0.9, 0.1, 10.0]), np.zeros(2)
+    x0 = np.concatenate([z, u])
+    unavoidable = planner._funnel(x0, ZK, -0.95, 0.95)[2].max()
+    worst = 0.0
+    for _ in range(60):
+        res = planner.solve(request(z, u, Mode.LK, 3.0, 10.0, ey_lb=-0.95, ey_ub=0.95))
+        assert res.success, res.status
+        u = res.inputs[0]
+        z = euler_step(z, u, 0.0, CFG.planner.dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+        worst = max(worst, z[1])
+    assert unavoidable < 1.2
+    assert worst <= unavoidable + 1e-6

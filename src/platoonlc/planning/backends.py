@@ -24,7 +24,9 @@ preallocated numpy arrays.
 
 from __future__ import annotations
 
+import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Protocol
@@ -63,6 +65,10 @@ class NLPData:
     ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
+    #: a second initial guess, built only when needed: a solve from ``w0`` that is not
+    #: accepted is tried once more from it (the planner passes its turn-back rollout in LK
+    #: and GR, see ``MPCPlanner._funnel``).
+    retry_w0: Callable[[], np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -110,6 +116,19 @@ class Backend(Protocol):
     def solve(self, data: NLPData) -> BackendResult: ...
 
 
+def solve_with_retry(solve_once: Callable[[NLPData], BackendResult], data: NLPData,
+                     tol: float) -> BackendResult:
+    """``solve_once(data)``, and once more from ``data.retry_w0()`` if that is not accepted
+    (violation above ``tol``); the times and iterations of both attempts add up."""
+    first = solve_once(data)
+    if data.retry_w0 is None or first.accepted(tol):
+        return first
+    second = solve_once(dataclasses.replace(data, w0=data.retry_w0(), retry_w0=None))
+    return dataclasses.replace(second, status=f"retried: {second.status}",
+                               iterations=first.iterations + second.iterations,
+                               solve_ms=first.solve_ms + second.solve_ms)
+
+
 class IpoptBackend:
     """IPOPT through a prebuilt ``nlpsol`` with ``expand=True`` (the reference)."""
 
@@ -134,6 +153,9 @@ class IpoptBackend:
                                  {"x": prob.w, "p": prob.p, "f": prob.f, "g": prob.g}, opts)
 
     def solve(self, data: NLPData) -> BackendResult:
+        return solve_with_retry(self._solve, data, self.feasibility_tol)
+
+    def _solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
         sol = self._solver(x0=data.w0, p=data.p, lbx=data.lbx, ubx=data.ubx,
                            lbg=data.lbg, ubg=data.ubg)
@@ -236,6 +258,9 @@ class RTIBackend:
             self._w, g, data)
 
     def solve(self, data: NLPData) -> BackendResult:
+        return solve_with_retry(self._solve, data, self.feasibility_tol)
+
+    def _solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
         self._w[:] = data.w0
         self._p[:] = data.p

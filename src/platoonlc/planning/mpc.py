@@ -38,6 +38,8 @@ PSI_GUESS_MAX = 0.5
 #: Time constant of the heading return of the reference rollout behind the LK/GR heading
 #: funnel [s].
 HEADING_RETURN_TIME = 0.5
+#: A rollout's heading counts as returned below this [rad].
+HEADING_SETTLED = 1e-4
 
 
 class Mode(enum.StrEnum):
@@ -178,45 +180,69 @@ class MPCPlanner:
         w[self._ui] = us
         return w
 
-    def _heading_bounds(self, x0: np.ndarray, kappa: np.ndarray) -> np.ndarray:
-        """Bound on |e_psi_k|, k = 1..N, in LK and GR: a funnel from the CAV's current heading
-        down to ``heading_max``.
+    def _funnel(self, x0: np.ndarray, kappa: np.ndarray, ey_lb: float,
+                ey_ub: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounds of e_psi_k and e_y_k, k = 1..N, in LK and GR: (psi_max, ey_lo, ey_hi), a
+        funnel from the CAV's current state into the lane and down to ``heading_max``.
 
-        A fixed +-heading_max is infeasible right after a lane change or an abort, when the
-        heading or the steering is still large. The funnel is the heading of a reference
-        rollout of the model that unwinds the steering at the rate limit and returns the
-        heading to 0 with time constant HEADING_RETURN_TIME, braking at a_min: the lowest
-        speed, hence the least yaw authority, the CAV can have, so any speed the plan takes
-        can follow it. It is reachable by construction, reaches heading_max within the
-        horizon, and has no margin: a margin would let a plan that rides the bound raise
-        the heading by that much at every step. A bound that only widened with the current
-        heading, and did not shrink along the horizon, let a CAV that must slow faster than
-        a_min keep "braking" by weaving (forward speed v cos e_psi).
+        A fixed +-heading_max, or the lane as the bound of e_y, is infeasible right after a
+        lane change or an abort, when the heading or the steering is still large: the CAV
+        cannot help leaving the lane before it has turned back. Two reference rollouts of
+        the model (:meth:`_rollout`) give the funnel. The bound on |e_psi_k| is the larger
+        of heading_max and the heading of a rollout that returns the heading to 0 with
+        time constant HEADING_RETURN_TIME. The bounds on e_y_k are the lane's, widened to
+        the e_y_k of a rollout that turns back as fast as the steering limits allow (the
+        least lateral excursion there is), so that a CAV can leave its lane only by what
+        it cannot avoid, and never step by step. The fast rollout satisfies both bounds,
+        so they are feasible together, and they reach heading_max and the lane within the
+        horizon. There is no margin on top: a margin would let a plan that rides the bound
+        move it by that much at every step. (A heading bound that only widened with the
+        current heading let a CAV that must slow faster than a_min keep "braking" by
+        weaving, forward speed being v cos e_psi.)
         """
+        hmax = self.pp.heading_max
+        slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax)
+        fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED)
+        ey = fast[1:, 1]
+        return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
+
+    def _rollout(self, x0: np.ndarray, kappa: np.ndarray, t_return: float,
+                 settled: float | None) -> tuple[np.ndarray, np.ndarray]:
+        """(states (N+1, NX), inputs (N, NU)) of the model driven from ``x0`` by a steering
+        law that returns the heading to 0 with time constant ``t_return`` [s] (one step:
+        as fast as the steering allows), at the rate limits, braking towards a_min at the
+        rate limit (the lowest speed, hence the least yaw authority, the CAV can have). With
+        ``settled`` [rad] it stops once the steering is no longer rate-limited and
+        |e_psi| <= settled, and the later rows repeat the last state."""
         vp, pp, n = self.vp, self.pp, self.n
         dt, wb = pp.dt, vp.wheelbase
-        _, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
-        z = (0.0, float(x0[1]), float(x0[2]), float(x0[3]))
-        delta = float(x0[5])
-        bound = np.zeros(n)
+        da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+        xs = np.empty((n + 1, NX))
+        us = np.zeros((n, NU))
+        xs[0] = x0
+        z = (float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]))
+        acc, delta = float(x0[4]), float(x0[5])
         for k in range(n):
             kap = float(kappa[k])
-            _, ey, psi, v = z
+            _, y, h, v = z
             if v > V_GUESS_MIN:
-                yaw_rate = kap * v * math.cos(psi) / (1.0 - ey * kap) - psi / HEADING_RETURN_TIME
+                yaw_rate = kap * v * math.cos(h) / (1.0 - y * kap) - h / t_return
                 target = math.atan(wb * yaw_rate / v)
             else:
                 target = delta
-            delta_k = min(max(target, delta + dd_lo, vp.delta_min), delta + dd_hi, vp.delta_max)
-            a = vp.a_min if v + vp.a_min * dt > vp.v_min else (vp.v_min - v) / dt
-            z = euler_step(z, (a, delta_k), kap, dt, vp.l_f, vp.l_r, lib=math)
-            bound[k] = abs(z[2])
-            if delta_k == target and bound[k] <= pp.heading_max:
-                # Steering no longer rate-limited: the heading decays monotonically from
-                # here, so the rest of the funnel is heading_max.
+            delta = min(max(target, delta + dd_lo, vp.delta_min), delta + dd_hi, vp.delta_max)
+            acc = max(acc + da_lo, vp.a_min)
+            if v + acc * dt < vp.v_min:
+                acc = min((vp.v_min - v) / dt, 0.0)
+            z = euler_step(z, (acc, delta), kap, dt, vp.l_f, vp.l_r, lib=math)
+            us[k, 0], us[k, 1] = acc, delta
+            xs[k + 1, :4] = z
+            xs[k + 1, 4], xs[k + 1, 5] = acc, delta
+            if settled is not None and delta == target and abs(z[2]) <= settled:
+                xs[k + 2:] = xs[k + 1]
+                us[k + 1:] = us[k]
                 break
-            delta = delta_k
-        return np.maximum(bound, pp.heading_max)
+        return xs, us
 
     def reset(self) -> None:
         """Forget the warm start (e.g. at the start of a new scene)."""
@@ -267,14 +293,16 @@ class MPCPlanner:
         lbx[xi[0]] = x0
         ubx[xi[0]] = x0
         v0 = x0[3]
-        lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
-        ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
         lbx[xi[1:, 3]] = min(self.vp.v_min, v0)
         ubx[xi[1:, 3]] = max(self.vp.v_max, v0)
         ubg = self._ubg_base.copy()
         ubg[self._acc_rows] = req.front_ub[:n] - s0
-        if req.mode is not Mode.LC:
-            psi_max = self._heading_bounds(x0, req.kappa)
+        if req.mode is Mode.LC:
+            lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
+            ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
+        else:
+            psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
+                                                                   req.ey_ub)
             lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
         if req.mode is Mode.LC:
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
@@ -293,8 +321,23 @@ class MPCPlanner:
             q_d, s_ref = 0.0, np.zeros(n + 1)
         p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des],
                             np.broadcast_to(req.kappa, (n,)), s_ref])
-        data = NLPData(w0=self._initial_guess(x0, s0, req), p=p, lbx=lbx, ubx=ubx,
-                       lbg=self._lbg_base, ubg=ubg)
+        w0 = self._initial_guess(x0, s0, req)
+        retry = None
+        if req.mode is not Mode.LC:
+            # The turn-back rollout rides the funnel, so a QP linearised along it is
+            # feasible; linearised elsewhere the funnel can be out of the QP's reach. Start
+            # from it if the warm start leaves the funnel, else keep it for a retry.
+            lat = xi[1:, 1:3]
+
+            def retry() -> np.ndarray:
+                w = w0.copy()
+                w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None)
+                return w
+
+            if np.any(w0[lat] < lbx[lat]) or np.any(w0[lat] > ubx[lat]):
+                w0, retry = retry(), None
+        data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg_base, ubg=ubg,
+                       retry_w0=retry)
         if self.recorder is not None:
             self.recorder(req.mode, data)
         out = self._backend.solve(data)
