@@ -12,8 +12,8 @@ import pytest
 EXE = shutil.which("platoonlc") or str(Path(sys.executable).with_name("platoonlc"))
 
 
-def run(*args):
-    return subprocess.run([EXE, *args], capture_output=True, text=True, timeout=300)
+def run(*args, env=None):
+    return subprocess.run([EXE, *args], capture_output=True, text=True, timeout=300, env=env)
 
 
 def test_simulate_writes_every_result_file(tmp_path):

@@ -2,10 +2,16 @@
 
 import json
 import os
+import secrets
+import shutil
 import signal
+import socket
 import sqlite3
 import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -103,3 +109,59 @@ def test_ray_backend_on_two_local_cpus(uninterrupted, tmp_path):
     r = run(*ARGS, "--workers", "2", "--backend", "ray", "--out", str(out))
     assert r.returncode == 0, r.stderr
     pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
+
+
+@pytest.fixture
+def ray_head():
+    """A real single-node Ray cluster (``ray start --head``) with token authentication,
+    stopped (its whole process group) afterwards; yields (address, client environment)."""
+    pytest.importorskip("ray", reason="Ray is the optional extra platoonlc[ray]")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(16),
+           "RAY_USAGE_STATS_ENABLED": "0"}
+    tmp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's sockets live there
+    ray_exe = str(Path(sys.executable).with_name("ray"))
+    head = subprocess.Popen([ray_exe, "start", "--head", "--block", f"--port={port}",
+                             "--num-cpus=2", "--include-dashboard=false",
+                             "--disable-usage-stats", f"--temp-dir={tmp}"],
+                            env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert head.poll() is None and time.monotonic() < deadline, "no Ray head"
+                time.sleep(0.5)
+        yield f"127.0.0.1:{port}", env
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        head.wait(timeout=60)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_ray_backend_joins_a_running_cluster(uninterrupted, ray_head, tmp_path):
+    address, env = ray_head
+    out = tmp_path / "joined"
+    r = run(*ARGS, "--workers", "2", "--backend", "ray", "--ray-address", address,
+            "--out", str(out), env=env)
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
+
+
+def test_ray_address_where_no_cluster_answers_is_one_line_and_fast(tmp_path):
+    pytest.importorskip("ray", reason="Ray is the optional extra platoonlc[ray]")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "x"
+    t0 = time.monotonic()
+    r = run(*ARGS, "--backend", "ray", "--ray-address", f"127.0.0.1:{port}", "--out", str(out))
+    assert r.returncode == 2
+    assert "no Ray cluster answers" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert time.monotonic() - t0 < 30
+    assert not out.exists()

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import socket
 import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -24,6 +26,24 @@ from platoonlc.experiment.store import ResultStore
 from platoonlc.scenarios.scene import Scene
 
 BACKENDS = ("local", "ray")
+#: How long ``check_ray_address`` waits for a cluster to answer [s].
+RAY_CONNECT_TIMEOUT_S = 5.0
+
+
+def check_ray_address(address: str) -> None:
+    """Raise ConfigError, in one line, unless something listens at the Ray cluster address
+    ``HOST:PORT`` (or ``ray://HOST:PORT``; ``auto`` is left to Ray). ``ray.init`` itself
+    keeps retrying an address where nothing answers for minutes."""
+    if address == "auto":
+        return
+    host, sep, port = address.split("://", 1)[-1].rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(f"--ray-address {address!r}: expected HOST:PORT (or auto)")
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as exc:
+        raise ConfigError(f"--ray-address {address}: no Ray cluster answers there "
+                          f"({exc.strerror or exc})") from None
 
 
 @dataclass(frozen=True)
@@ -85,7 +105,14 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
     started = False
     if not ray.is_initialized():
         if address:
-            ray.init(address=address, log_to_driver=False, include_dashboard=False)
+            check_ray_address(address)
+            try:
+                ray.init(address=address, log_to_driver=False)
+            except ConnectionError as exc:
+                hint = ("" if os.environ.get("RAY_AUTH_MODE") else
+                        "; a cluster with token authentication (the default of recent Ray) "
+                        "needs RAY_AUTH_MODE=token and its token in the environment")
+                raise ConfigError(f"--ray-address {address}: {exc}{hint}") from None
         else:
             ray.init(num_cpus=workers, log_to_driver=False, include_dashboard=False)
         started = True
