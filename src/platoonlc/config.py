@@ -45,6 +45,19 @@ class PlannerParams:
         c_s_quad: quadratic cost of the ACC slack [1/m^2]. Not in the paper: with the
             paper's c_s alone the speed-tracking cost outweighs the slack whenever v_des is
             well above the leader's speed, and the CAV drives through its leader.
+        c_s_terminal: linear cost of the slack of the terminal safe-stopping row [1/m]
+            (not in the paper). Relaxing that row lets every stage of the plan move forward,
+            so its multiplier can reach the sum of the stage multipliers: with c_s there, a
+            follower in GR far behind its slot took 5 m of terminal slack and drove on at
+            a_max into a slow car ahead. 40 000 = N x c_s. (Implemented by scaling that
+            slack variable, so the QP's cost gradient stays c_s.)
+        safe_stop_now: keep the brake-now row (not in the paper): after this step the CAV
+            can still stop, braking at terminal_brake, behind every leader of its lane that
+            starts braking at terminal_brake now (the first ACC row bounds
+            s_1 + v_1^2 / (2 b_term)). The paper's rows use only the leaders' predicted
+            motion, so a leader that changes its plan to hard braking (a CAV whose
+            facilitator aborted, an NPC reacting to a cut-in) left its follower too close:
+            the chain collisions of the synthetic benchmark. False gives the paper's rows.
         terminal_brake: deceleration b_term of the terminal safe-stopping condition on the
             last ACC row [m/s^2] (not in the paper; see docs/deviations).
         c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
@@ -80,6 +93,8 @@ class PlannerParams:
     d_gap: float = 2.0
     c_s: float = 1000.0
     c_s_quad: float = 100.0
+    c_s_terminal: float = 40000.0
+    safe_stop_now: bool = True
     terminal_brake: float = 3.0
     c_y: float = 3.0
     c_psi: float = 3.0
@@ -101,7 +116,7 @@ class PlannerParams:
     def __post_init__(self) -> None:
         if self.horizon < 2:
             raise ConfigError(f"planner.horizon must be >= 2, got {self.horizon!r}")
-        for f in ("dt", "terminal_brake", "heading_max", "rti_tol"):
+        for f in ("dt", "terminal_brake", "heading_max", "rti_tol", "c_s_terminal"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")
         if self.solver not in SOLVERS:

@@ -81,15 +81,40 @@ def test_acc_constraint_keeps_d_safe_behind_a_slower_leader(solver):
     s_front = 30.0 + 10.0 * k
     front = s_front - d_safe
     front[N - 1] += 10.0**2 / (2 * CFG.planner.terminal_brake)
+    front[0] += 10.0**2 / (2 * CFG.planner.terminal_brake)  # the brake-now row
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 12.0]), np.zeros(2), Mode.LK, 0.0,
                                 20.0, front_ub=front))
     assert res.success
-    assert np.all(res.states[:N - 1, 0] - res.slack[:N - 1] <= front[:N - 1] + 1e-6)
+    assert np.all(res.states[1:N - 1, 0] - res.slack[1:N - 1] <= front[1:N - 1] + 1e-6)
     # The distance rows inside the horizon hold without slack; only the soft terminal
     # safe-stopping row may use a little.
     assert res.slack[:N - 1].max() < 1e-3
     assert res.slack[N - 1] < 0.5
     assert np.all(s_front[:N] - res.states[:N, 0] >= d_safe - 1e-3)
+
+
+def test_brake_now_row_brakes_behind_a_leader_that_could_stop(solver):
+    # The leader is predicted to speed away (its plan), so no distance row binds; but if it
+    # braked now at b_term it would stop 16.7 m on, and a CAV 4 m/s faster, 12 m behind it,
+    # could not stop in time: row 0 makes it brake at once, as hard as the rate bound lets.
+    planner = make_planner(solver)
+    b, d_safe = CFG.planner.terminal_brake, 2.0 + 4.47
+    k = np.arange(N + 1) * CFG.planner.dt
+    s_front = 12.0 + 10.0 * k + k**2
+    front = s_front - d_safe
+    front[N - 1] += (10.0 + 2 * k[N - 1]) ** 2 / (2 * b)
+    front[0] = 12.0 + 10.0**2 / (2 * b) - d_safe
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2), Mode.LK, 0.0,
+                                14.0, front_ub=front))
+    assert res.success, res.status
+    da_lo = CFG.vehicle.step_rate_bounds(CFG.planner.dt)[0]
+    assert res.inputs[0, 0] == pytest.approx(max(CFG.vehicle.a_min, da_lo), abs=1e-3)
+    # With the paper's rows only (planner.safe_stop_now = False) it keeps its speed.
+    planner = MPCPlanner(dataclasses.replace(CFG.planner, solver=solver, safe_stop_now=False),
+                         CFG.vehicle)
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2), Mode.LK, 0.0,
+                                14.0, front_ub=front))
+    assert res.success and res.inputs[0, 0] > -0.5
 
 
 def test_closed_tl_corridor_is_infeasible_without_a_solve(solver):

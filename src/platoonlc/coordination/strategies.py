@@ -169,8 +169,12 @@ class Coordinator:
             front = np.where(in_ol, front, np.inf)
             occupants = self._tl_occupants(a, snap, pred, lc_group or set())
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
-            front = np.minimum(front, front_bound(r, occupants, snap, pred, d_gap,
-                                                  cfg.planner.terminal_brake))
+            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake)
+            # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
+            now = front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
+                else tl_front[0]
+            front = np.minimum(front, tl_front)
+            front[0] = now
             lo, hi = cfg.road.road_bounds()
             half = 0.5 * snap.width[r]
             v_des = self.v_des

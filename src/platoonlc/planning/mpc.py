@@ -62,8 +62,9 @@ class PlanRequest:
         v_des: desired speed [m/s].
         kappa: road curvature at each stage k = 0..N-1 [1/m], shape (N,).
         front_ub: upper bound on s_k - eps_k from the vehicles ahead, E[s_front] - d_safe [m],
-            shape (N+1,); +inf where there is none (6i). Entry N-1 bounds
-            s + v^2 / (2 b_term) instead (terminal safe stopping; see :func:`front_bound`).
+            shape (N+1,); +inf where there is none (6i). Entry 0 bounds s_1 + v_1^2 / (2 b_term)
+            against every leader braking from now, entry N-1 bounds s + v^2 / (2 b_term)
+            against the predicted leaders (safe stopping; see :func:`front_bound`).
         tl_lb, tl_ub: hard bounds on s_k from the TL rear and front vehicles (6h) [m],
             shape (N+1,); -inf / +inf where there is none. Used in LC mode only.
         s_ref: reference positions for the gap d_k = s_ref_k - s_k [m], shape (N+1,) (GR).
@@ -297,6 +298,8 @@ class MPCPlanner:
         ubx[xi[1:, 3]] = max(self.vp.v_max, v0)
         ubg = self._ubg_base.copy()
         ubg[self._acc_rows] = req.front_ub[:n] - s0
+        if not self.pp.safe_stop_now:
+            ubg[self._acc_rows[0]] = np.inf
         if req.mode is Mode.LC:
             lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
             ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])

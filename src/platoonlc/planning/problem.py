@@ -8,7 +8,10 @@ Decision vector, stage-wise: ``w = x0 u0 x1 u1 ... x_{N-1} u_{N-1} xN`` with
 
 Constraint rows per stage k < N: dynamics (6b) ``x_{k+1} - F(x_k, u_k)`` (NX rows, forward
 Euler of eq. (1) from :mod:`platoonlc.models.vehicle`), the rate of a, the rate of delta, and
-the ACC row ``s_k - eps_k`` (the last one ``s + v^2 / (2 b_term) - eps``).
+the ACC row ``s_k - eps_k``. Two ACC rows are safe-stopping rows instead: row 0 bounds
+``s_1 + v_1^2 / (2 b_term) - eps_0`` (stop behind every leader that brakes from now) and
+the last one ``s_{N-1} + v_{N-1}^2 / (2 b_term) - eps`` (stop behind the predicted leader);
+the terminal slack is scaled so that a metre of it costs ``c_s_terminal``.
 
 Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
 vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
@@ -125,10 +128,17 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
         g.append(x_next - ca.vertcat(z_next, u[0], u[1]))
         g.append(u[0] - x[4])
         g.append(u[1] - x[5])
-        if k < n - 1:
+        if k == 0:
+            # Safe stopping after this step against every leader braking from now: with
+            # x_0 fixed, s_1 and v_1 = v_0 + dt a_0 depend on stage 0 only.
+            g.append(z_next[0] + z_next[3] ** 2 / (2 * pp.terminal_brake) - u[2])
+        elif k < n - 1:
             g.append(x[0] - u[2])
         else:
             # Terminal safe-stopping condition: own braking distance counted in.
-            g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake) - u[2])
+            # Its slack is scaled so that one metre of it costs c_s_terminal while the
+            # cost gradient stays c_s (a 40x larger linear cost doubled the QP time).
+            g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake)
+                     - u[2] * (pp.c_s / pp.c_s_terminal))
     return SymbolicProblem(w=w, p=p, residual=ca.vertcat(*res), linear_cost=lin,
                            g=ca.vertcat(*g))
