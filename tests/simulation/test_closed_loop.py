@@ -17,16 +17,17 @@ def short(duration):
 
 @pytest.fixture(scope="module")
 def facilitator_run():
-    return simulate(builtin_scene(), "facilitator", short(8.5))
+    return simulate(builtin_scene(), "facilitator", short(10.0))
 
 
 def test_golden_facilitator_changes_lanes_first(facilitator_run):
     s = facilitator_run.summary
-    # Golden values of the reference run (IPOPT, default config: per-step rate bounds): the
-    # facilitator settles in the TL at 4.65 s (the fast backend: 4.70 s) and the others are
-    # in GR behind it. Tolerance: 0.5 s.
-    assert s.cav_completion_s[0] == pytest.approx(4.65, abs=0.5), (
-        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 4.65 s)")
+    # Golden values of the reference run (IPOPT, default config: per-step rate bounds and
+    # the brake-now row): the facilitator settles in the TL at 7.10 s (the fast backend:
+    # 7.10 s too) and the others are in GR. Tolerance: 0.5 s. (Without the brake-now row,
+    # planner.safe_stop_now = False, it closed in on its OL leader and settled at 4.65 s.)
+    assert s.cav_completion_s[0] == pytest.approx(7.10, abs=0.5), (
+        f"facilitator LC_complete moved to {s.cav_completion_s[0]} s (golden 7.10 s)")
     assert s.cav_completion_s[1:] == [None, None]
     assert s.collisions == 0
     assert s.min_gap_m > 0.5
