@@ -1,5 +1,6 @@
 """The benchmark runner: report files, resume after a kill, refusal to mix, the Ray backend."""
 
+import contextlib
 import json
 import os
 import secrets
@@ -140,7 +141,13 @@ def ray_head():
         yield f"127.0.0.1:{port}", env
     finally:
         os.killpg(head.pid, signal.SIGTERM)
-        head.wait(timeout=60)
+        try:
+            head.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(head.pid, signal.SIGKILL)  # what is left of the group
+        head.wait(timeout=30)
         shutil.rmtree(tmp, ignore_errors=True)
 
 
