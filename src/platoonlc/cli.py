@@ -252,6 +252,22 @@ def calibrate_cmd(data: Path, location: str | None, out: Path) -> None:
                f"wrote {out}/model.json, comparison.md, comparison.png")
 
 
+@cli.command("compare")
+@click.argument("ref", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("other", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def compare_cmd(ref, other, as_json) -> None:
+    """Compare two benchmark folders run by run (REF is the reference, e.g. --solver ipopt):
+    outcome agreement and collisions of the pairs both hold."""
+    from platoonlc.experiment.compare import compare_markdown, compare_runs, load_runs
+
+    result = compare_runs(load_runs(ref), load_runs(other))
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    else:
+        click.echo(compare_markdown(result, ref.name, other.name), nl=False)
+
+
 @cli.command("bench-solver")
 @click.option("--scenes", "k", type=int, default=5, show_default=True,
               help="Number of fixed synthetic scenes (both strategies each).")

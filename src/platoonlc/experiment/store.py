@@ -18,6 +18,8 @@ from pathlib import Path
 
 from platoonlc.errors import PlatoonLCError
 
+SELECT_RUNS = ("SELECT scene_index, scene_id, strategy, summary FROM runs "
+               "ORDER BY scene_index, strategy")
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS runs (
@@ -84,11 +86,21 @@ class ResultStore:
                 "VALUES (?, ?, ?, ?)",
                 (scene_index, scene_id, strategy, json.dumps(summary)))
 
+    @staticmethod
+    def read_rows(path: Path) -> list[tuple[int, str, str, dict]]:
+        """The runs stored in ``path``, read-only (a benchmark may be writing to it)."""
+        try:
+            db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0)
+            try:
+                return [(i, sid, s, json.loads(js)) for i, sid, s, js in db.execute(SELECT_RUNS)]
+            finally:
+                db.close()
+        except (sqlite3.Error, json.JSONDecodeError) as exc:
+            raise StoreError(f"{path}: not a readable benchmark store ({exc})") from None
+
     def rows(self) -> list[tuple[int, str, str, dict]]:
         """Every stored run, ordered by scene and strategy."""
-        cur = self._db.execute("SELECT scene_index, scene_id, strategy, summary FROM runs "
-                               "ORDER BY scene_index, strategy")
-        return [(i, sid, s, json.loads(js)) for i, sid, s, js in cur]
+        return [(i, sid, s, json.loads(js)) for i, sid, s, js in self._db.execute(SELECT_RUNS)]
 
     def close(self) -> None:
         self._db.close()

@@ -1,0 +1,59 @@
+"""Two benchmark outputs against each other, run by run."""
+
+import json
+
+import pandas as pd
+
+from platoonlc.experiment.compare import compare_markdown, compare_runs
+from tests.test_cli import run
+
+
+def frame(rows):
+    return pd.DataFrame(rows, columns=["scene_id", "strategy", "completed",
+                                       "completion_time_s", "collisions"])
+
+
+REF = frame([("a", "passive", True, 10.0, 0), ("a", "facilitator", True, 12.0, 0),
+             ("b", "passive", False, None, 1), ("b", "facilitator", False, None, 0),
+             ("c", "facilitator", True, 20.0, 0)])
+OTHER = frame([("a", "passive", True, 11.0, 0), ("a", "facilitator", False, None, 2),
+               ("b", "passive", False, None, 0), ("b", "facilitator", True, 15.0, 0)])
+
+
+def test_known_answer():
+    res = compare_runs(REF, OTHER)
+    g = res["groups"]
+    # c/facilitator is on one side only, so 4 pairs.
+    assert g["all"]["pairs"] == 4 and g["all"]["same_outcome"] == 2
+    assert g["all"]["outcome_agreement"] == 0.5
+    assert g["passive"] == {"pairs": 2, "same_outcome": 2, "outcome_agreement": 1.0,
+                            "completed_ref": 1, "completed_other": 1, "completed_both": 1,
+                            "mean_time_both_ref_s": 10.0, "mean_time_both_other_s": 11.0,
+                            "collision_runs_ref": 1, "collision_runs_other": 0,
+                            "new_collision_runs": 0}
+    assert g["facilitator"]["new_collision_runs"] == 1
+    assert g["facilitator"]["mean_time_both_ref_s"] is None
+    assert {(r["scene_id"], r["strategy"]) for r in res["differing"]} == {
+        ("a", "facilitator"), ("b", "facilitator")}
+    md = compare_markdown(res, "ref", "other")
+    assert "| runs that collide with other only | 1 | 0 | 1 |" in md
+
+
+def test_cli_compares_two_benchmark_folders(tmp_path):
+    from tests.experiment.test_benchmark import ARGS
+
+    out = tmp_path / "one"
+    assert run(*ARGS, "--count", "2", "--duration", "1", "--out", str(out)).returncode == 0
+    r = run("compare", str(out), str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    g = json.loads(r.stdout)["groups"]["all"]
+    assert g["pairs"] == 4 and g["outcome_agreement"] == 1.0 and g["new_collision_runs"] == 0
+
+
+def test_cli_rejects_a_folder_without_results_and_a_broken_store(tmp_path):
+    r = run("compare", str(tmp_path), str(tmp_path))
+    assert r.returncode == 2 and "no benchmark results" in r.stderr
+    (tmp_path / "results.sqlite").write_bytes(b"not a database at all" * 100)
+    r = run("compare", str(tmp_path), str(tmp_path))
+    assert r.returncode == 2 and "not a readable benchmark store" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
