@@ -300,14 +300,13 @@ class MPCPlanner:
         ubg[self._acc_rows] = req.front_ub[:n] - s0
         if not self.pp.safe_stop_now:
             ubg[self._acc_rows[0]] = np.inf
-        if req.mode is Mode.LC:
-            lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
-            ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
-        else:
+        if req.mode is not Mode.LC:
             psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
                                                                    req.ey_ub)
             lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
-        if req.mode is Mode.LC:
+        else:
+            lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
+            ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
             lbx[xi[n, 2]] = ubx[xi[n, 2]] = 0.0
             # delta_{N-1} = 0 makes the terminal set an equilibrium (control invariant).
@@ -333,7 +332,7 @@ class MPCPlanner:
             lat = xi[1:, 1:3]
 
             def retry() -> np.ndarray:
-                w = w0.copy()
+                w = np.empty_like(w0)
                 w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None)
                 return w
 
