@@ -207,17 +207,13 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     import time
 
     from platoonlc.experiment.report import write_report
-    from platoonlc.experiment.runner import check_ray_address, run_benchmark
+    from platoonlc.experiment.runner import run_benchmark
 
     names = [x.strip() for x in strategies.split(",") if x.strip()]
     bad = [x for x in names if x not in STRATEGIES]
     if bad or not names:
         raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
                           f"choose from {', '.join(STRATEGIES)}")
-    if ray_address is not None:
-        if backend != "ray":
-            raise ConfigError("--ray-address needs --backend ray")
-        check_ray_address(ray_address)
     cfg = _with_options(load_config(config), duration, solver)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)

@@ -105,7 +105,6 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
     started = False
     if not ray.is_initialized():
         if address:
-            check_ray_address(address)
             try:
                 ray.init(address=address, log_to_driver=False)
             except ConnectionError as exc:
@@ -152,6 +151,11 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if ray_address is not None:
+        # Checked before the store is opened, so a bad address writes nothing.
+        if backend != "ray":
+            raise ConfigError("--ray-address needs --backend ray")
+        check_ray_address(ray_address)
     strategies = list(strategies)
     store = ResultStore.open(out, fingerprint(scenes, cfg), resume)
     done = store.done()
