@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from platoonlc.fileio import write_text_atomic  # noqa: E402
 from platoonlc.scenarios.extract import extract_scenes  # noqa: E402
 from platoonlc.scenarios.ngsim import read_ngsim  # noqa: E402
 from platoonlc.scenarios.scene import Scene  # noqa: E402
@@ -73,11 +74,11 @@ def run_calibration(data_path: Path, out: Path, location: str | None = None,
     traj = read_ngsim(data_path, location)
     model = calibrate(traj)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "model.json").write_text(model.to_json() + "\n", encoding="utf-8")
+    write_text_atomic(out / "model.json", model.to_json() + "\n")
     ngsim, _ = extract_scenes(traj, n, np.random.default_rng(0))
     data = scene_samples(ngsim)
     synth = scene_samples(synthetic_scenes(n, 0, model))
-    (out / "comparison.md").write_text(comparison_markdown(data, synth, n), encoding="utf-8")
+    write_text_atomic(out / "comparison.md", comparison_markdown(data, synth, n))
     comparison_plot(data, synth, out / "comparison.png")
     return {"model": json.loads(model.to_json()),
             "embedded_model_matches": json.loads(model.to_json()) == json.loads(
