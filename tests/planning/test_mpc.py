@@ -17,8 +17,8 @@ ZK = np.zeros(N)
 pytestmark = pytest.mark.parametrize("solver", SOLVERS)
 
 
-def make_planner(solver: str) -> MPCPlanner:
-    return MPCPlanner(dataclasses.replace(CFG.planner, solver=solver), CFG.vehicle)
+def make_planner(solver: str, **planner) -> MPCPlanner:
+    return MPCPlanner(dataclasses.replace(CFG.planner, solver=solver, **planner), CFG.vehicle)
 
 
 def request(z, u, mode, y_des, v_des, **kw):
@@ -186,15 +186,18 @@ def test_gr_that_must_brake_harder_than_a_min_does_not_weave(solver):
 
 
 def test_lk_returns_a_large_heading_within_the_horizon(solver):
-    # Right after an abort: heading 0.3 rad and steering still turned. The plan exists and
-    # is back within heading_max by the end of the horizon.
-    planner = make_planner(solver)
-    res = planner.solve(request(np.array([0.0, 1.0, 0.3, 10.0]), np.array([0.0, 0.3]),
-                                Mode.LK, 0.0, 10.0, ey_ub=2.5))
-    assert res.success, res.status
-    psi = np.abs(res.states[:, 2])
-    assert psi[-1] <= CFG.planner.heading_max + 1e-4
-    assert psi[N // 2:].max() <= CFG.planner.heading_max + 1e-4
+    # Right after an abort: heading 0.3 rad and steering still turned. The plan exists, stays
+    # inside the heading funnel and is back within heading_max by the end of the horizon
+    # (with heading_max = 0.1 rad, already by its middle).
+    z0, u0 = np.array([0.0, 1.0, 0.3, 10.0]), np.array([0.0, 0.3])
+    for hmax, back_by in ((CFG.planner.heading_max, N), (0.1, N // 2)):
+        planner = make_planner(solver, heading_max=hmax)
+        res = planner.solve(request(z0, u0, Mode.LK, 0.0, 10.0, ey_ub=2.5))
+        assert res.success, res.status
+        psi = np.abs(res.states[:, 2])
+        bound = planner._funnel(np.concatenate([z0, u0]), ZK, -0.9, 2.5)[0]
+        assert np.all(psi[1:] <= bound + 1e-4)
+        assert psi[back_by:].max() <= hmax + 1e-4
 
 
 def test_lk_right_after_an_abort_may_leave_the_lane_only_as_far_as_it_must(solver):

@@ -6,11 +6,13 @@ Two backends solve the same problem behind one interface (:meth:`solve` on an
 * ``ipopt``, the reference: IPOPT through a prebuilt ``nlpsol`` (``expand=True``), exact
   Hessian, solved to convergence.
 * ``fast``, real-time iterations: sequential quadratic programming with the Gauss-Newton
-  Hessian ``2 J_r^T J_r`` of the least-squares cost, each QP solved by HPIPM (a Riccati
+  Hessian ``2 J_r^T J_r`` of the least-squares cost (plus the curvature of the lane-speed
+  residual in the heading, :attr:`SymbolicProblem.curvature`), each QP solved by HPIPM (a Riccati
   interior-point solver for optimal-control QPs) with the stage structure given explicitly.
   A solve starts from the shifted previous plan and takes one SQP step; it takes another
-  (at most ``planner.rti_max_iter``) only while the nonlinear constraints (dynamics and the
-  terminal ACC row) are violated by more than ``planner.rti_tol``. Steps are damped by a
+  (at most ``planner.rti_max_iter``) while the nonlinear constraints (dynamics and the
+  safe-stopping ACC rows) are violated by more than ``planner.rti_tol``, or while the line
+  search had to shorten the last step. Steps are damped by a
   backtracking line search on an L1 merit function. A solve that still misses the tolerance
   after ``rti_max_iter`` steps (rare; squeezed CAVs on curved roads) is handed to IPOPT,
   started from the last iterate (``planner.rti_rescue``); an infeasible QP is not (it is how
@@ -208,7 +210,7 @@ class RTIBackend:
         lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
         lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
         jr = ca.jacobian(prob.residual, w)
-        hess = 2 * ca.mtimes(jr.T, jr)
+        hess = 2 * ca.mtimes(jr.T, jr) + prob.curvature
         grad = ca.gradient(prob.f, w)
         jg = ca.jacobian(g, w)
         # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
@@ -294,7 +296,10 @@ class RTIBackend:
                 alpha *= 0.5
                 self._w -= alpha * dx
                 phi, viol = self._merit(data, mu)
-            if viol <= self.feasibility_tol:
+            # Converged only after a full step: a damped step stops short of the QP's
+            # minimiser, so its iterate is feasible but not optimal (accepting it made
+            # the closed loop chatter: the next solve starts from a different point).
+            if viol <= self.feasibility_tol and alpha == 1.0:
                 converged, status = True, "ok"
                 break
         if status == "qp_failed":

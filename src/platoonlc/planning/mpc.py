@@ -40,6 +40,9 @@ PSI_GUESS_MAX = 0.5
 HEADING_RETURN_TIME = 0.5
 #: A rollout's heading counts as returned below this [rad].
 HEADING_SETTLED = 1e-4
+#: A warm start counts as outside the LK/GR funnel only beyond this [m or rad]: a plan
+#: that rides a funnel bound sits on it up to the solver's tolerance.
+FUNNEL_TOL = 1e-6
 
 
 class Mode(enum.StrEnum):
@@ -336,7 +339,8 @@ class MPCPlanner:
                 w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None)
                 return w
 
-            if np.any(w0[lat] < lbx[lat]) or np.any(w0[lat] > ubx[lat]):
+            if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
+                    or np.any(w0[lat] > ubx[lat] + FUNNEL_TOL)):
                 w0, retry = retry(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg_base, ubg=ubg,
                        retry_w0=retry)

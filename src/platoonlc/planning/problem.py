@@ -15,7 +15,9 @@ the terminal slack is scaled so that a metre of it costs ``c_s_terminal``.
 
 Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
 vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
-its exact Hessian; the real-time backend uses the Gauss-Newton Hessian ``2 J_r^T J_r``.
+its exact Hessian; the real-time backend uses the Gauss-Newton Hessian ``2 J_r^T J_r`` plus
+``curvature``, the one second-order term of the residuals that Gauss-Newton must not drop
+(see :func:`symbolic_problem`).
 Parameters ``p = [v_des, y_des, q_d, d_des, kappa_0..kappa_{N-1}, s_ref_0..s_ref_N]``.
 """
 
@@ -89,6 +91,8 @@ class SymbolicProblem:
     residual: ca.SX
     linear_cost: ca.SX
     g: ca.SX
+    #: positive semidefinite correction of the Gauss-Newton Hessian (nw x nw, diagonal)
+    curvature: ca.SX
 
     @property
     def f(self) -> ca.SX:
@@ -108,6 +112,7 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
     res = []
     lin = 0
     g = []
+    curv = ca.SX(lay.nw, lay.nw)
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
@@ -115,6 +120,16 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
         # error. (Not ds/dt: its factor 1 / (1 - e_y kappa) would reward the inside of a
         # curve, and a CAV short of speed would bang between its lane edges.)
         v_lane = x[3] * ca.cos(x[2])
+        # The lane-speed residual is the only nonlinear residual, and its curvature in
+        # e_psi is large exactly when the CAV is held below v_des (a leader ahead): the
+        # exact Hessian of c_v^2 (v cos e_psi - v_des)^2 has 2 c_v^2 (v_des - v cos e_psi)
+        # v cos e_psi on the e_psi diagonal, which Gauss-Newton drops. Without it the GN
+        # model of a plan held 10 m/s below v_des is almost flat in e_psi while its
+        # gradient is not, so each real-time step overshoots to the mirror-image weave and
+        # the closed loop steers left-right at every step. Only the non-negative part is
+        # kept, so the Hessian stays positive semidefinite.
+        i_psi = lay.x_idx(k).start + 2
+        curv[i_psi, i_psi] = 2 * pp.c_v**2 * ca.fmax(v_des - v_lane, 0) * ca.fmax(v_lane, 0)
         res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
                 q_d * (s_ref[k] - x[0] - d_des)]
         if k == n:
@@ -141,4 +156,4 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
             g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake)
                      - u[2] * (pp.c_s / pp.c_s_terminal))
     return SymbolicProblem(w=w, p=p, residual=ca.vertcat(*res), linear_cost=lin,
-                           g=ca.vertcat(*g))
+                           g=ca.vertcat(*g), curvature=curv)
