@@ -48,8 +48,8 @@ U0 = slice(6, 8)  # [a_0, delta_0] in w
 @pytest.mark.parametrize("case", CASES)
 def test_fast_iterated_to_convergence_finds_the_ipopt_solution(case):
     data = recorded(*CASES[case])
-    ref = make_backend(CFG.planner, CFG.vehicle, "ipopt").solve(data)
-    fast = RTIBackend(CONVERGED, CFG.vehicle).solve(data)
+    ref = make_backend(CFG.planner, "ipopt").solve(data)
+    fast = RTIBackend(CONVERGED).solve(data)
     assert ref.converged and fast.converged, fast.status
     assert np.max(np.abs(fast.w[U0] - ref.w[U0])) < 1e-3
     assert abs(fast.f - ref.f) <= 1e-4 * max(abs(ref.f), 1.0)
@@ -80,18 +80,18 @@ def test_fast_results_do_not_depend_on_earlier_solves():
     """The QP interface keeps state between buffered calls unless handled; a reused
     backend must give exactly what a fresh one gives."""
     a, b = recorded(Mode.LK, 12.0), recorded(Mode.LC, 15.0)
-    shared = RTIBackend(CFG.planner, CFG.vehicle)
+    shared = RTIBackend(CFG.planner)
     first_a = shared.solve(a)
     shared.solve(b)
     again_a = shared.solve(a)
-    fresh_b = RTIBackend(CFG.planner, CFG.vehicle).solve(b)
+    fresh_b = RTIBackend(CFG.planner).solve(b)
     np.testing.assert_array_equal(first_a.w, again_a.w)
     np.testing.assert_allclose(shared.solve(b).w, fresh_b.w, rtol=0, atol=1e-12)
 
 
 def test_one_iteration_from_a_converged_plan_is_enough():
     data = recorded(Mode.LK, 12.0)
-    fast = make_backend(CFG.planner, CFG.vehicle, "fast")
+    fast = make_backend(CFG.planner, "fast")
     sol = fast.solve(data)
     again = fast.solve(dataclasses.replace(data, w0=sol.w))
     assert again.converged and again.iterations == 1

@@ -31,6 +31,7 @@ from platoonlc.coordination.perception import (
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.errors import ConfigError
 from platoonlc.models.geometry import lateral_overlap
+from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
 
 STRATEGIES = ("facilitator", "passive")
@@ -62,14 +63,21 @@ class AgentStats:
 
 
 class CAVAgent:
-    """One CAV: FSM mode, assigned lane, planner and the last plan."""
+    """One CAV: FSM mode, assigned lane, planner and the last plan.
 
-    def __init__(self, index: int, row: int, cfg: Config):
+    ``vehicle`` is this CAV's own vehicle (its axle distances and width on the limits of
+    ``cfg.vehicle``); ``length`` its body length [m].
+    """
+
+    def __init__(self, index: int, row: int, cfg: Config, vehicle: VehicleParams,
+                 length: float):
         self.index = index  #: cav_index, 1 = facilitator
         self.row = row  #: row of this CAV in the snapshot
+        self.vehicle = vehicle
+        self.length = float(length)
         self.mode = Mode.LK
         self.in_tl = False  #: True once LC_complete^i (lane_ref = TL)
-        self.planner = MPCPlanner(cfg.planner, cfg.vehicle)
+        self.planner = MPCPlanner(cfg.planner, vehicle)
         self.last_plan: PlanResult | None = None
         self.plan_age = 0
         self.stats = AgentStats()
@@ -83,26 +91,56 @@ class CAVAgent:
 
 
 class Coordinator:
-    """Distributed coordination of the platoon for one strategy."""
+    """Distributed coordination of the platoon for one strategy.
 
-    def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float):
+    Args:
+        strategy: ``facilitator`` or ``passive``.
+        cfg: parameters.
+        cav_rows: snapshot row of CAV 1, 2, ..., n.
+        v_des: desired speed [m/s].
+        bodies: (l_f, l_r, width, length) of each CAV [m], in the order of ``cav_rows``
+            (default: the paper's car, ``cfg.vehicle``).
+    """
+
+    def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float,
+                 bodies: list[tuple[float, float, float, float]] | None = None):
         if strategy not in STRATEGIES:
             raise ConfigError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
         self.strategy = strategy
         self.cfg = cfg
         self.v_des = v_des
-        self.agents = [CAVAgent(i + 1, r, cfg) for i, r in enumerate(cav_rows)]
+        veh = cfg.vehicle
+        if bodies is None:
+            bodies = [(veh.l_f, veh.l_r, veh.width, veh.length)] * len(cav_rows)
+        self.agents = [CAVAgent(i + 1, r, cfg, veh.with_body(*body[:3]), body[3])
+                       for i, (r, body) in enumerate(zip(cav_rows, bodies, strict=True))]
         self.bus = V2VBus()
         self.n = cfg.planner.horizon
         road = cfg.road
         self.ol_band = road.lane_bounds(0.0)
         self.tl_band = road.lane_bounds(road.tl_offset)
         self.tl = road.tl_offset
-        veh = cfg.vehicle
-        co = cfg.coordination
-        #: centre-to-centre spacing of the slots in the facilitator's gap [m]
-        self.slot_spacing = cfg.planner.d_gap + veh.length + co.facilitator_margin / max(
-            len(cav_rows), 1)
+        #: the slots of the formation, from the CAVs' own lengths (see :meth:`_slots`)
+        self.slot_offset, self._front_offset = self._slots()
+
+    def _slots(self) -> tuple[dict[int, float], float]:
+        """({i: signed slot offset d^i_des of follower i}, offset of the formation's front).
+
+        In the TL the formation is, front to back: CAV 2, CAV 3, ..., CAV n, the facilitator.
+        Neighbours in it stand d_safe of that pair (d_gap + half of each length) plus
+        margin / n apart, so a follower at its slot can meet the TL constraints of every
+        neighbour, whatever the CAVs' lengths. d^i = s^1 - s^i, so slots ahead are negative.
+        ``_front_offset`` is CAV 2's distance ahead of the facilitator (0 for n = 1).
+        """
+        d_gap = self.cfg.planner.d_gap
+        n = len(self.agents)
+        step = self.cfg.coordination.facilitator_margin / n
+        order = [self.agents[0]] + self.agents[:0:-1]  # facilitator, CAV n, ..., CAV 2
+        offsets, ahead = {}, 0.0
+        for behind, a in zip(order, order[1:], strict=False):
+            ahead += float(d_safe(d_gap, behind.length, a.length)) + step
+            offsets[a.index] = -ahead
+        return offsets, ahead
 
     # ---------------------------------------------------------------- FSM inputs
     def lc_complete(self, snap: Snapshot, a: CAVAgent) -> bool:
@@ -129,18 +167,17 @@ class Coordinator:
             if not leads:
                 return -1, 0.0
             j = min(leads, key=lambda r: snap.s[r])
-            d_des = (n_cav - 1) * self.slot_spacing + float(
-                d_safe(self.cfg.planner.d_gap, snap.length[a.row], snap.length[j])
+            front = self.agents[1] if n_cav > 1 else a
+            d_des = self._front_offset + float(
+                d_safe(self.cfg.planner.d_gap, front.length, snap.length[j])
             ) + self.cfg.coordination.facilitator_margin / n_cav
             return j, d_des
-        return self.agents[0].row, -(n_cav - a.index + 1) * self.slot_spacing
+        return self.agents[0].row, self.slot_offset[a.index]
 
     def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
         f = self.agents[0]
-        n_cav = len(self.agents)
         d = snap.s[f.row] - snap.s[a.row]
-        d_des = -(n_cav - a.index + 1) * self.slot_spacing
-        return bool(abs(d - d_des) <= self.cfg.coordination.slot_tol)
+        return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 
     # ---------------------------------------------------------------- requests
     def _front_rows(self, a: CAVAgent, snap: Snapshot, pred: Predictions, bands) -> np.ndarray:
@@ -259,7 +296,7 @@ class Coordinator:
         if np.any(lb > ub):
             return False
         z0 = req.z0
-        veh = self.cfg.vehicle
+        veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
         t = self.cfg.planner.dt * np.arange(1, self.n + 1)
         s_hi = z0[0] + z0[3] * t + 0.5 * veh.a_max * t**2
         s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)

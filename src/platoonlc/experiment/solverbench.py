@@ -61,8 +61,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
                          "fast_completion_s": fast.completion_time_s,
                          "ipopt_collisions": ref.collisions, "fast_collisions": fast.collisions})
     bar.close()
-    backends = {"ipopt": make_backend(ipopt_cfg.planner, cfg.vehicle, "ipopt"),
-                "fast": make_backend(fast_cfg.planner, cfg.vehicle, "fast")}
+    backends = {"ipopt": make_backend(ipopt_cfg.planner, "ipopt"),
+                "fast": make_backend(fast_cfg.planner, "fast")}
     u0 = Layout(cfg.planner.horizon).u_idx(0)
     times = {b: defaultdict(list) for b in backends}
     fails = {b: defaultdict(int) for b in backends}

@@ -11,6 +11,7 @@ front steering angle [rad].
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -97,13 +98,18 @@ class VehicleParams:
 
     @property
     def wheelbase(self) -> float:
-        """l_f + l_r [m]; also taken as the CAV's body length (as the paper's d_safe does)."""
+        """l_f + l_r [m]."""
         return self.l_f + self.l_r
 
     @property
     def length(self) -> float:
-        """Body length of a CAV [m] (= wheelbase, as in the paper's d_safe = 2 + l_f + l_r)."""
+        """Body length of the paper's car [m] (= wheelbase, as its d_safe = 2 + l_f + l_r
+        counts it); the scene sources give every CAV this body and ``width``."""
         return self.wheelbase
+
+    def with_body(self, l_f: float, l_r: float, width: float) -> VehicleParams:
+        """These limits on another body: a CAV's own axle distances [m] and width [m]."""
+        return dataclasses.replace(self, l_f=float(l_f), l_r=float(l_r), width=float(width))
 
 
 def bicycle_rhs(z, u, kappa, l_f, l_r, lib=np):

@@ -37,7 +37,6 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.problem import NG_PATH, NU, NX, Layout, symbolic_problem
 
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
@@ -137,8 +136,8 @@ class IpoptBackend:
     name = "ipopt"
     feasibility_tol = IPOPT_FEASIBILITY_TOL
 
-    def __init__(self, pp: PlannerParams, vp: VehicleParams):
-        prob = symbolic_problem(pp, vp)
+    def __init__(self, pp: PlannerParams):
+        prob = symbolic_problem(pp)
         opts = {
             "expand": True,
             "print_time": False,
@@ -199,13 +198,13 @@ class RTIBackend:
 
     name = "fast"
 
-    def __init__(self, pp: PlannerParams, vp: VehicleParams):
+    def __init__(self, pp: PlannerParams):
         self.feasibility_tol = pp.rti_tol
         self.max_iter = pp.rti_max_iter
-        self._pp, self._vp = pp, vp
+        self._pp = pp
         n = pp.horizon
         lay = Layout(n)
-        prob = symbolic_problem(pp, vp)
+        prob = symbolic_problem(pp)
         w, p, g = prob.w, prob.p, prob.g
         lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
         lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
@@ -309,7 +308,7 @@ class RTIBackend:
         g = self._fg.outputs[1].copy()
         f = float(self._fg.outputs[0][0])
         if status == "max_iter" and self._pp.rti_rescue:
-            ref = make_backend(self._pp, self._vp, "ipopt").solve(
+            ref = make_backend(self._pp, "ipopt").solve(
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))
             w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
@@ -324,9 +323,10 @@ BACKENDS = {"ipopt": IpoptBackend, "fast": RTIBackend}
 
 
 @lru_cache(maxsize=8)
-def make_backend(pp: PlannerParams, vp: VehicleParams, name: str | None = None) -> Backend:
+def make_backend(pp: PlannerParams, name: str | None = None) -> Backend:
     """The backend ``name`` (default ``pp.solver``), built once per parameter set.
 
-    One instance is shared by all planners of a process (solves are sequential).
+    One instance is shared by all planners of a process (solves are sequential), whatever
+    their vehicles: the axle distances are parameters of the problem.
     """
-    return BACKENDS[name or pp.solver](pp, vp)
+    return BACKENDS[name or pp.solver](pp)

@@ -122,7 +122,9 @@ class MPCPlanner:
     """One CAV's MPC path planner: holds the warm start, calls the shared solver.
 
     Lifecycle: construct once per CAV, then call :meth:`solve` every step. The previous
-    solution, shifted one step, is the initial guess of the next solve.
+    solution, shifted one step, is the initial guess of the next solve. ``vehicle`` holds
+    this CAV's own axle distances and width (:meth:`VehicleParams.with_body`), the same ones
+    the simulator moves it with.
     """
 
     def __init__(self, planner: PlannerParams, vehicle: VehicleParams):
@@ -132,7 +134,7 @@ class MPCPlanner:
         self._lay = Layout(self.n)
         self._xi = self._lay.x_rows()
         self._ui = self._lay.u_rows()
-        self._backend = make_backend(planner, vehicle)
+        self._backend = make_backend(planner)
         self._w_prev: np.ndarray | None = None
         #: called as ``recorder(mode, nlp_data)`` before every solve (``bench-solver``)
         self.recorder: Callable[[Mode, NLPData], None] | None = None
@@ -324,7 +326,7 @@ class MPCPlanner:
             q_d, s_ref = self.pp.q_d, np.asarray(req.s_ref, float) - s0
         else:
             q_d, s_ref = 0.0, np.zeros(n + 1)
-        p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des],
+        p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des, self.vp.l_f, self.vp.l_r],
                             np.broadcast_to(req.kappa, (n,)), s_ref])
         w0 = self._initial_guess(x0, s0, req)
         retry = None

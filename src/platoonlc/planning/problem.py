@@ -18,7 +18,9 @@ vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT use
 its exact Hessian; the real-time backend uses the Gauss-Newton Hessian ``2 J_r^T J_r`` plus
 ``curvature``, the one second-order term of the residuals that Gauss-Newton must not drop
 (see :func:`symbolic_problem`).
-Parameters ``p = [v_des, y_des, q_d, d_des, kappa_0..kappa_{N-1}, s_ref_0..s_ref_N]``.
+Parameters ``p = [v_des, y_des, q_d, d_des, l_f, l_r, kappa_0..kappa_{N-1},
+s_ref_0..s_ref_N]``: the axle distances are parameters, so one prebuilt solver plans every
+CAV with that CAV's own geometry.
 """
 
 from __future__ import annotations
@@ -29,11 +31,11 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams, euler_step
+from platoonlc.models.vehicle import euler_step
 
 NX = 6  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev]
 NU = 3  #: planner input size [a, delta, eps]
-NP_FIXED = 4  #: fixed parameters [v_des, y_des, q_d, d_des]
+NP_FIXED = 6  #: fixed parameters [v_des, y_des, q_d, d_des, l_f, l_r]
 NG_STAGE = NX + 3  #: constraint rows per stage k < N: dynamics, rate a, rate delta, ACC
 NG_PATH = 3  #: the non-dynamics rows of a stage
 
@@ -100,13 +102,13 @@ class SymbolicProblem:
         return ca.dot(self.residual, self.residual) + self.linear_cost
 
 
-def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
-    """Build eq. (6) for the planner and vehicle parameters."""
+def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
+    """Build eq. (6) for the planner parameters (the vehicle's axles are in ``p``)."""
     n = pp.horizon
     lay = Layout(n)
     w = ca.SX.sym("w", lay.nw)
     p = ca.SX.sym("p", lay.np)
-    v_des, y_des, q_d, d_des = p[0], p[1], p[2], p[3]
+    v_des, y_des, q_d, d_des, l_f, l_r = (p[i] for i in range(NP_FIXED))
     kappa = p[NP_FIXED:NP_FIXED + n]
     s_ref = p[NP_FIXED + n:]
     res = []
@@ -138,7 +140,7 @@ def symbolic_problem(pp: PlannerParams, vp: VehicleParams) -> SymbolicProblem:
         res += [sqrt_cs_quad * u[2], pp.r_a * u[0], pp.r_delta * u[1],
                 pp.r_da * (u[0] - x[4]), pp.r_ddelta * (u[1] - x[5])]
         lin += pp.c_s * u[2]
-        z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, vp.l_f, vp.l_r, lib=ca)
+        z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, l_f, l_r, lib=ca)
         x_next = w[lay.x_idx(k + 1)]
         g.append(x_next - ca.vertcat(z_next, u[0], u[1]))
         g.append(u[0] - x[4])

@@ -10,13 +10,11 @@ run. Everything is deterministic.
 
 from __future__ import annotations
 
-from platoonlc.scenarios.scene import Scene, VehicleSpec
+from platoonlc.scenarios.scene import CAV_BODY, Scene, VehicleSpec
 
 #: NPC lengths, cycled [m] (passenger cars and one van).
 NPC_LENGTHS = (4.6, 4.3, 5.0, 4.8, 4.4, 6.2, 4.5)
 NPC_WIDTH = 1.9  #: [m]
-CAV_LENGTH = 4.47  #: l_f + l_r of Table 2 [m]
-CAV_WIDTH = 2.0  #: [m]
 V_DES = 25.0  #: desired speed of everyone [m/s] (free-flow speed of the road)
 OL_SPEED = 14.0  #: initial OL speed [m/s]
 TL_SPEED = 13.5  #: initial TL speed [m/s]
@@ -41,7 +39,7 @@ def builtin_scene(n_cavs: int = 3) -> Scene:
 
     cav_s = [FACILITATOR_S - i * CAV_SPACING for i in range(n_cavs)]
     for i, s in enumerate(cav_s):
-        add("cav", i + 1, "OL", s, OL_SPEED, CAV_LENGTH, CAV_WIDTH)
+        add("cav", i + 1, "OL", s, OL_SPEED, *CAV_BODY)
     k = 0
     for j in range(N_AHEAD):
         length = NPC_LENGTHS[k % len(NPC_LENGTHS)]

@@ -18,7 +18,7 @@ import numpy as np
 
 from platoonlc.errors import DataError, SceneError
 from platoonlc.scenarios.ngsim import Trajectories
-from platoonlc.scenarios.scene import Scene, VehicleSpec
+from platoonlc.scenarios.scene import CAV_BODY, Scene, VehicleSpec, as_vehicle
 
 #: Main lanes of I-80 (lane 1 is the HOV lane at the left, lane 6 the on-ramp lane).
 I80_MAIN_LANES = (1, 2, 3, 4, 5)
@@ -33,12 +33,17 @@ class ExtractionRule:
         max_gap: every bumper-to-bumper gap inside the platoon is below this [m] (paper: 9).
         lanes: lane ids from which adjacent pairs are drawn (consecutive ids are adjacent).
         max_draws: most draws for all scenes together [-].
+        cav_body: (length, width) [m] the CAVs get, centred where the data vehicles were
+            (default: the paper's car); None keeps the data set's sizes. The gap rule is
+            applied to the data set's vehicles; a draw whose CAV body then overlaps a
+            neighbour is discarded.
     """
 
     n_cavs: int = 3
     max_gap: float = 9.0
     lanes: tuple[int, ...] = I80_MAIN_LANES
     max_draws: int = 100_000
+    cav_body: tuple[float, float] | None = CAV_BODY
 
 
 def _best_triple(s: np.ndarray, length: np.ndarray, n: int) -> tuple[float, int, float] | None:
@@ -101,7 +106,7 @@ def extract_scenes(traj: Trajectories, count: int, rng: np.random.Generator,
             continue
         _, ol, j = best
         tl = pairs[pi][1] if ol == pairs[pi][0] else pairs[pi][0]
-        scene = _make_scene(rows, ol, tl, j, rule.n_cavs, int(frames[fi]), src, draws - last)
+        scene = _make_scene(rows, ol, tl, j, rule, int(frames[fi]), src, draws - last)
         if scene is None:
             continue
         scenes.append(scene)
@@ -109,8 +114,9 @@ def extract_scenes(traj: Trajectories, count: int, rng: np.random.Generator,
     return scenes, draws
 
 
-def _make_scene(rows, ol: int, tl: int, j: int, n: int, frame: int, source: str,
-                draws: int) -> Scene | None:
+def _make_scene(rows, ol: int, tl: int, j: int, rule: ExtractionRule, frame: int,
+                source: str, draws: int) -> Scene | None:
+    n = rule.n_cavs
     two = rows[rows["lane"].isin([ol, tl])]
     ol_rows = two[two["lane"].to_numpy() == ol]
     cav_ids = ol_rows["vehicle"].to_numpy()[j:j + n][::-1]  # front-most first
@@ -120,12 +126,15 @@ def _make_scene(rows, ol: int, tl: int, j: int, n: int, frame: int, source: str,
     vehicles = []
     for r in two.itertuples(index=False):
         is_cav = r.vehicle in cav_ids
-        vehicles.append(VehicleSpec(
+        spec = VehicleSpec(
             id=int(r.vehicle), role="cav" if is_cav else "npc",
             cav_index=int(np.flatnonzero(cav_ids == r.vehicle)[0]) + 1 if is_cav else None,
             lane="OL" if r.lane == ol else "TL", s=round(float(r.s), 3),
             v=round(float(r.v), 3), length=round(float(r.length), 3),
-            width=round(float(r.width), 3)))
+            width=round(float(r.width), 3))
+        if is_cav and rule.cav_body is not None:
+            spec = as_vehicle(spec, *rule.cav_body)
+        vehicles.append(spec)
     try:
         return Scene(id=f"f{frame}-l{ol}-l{tl}", source=source, v_des=round(v_des, 3),
                      vehicles=tuple(vehicles), frame=frame,

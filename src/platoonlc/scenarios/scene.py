@@ -6,16 +6,26 @@ Format (SI units, ``s`` is the vehicle centre along the OL centre line)::
      "lanes": {"original": 2, "target": 1}, "v_des": 17.0,
      "vehicles": [{"id": 12, "role": "cav", "cav_index": 1, "lane": "OL",
                    "s": 100.0, "v": 14.0, "length": 4.47, "width": 2.0}, ...]}
+
+A vehicle may also give ``l_f`` and ``l_r``, the distances from its centre to the front and
+rear axle [m]; without them both are half its length (the paper's car: l_f = l_r = 2.235 m,
+4.47 m long). :meth:`VehicleSpec.axles` is the one place that reads them: the simulator
+moves every vehicle, and each CAV's planner plans it, with these axle distances.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from platoonlc.errors import SceneError
+from platoonlc.models.vehicle import VehicleParams
+
+#: (length, width) [m] of the paper's car (Table 2: l_f = l_r = 2.235 m, w = 2 m): the body
+#: every scene source gives its CAVs ("3 CAVs with identical lengths", Section 5).
+CAV_BODY = (VehicleParams().length, VehicleParams().width)
 
 
 @dataclass(frozen=True)
@@ -31,6 +41,7 @@ class VehicleSpec:
         v: initial speed [m/s].
         length: body length [m].
         width: body width [m].
+        l_f, l_r: centre to front / rear axle [m]; None: half the length each.
     """
 
     id: int
@@ -41,6 +52,21 @@ class VehicleSpec:
     v: float
     length: float
     width: float
+    l_f: float | None = None
+    l_r: float | None = None
+
+    @property
+    def axles(self) -> tuple[float, float]:
+        """(l_f, l_r) [m]: as given, else half the body length each."""
+        half = 0.5 * self.length
+        return (half if self.l_f is None else self.l_f, half if self.l_r is None else self.l_r)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("l_f", "l_r"):
+            if d[k] is None:
+                del d[k]
+        return d
 
 
 @dataclass(frozen=True)
@@ -76,7 +102,7 @@ class Scene:
     def to_dict(self) -> dict:
         return {"id": self.id, "source": self.source, "frame": self.frame,
                 "lanes": self.lanes, "v_des": self.v_des, "draws": self.draws,
-                "vehicles": [asdict(v) for v in self.vehicles]}
+                "vehicles": [v.to_dict() for v in self.vehicles]}
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> Scene:
@@ -85,7 +111,9 @@ class Scene:
                 VehicleSpec(id=int(v["id"]), role=str(v["role"]),
                             cav_index=None if v.get("cav_index") is None else int(v["cav_index"]),
                             lane=str(v["lane"]), s=float(v["s"]), v=float(v["v"]),
-                            length=float(v["length"]), width=float(v["width"]))
+                            length=float(v["length"]), width=float(v["width"]),
+                            l_f=None if v.get("l_f") is None else float(v["l_f"]),
+                            l_r=None if v.get("l_r") is None else float(v["l_r"]))
                 for v in d["vehicles"])
             return cls(id=str(d["id"]), source=str(d.get("source", "unknown")),
                        v_des=float(d["v_des"]), vehicles=vehicles,
@@ -100,6 +128,12 @@ class Scene:
             raise SceneError(f"{where}: bad value ({exc})") from None
 
 
+def as_vehicle(spec: VehicleSpec, length: float, width: float) -> VehicleSpec:
+    """``spec`` with the body (and axles: half the length each) of another vehicle, centred
+    where ``spec`` is: how the scene sources make a CAV the paper's car."""
+    return replace(spec, length=length, width=width, l_f=None, l_r=None)
+
+
 def validate_scene(scene: Scene) -> None:
     """Raise :class:`SceneError` unless the scene is usable."""
     if not (math.isfinite(scene.v_des) and scene.v_des > 0):
@@ -112,6 +146,10 @@ def validate_scene(scene: Scene) -> None:
             raise SceneError(f"scene {scene.id}: vehicle {v.id} has lane {v.lane!r}")
         if not (v.length > 0 and v.width > 0):
             raise SceneError(f"scene {scene.id}: vehicle {v.id} has a non-positive size")
+        l_f, l_r = v.axles
+        if not (l_f > 0 and l_r > 0 and l_f + l_r <= v.length):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} needs axle distances l_f, l_r "
+                             f"> 0 with l_f + l_r <= its length, got {l_f!r}, {l_r!r}")
         if not (math.isfinite(v.s) and math.isfinite(v.v) and v.v >= 0):
             raise SceneError(f"scene {scene.id}: vehicle {v.id} has bad s or v")
         if v.role == "cav":

@@ -35,7 +35,7 @@ import numpy as np
 from platoonlc.errors import DataError, SceneError
 from platoonlc.scenarios.extract import I80_MAIN_LANES
 from platoonlc.scenarios.ngsim import Trajectories
-from platoonlc.scenarios.scene import Scene, VehicleSpec
+from platoonlc.scenarios.scene import CAV_BODY, Scene, VehicleSpec
 
 #: Probability levels of every quantile table.
 LEVELS = tuple(np.round(np.linspace(0.0, 1.0, 21), 2))
@@ -192,8 +192,11 @@ def _lane_mean(z: float, model: TrafficModel) -> float:
 
 
 def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = I80_CAM6,
-                    n_cavs: int = 3, max_gap: float = 9.0) -> Scene:
-    """One scene (see the module docstring); ``index`` only names it."""
+                    n_cavs: int = 3, max_gap: float = 9.0,
+                    cav_body: tuple[float, float] | None = CAV_BODY) -> Scene:
+    """One scene (see the module docstring); ``index`` only names it. The CAVs get
+    ``cav_body`` (length, width) [m], the paper's car by default; None draws them from the
+    NPC length distribution."""
     # The platoon, drawn with its lane's mean speed until every gap is below max_gap, as the
     # NGSIM rule keeps only such scenes (tight platoons come with slow traffic).
     draws = 0
@@ -204,8 +207,13 @@ def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = 
                              f"{MAX_PLATOON_TRIES} draws")
         z_ol = float(rng.normal())
         mean_ol = _lane_mean(z_ol, model)
-        cav = [dict(zip(("length", "width"), _length(rng), strict=True))
-               for _ in range(n_cavs)]
+        cav = []
+        for _ in range(n_cavs):
+            # Drawn even when the CAV gets cav_body, so that a seed gives the same traffic
+            # whatever the CAVs' bodies.
+            drawn = _length(rng)
+            length, width = drawn if cav_body is None else cav_body
+            cav.append({"length": length, "width": width})
         cav[0]["v"], cav[0]["s"] = _speed(rng, mean_ol, model), 0.0
         gaps = []
         for i in range(1, n_cavs):
@@ -269,7 +277,8 @@ def _queue(rng, vehicles: list[dict], lane: str, mean: float, model: TrafficMode
 
 
 def synthetic_scenes(count: int, seed: int, model: TrafficModel = I80_CAM6,
-                     n_cavs: int = 3, max_gap: float = 9.0) -> list[Scene]:
+                     n_cavs: int = 3, max_gap: float = 9.0,
+                     cav_body: tuple[float, float] | None = CAV_BODY) -> list[Scene]:
     """``count`` scenes from one seeded generator: the same seed gives the same scenes."""
     rng = np.random.default_rng(seed)
-    return [synthetic_scene(rng, i, model, n_cavs, max_gap) for i in range(count)]
+    return [synthetic_scene(rng, i, model, n_cavs, max_gap, cav_body) for i in range(count)]

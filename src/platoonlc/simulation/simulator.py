@@ -62,6 +62,9 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     cav_index = np.array([v.cav_index or 0 for v in veh])
     length = np.array([v.length for v in veh])
     width = np.array([v.width for v in veh])
+    # One geometry per vehicle (VehicleSpec.axles): the simulator moves it, and a CAV's
+    # planner plans it, with these axle distances.
+    l_f, l_r = (np.array(col) for col in zip(*(v.axles for v in veh), strict=True))
     home = np.array([road.tl_offset if v.lane == "TL" else 0.0 for v in veh])
     z = np.zeros((4, nv))
     z[0] = [v.s for v in veh]
@@ -69,7 +72,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     z[3] = [v.v for v in veh]
     u = np.zeros((2, nv))
     cav_rows = [int(np.nonzero(cav_index == i)[0][0]) for i in range(1, cav_index.max() + 1)]
-    coord = Coordinator(strategy, cfg, cav_rows, scene.v_des)
+    coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
+                        bodies=[(l_f[r], l_r[r], width[r], length[r]) for r in cav_rows])
     if recorder is not None:
         for agent in coord.agents:
             agent.planner.recorder = recorder
@@ -101,7 +105,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             a_npc = a_npc + rng.normal(0.0, sim.npc_accel_noise, nv)
         a_npc = np.maximum(a_npc, -sim.npc_max_brake)
         kap = road.kappa(z[0])
-        steer = (np.arctan(length * kap / (1 - kap * z[1]))
+        steer = (np.arctan((l_f + l_r) * kap / (1 - kap * z[1]))
                  - sim.npc_lateral_gain * (z[1] - home) - sim.npc_heading_gain * z[2])
         u_new[0, npc] = a_npc[npc]
         u_new[1, npc] = steer[npc]
@@ -116,7 +120,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                                              z[1] - 0.5 * width, z[1] + 0.5 * width)
         gaps.append((fol_lead, fol_gap, z[3].copy()))
         # Phase 2: all integrate, then collisions are checked.
-        z = euler_step(z, u, kap, dt, 0.5 * length, 0.5 * length)
+        z = euler_step(z, u, kap, dt, l_f, l_r)
         z[3] = np.maximum(z[3], 0.0)
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
             collided.setdefault((int(ids[i]), int(ids[j])), round(t + dt, 6))
