@@ -254,10 +254,15 @@ def calibrate_cmd(data: Path, location: str | None, out: Path) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def compare_cmd(ref, other, as_json) -> None:
     """Compare two benchmark folders run by run (REF is the reference, e.g. --solver ipopt):
-    outcome agreement and collisions of the pairs both hold."""
-    from platoonlc.experiment.compare import compare_markdown, compare_runs, load_runs
+    outcome agreement, collisions, how far the CAVs' inputs are apart, and comfort."""
+    from platoonlc.experiment.compare import (
+        compare_markdown,
+        compare_runs,
+        load_inputs,
+        load_runs,
+    )
 
-    result = compare_runs(load_runs(ref), load_runs(other))
+    result = compare_runs(load_runs(ref), load_runs(other), load_inputs(ref), load_inputs(other))
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:

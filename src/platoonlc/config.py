@@ -186,6 +186,8 @@ class SimulationParams:
             NPC's EIDM output [m/s^2]; 0 keeps NPCs deterministic.
         stop_when_complete_s: end the run this long after the platoon completed [s]
             (negative: always run the full duration).
+        reversal_threshold: smallest swing of a CAV's acceleration that counts as a
+            reversal in the comfort figures [m/s^2] (:mod:`platoonlc.simulation.comfort`).
     """
 
     duration: float = 25.0
@@ -196,8 +198,12 @@ class SimulationParams:
     seed: int = 0
     npc_accel_noise: float = 0.0
     stop_when_complete_s: float = -1.0
+    reversal_threshold: float = 0.2
 
     def __post_init__(self) -> None:
+        if not self.reversal_threshold > 0:
+            raise ConfigError(f"simulation.reversal_threshold must be > 0, "
+                              f"got {self.reversal_threshold!r}")
         if not self.duration > 0:
             raise ConfigError(f"simulation.duration must be > 0, got {self.duration!r}")
         if not self.dt > 0:

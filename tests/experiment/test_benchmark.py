@@ -61,6 +61,15 @@ def test_report_files(uninterrupted):
     assert set(summary["strategies"]) == {"passive", "facilitator"}
     assert "facilitator_superset" in summary
     assert "| passive |" in (out / "summary.md").read_text() and "| passive |" in r.stdout
+    # Comfort per run in results.csv, and its distribution per strategy in the report.
+    assert {"comfort_max_jerk", "comfort_rms_jerk", "comfort_max_steer_rate",
+            "comfort_max_lat_accel", "comfort_accel_reversals"} <= set(df.columns)
+    assert (df.comfort_max_jerk > 0).all()
+    fac = summary["strategies"]["facilitator"]["comfort"]
+    assert fac["max_jerk"]["median"] <= fac["max_jerk"]["p90"] <= fac["max_jerk"]["max"]
+    assert fac["max_jerk"]["max"] == pytest.approx(
+        df[df.strategy == "facilitator"].comfort_max_jerk.max(), abs=1e-3)
+    assert "| largest jerk [m/s³] |" in (out / "summary.md").read_text()
 
 
 def test_resume_after_a_kill_redoes_nothing_and_loses_nothing(uninterrupted, tmp_path):

@@ -2,7 +2,9 @@
 
 import json
 
+import numpy as np
 import pandas as pd
+import pytest
 
 from platoonlc.experiment.compare import compare_markdown, compare_runs
 from tests.test_cli import run
@@ -18,6 +20,17 @@ REF = frame([("a", "passive", True, 10.0, 0), ("a", "facilitator", True, 12.0, 0
              ("c", "facilitator", True, 20.0, 0)])
 OTHER = frame([("a", "passive", True, 11.0, 0), ("a", "facilitator", False, None, 2),
                ("b", "passive", False, None, 0), ("b", "facilitator", True, 15.0, 0)])
+
+
+def test_behaviour_measures_how_far_the_inputs_are_apart():
+    ref_in = {("a", "passive"): np.zeros((20, 3, 2))}
+    other_in = {("a", "passive"): np.zeros((20, 3, 2)) + [0.3, 0.0]}
+    res = compare_runs(REF, OTHER, ref_in, other_in)
+    b = res["behaviour"]
+    assert b["passive"]["input_pairs"] == 1 and b["facilitator"]["input_pairs"] == 0
+    assert b["passive"]["rms_a_median"] == pytest.approx(0.3)
+    assert b["passive"]["rms_delta_max"] == 0.0
+    assert b["facilitator"]["rms_a_median"] is None
 
 
 def test_known_answer():
@@ -46,8 +59,16 @@ def test_cli_compares_two_benchmark_folders(tmp_path):
     assert run(*ARGS, "--count", "2", "--duration", "1", "--out", str(out)).returncode == 0
     r = run("compare", str(out), str(out), "--json")
     assert r.returncode == 0, r.stderr
-    g = json.loads(r.stdout)["groups"]["all"]
+    res = json.loads(r.stdout)
+    g = res["groups"]["all"]
     assert g["pairs"] == 4 and g["outcome_agreement"] == 1.0 and g["new_collision_runs"] == 0
+    # Behaviour: every run kept its CAV inputs; a folder against itself differs by nothing.
+    b = res["behaviour"]["all"]
+    assert b["input_pairs"] == 4 and b["rms_a_max"] == 0.0 and b["rms_delta_max"] == 0.0
+    assert set(b["comfort"]) >= {"max_jerk", "rms_jerk", "accel_reversals"}
+    assert b["comfort"]["max_jerk"]["ref"] == b["comfort"]["max_jerk"]["other"] > 0
+    md = run("compare", str(out), str(out)).stdout
+    assert "CAV acceleration difference, RMS over a run" in md
 
 
 def test_cli_rejects_a_folder_without_results_and_a_broken_store(tmp_path):

@@ -1,5 +1,6 @@
 """Two benchmark outputs against each other, run by run: does the same (scene, strategy)
-give the same completion outcome, and does either collide where the other does not?
+give the same completion outcome, does either collide where the other does not, and do the
+CAVs behave alike (how far their closed-loop inputs are apart, and the comfort of each)?
 
 This is how the fast backend is held to the IPOPT reference in closed loop (issue 3: outcome
 agreement >= 0.95, no new collisions), and how any change of configuration can be judged
@@ -11,36 +12,53 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from platoonlc.errors import DataError
-from platoonlc.experiment.report import _fmt, results_frame
+from platoonlc.experiment.report import COMFORT_FIGURES, _fmt, results_frame
 from platoonlc.experiment.store import ResultStore
+from platoonlc.simulation.comfort import input_difference
 
-#: Columns of a run that the comparison reads.
+#: Columns of a run that the comparison reads (and the comfort columns, where present).
 KEYS = ["scene_id", "strategy"]
 FIELDS = ["completed", "completion_time_s", "collisions"]
+COMFORT_COLUMNS = [f"comfort_{name}" for name in COMFORT_FIGURES]
+
+
+def _store(out: Path) -> Path:
+    path = out / "results.sqlite"
+    if not path.is_file():
+        raise DataError(f"{out}: no benchmark results (results.sqlite) there")
+    return path
 
 
 def load_runs(out: Path) -> pd.DataFrame:
     """The stored runs of the benchmark folder ``out`` (one row per scene and strategy)."""
-    path = out / "results.sqlite"
-    if not path.is_file():
-        raise DataError(f"{out}: no benchmark results (results.sqlite) there")
-    df = results_frame(ResultStore.read_rows(path))
+    df = results_frame(ResultStore.read_rows(_store(out)))
     if df.empty:
         raise DataError(f"{out}: the benchmark has no finished run yet")
-    return df[KEYS + FIELDS]
+    return df[KEYS + FIELDS + [c for c in COMFORT_COLUMNS if c in df]]
 
 
-def compare_runs(ref: pd.DataFrame, other: pd.DataFrame) -> dict:
+def load_inputs(out: Path) -> dict:
+    """{(scene_id, strategy): CAV inputs (steps, n_cav, 2)} of the runs of ``out`` that kept
+    them (every run of this version does)."""
+    return ResultStore.read_inputs(_store(out))
+
+
+def compare_runs(ref: pd.DataFrame, other: pd.DataFrame, ref_inputs: dict | None = None,
+                 other_inputs: dict | None = None) -> dict:
     """Pairwise agreement of ``other`` with ``ref``, per strategy and over all pairs.
 
     Per group: ``pairs``; ``same_outcome`` and ``outcome_agreement`` (fraction of pairs that
     both complete or both do not); completions of each side and of both; the mean completion
     time of each side over the pairs both complete [s]; runs with a collision on each side;
     ``new_collision_runs`` (other collides, ref does not). ``differing`` and ``collisions``
-    list those pairs.
+    list those pairs. ``behaviour`` holds, per group, how far the CAVs' inputs of the two
+    sides are apart over the pairs whose inputs both sides kept (the RMS over steps and
+    CAVs of the difference of a [m/s^2] and of delta [rad], its median and largest value
+    over the pairs) and the median comfort figures of each side.
     """
     m = ref.merge(other, on=KEYS, suffixes=("_ref", "_other"))
     m["same"] = m.completed_ref == m.completed_other
@@ -64,12 +82,39 @@ def compare_runs(ref: pd.DataFrame, other: pd.DataFrame) -> dict:
             "new_collision_runs": int((coll_other & ~coll_ref)[idx].sum()),
         }
     cols = KEYS + ["completed_ref", "completed_other"]
+    diffs = {}
+    for key in zip(m.scene_id, m.strategy, strict=True):
+        if ref_inputs and other_inputs and key in ref_inputs and key in other_inputs:
+            diffs[key] = input_difference(ref_inputs[key], other_inputs[key])
+    behaviour = {}
+    for name in groups:
+        g = m if name == "all" else m[m.strategy == name]
+        d = [diffs[k] for k in zip(g.scene_id, g.strategy, strict=True)
+             if k in diffs and diffs[k]["steps"]]
+        behaviour[name] = {
+            "input_pairs": len(d),
+            **{f"{stat}_{q}": _q([x[stat] for x in d], q) for stat in ("rms_a", "rms_delta")
+               for q in ("median", "max")},
+            "comfort": {fig: {side: _q(g[f"comfort_{fig}_{side}"].dropna(), "median")
+                              for side in ("ref", "other")}
+                        for fig in COMFORT_FIGURES
+                        if f"comfort_{fig}_ref" in g and f"comfort_{fig}_other" in g},
+        }
     return {
         "groups": groups,
+        "behaviour": behaviour,
         "differing": m.loc[~m.same, cols].to_dict("records"),
         "collisions": m.loc[coll_ref | coll_other,
                             KEYS + ["collisions_ref", "collisions_other"]].to_dict("records"),
     }
+
+
+def _q(x, which: str) -> float | None:
+    """Median or largest value of ``x`` (None if empty)."""
+    x = np.asarray(list(x), float)
+    if x.size == 0:
+        return None
+    return round(float(np.median(x) if which == "median" else np.max(x)), 4)
 
 
 def _mean(x: pd.Series) -> float | None:
@@ -78,22 +123,38 @@ def _mean(x: pd.Series) -> float | None:
 
 def compare_markdown(result: dict, ref_name: str, other_name: str) -> str:
     """The comparison as a Markdown table plus the lists of differing pairs."""
-    g = result["groups"]
+    g, b = result["groups"], result.get("behaviour", {})
     names = list(g)
     rows = [
-        ("pairs", lambda x: str(x["pairs"])),
+        ("pairs", lambda n: str(g[n]["pairs"])),
         ("same completion outcome",
-         lambda x: f"{x['same_outcome']} ({_fmt(x['outcome_agreement'], 3)})"),
+         lambda n: f"{g[n]['same_outcome']} ({_fmt(g[n]['outcome_agreement'], 3)})"),
         (f"completed: {ref_name} / {other_name} / both",
-         lambda x: f"{x['completed_ref']} / {x['completed_other']} / {x['completed_both']}"),
+         lambda n: f"{g[n]['completed_ref']} / {g[n]['completed_other']} / "
+                   f"{g[n]['completed_both']}"),
         (f"mean completion time where both completed, {ref_name} / {other_name} [s]",
-         lambda x: f"{_fmt(x['mean_time_both_ref_s'])} / {_fmt(x['mean_time_both_other_s'])}"),
+         lambda n: f"{_fmt(g[n]['mean_time_both_ref_s'])} / "
+                   f"{_fmt(g[n]['mean_time_both_other_s'])}"),
         (f"runs with a collision, {ref_name} / {other_name}",
-         lambda x: f"{x['collision_runs_ref']} / {x['collision_runs_other']}"),
-        (f"runs that collide with {other_name} only", lambda x: str(x["new_collision_runs"])),
+         lambda n: f"{g[n]['collision_runs_ref']} / {g[n]['collision_runs_other']}"),
+        (f"runs that collide with {other_name} only", lambda n: str(g[n]["new_collision_runs"])),
     ]
+    if b:
+        rows += [
+            ("pairs with both input trajectories", lambda n: str(b[n]["input_pairs"])),
+            ("CAV acceleration difference, RMS over a run: median / max [m/s²]",
+             lambda n: f"{_fmt(b[n]['rms_a_median'], 3)} / {_fmt(b[n]['rms_a_max'], 3)}"),
+            ("CAV steering difference, RMS over a run: median / max [rad]",
+             lambda n: f"{_fmt(b[n]['rms_delta_median'], 4)} / "
+                       f"{_fmt(b[n]['rms_delta_max'], 4)}"),
+        ]
+        for fig, label in COMFORT_FIGURES.items():
+            if all(fig in b[n]["comfort"] for n in names):
+                rows.append((f"median {label}, {ref_name} / {other_name}",
+                             lambda n, fig=fig: f"{_fmt(b[n]['comfort'][fig]['ref'])} / "
+                                                f"{_fmt(b[n]['comfort'][fig]['other'])}"))
     lines = [f"| | {' | '.join(names)} |", "|---" * (len(names) + 1) + "|"]
-    lines += [f"| {label} | {' | '.join(f(g[n]) for n in names)} |" for label, f in rows]
+    lines += [f"| {label} | {' | '.join(f(n) for n in names)} |" for label, f in rows]
     for title, key in (("Pairs with different outcomes", "differing"),
                        ("Pairs with a collision", "collisions")):
         items = result[key]

@@ -21,6 +21,15 @@ import pandas as pd  # noqa: E402
 
 from platoonlc.fileio import write_text_atomic  # noqa: E402
 
+#: Comfort figures of a run (results.csv columns ``comfort_<name>``) with their units, as
+#: the report shows their distribution over the runs of each strategy.
+COMFORT_FIGURES = {"max_jerk": "largest jerk [m/s³]", "rms_jerk": "RMS jerk [m/s³]",
+                   "max_steer_rate": "largest steering rate [rad/s]",
+                   "max_lat_accel": "largest lateral acceleration [m/s²]",
+                   "accel_reversals": "acceleration reversals > threshold [-]"}
+#: Quantiles of the comfort distribution in summary.json and summary.md.
+COMFORT_QUANTILES = {"median": 50, "p90": 90, "max": 100}
+
 #: The paper's Table 3 (200 NGSIM I-80 scenes).
 PAPER_TABLE3 = {"passive": {"completions": 27, "mean_completion_s": 12.20},
                 "facilitator": {"completions": 57, "mean_completion_s": 12.64}}
@@ -34,9 +43,9 @@ def _flatten(summary: dict) -> dict:
         elif k == "cav_completion_s":
             for i, t in enumerate(v, start=1):
                 row[f"cav{i}_completion_s"] = t
-        elif k == "solver":
+        elif k in ("solver", "comfort"):
             for sk, sv in v.items():
-                row[f"solver_{sk}"] = sv
+                row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, list) else sv
         else:
             row[k] = v
     return row
@@ -73,6 +82,7 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
             "solver_failures": int(d["solver_failures"].sum()),
             "solves": int(d["solver_solves"].sum()),
             "median_solve_ms": round(float(d["solver_median_ms"].median()), 3) if len(d) else None,
+            "comfort": comfort_distribution(d),
         }
     if {"passive", "facilitator"} <= set(strategies):
         comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
@@ -82,6 +92,20 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
                                       & ~comp["facilitator"].astype(bool)]
             out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
             out["facilitator_superset"] = len(only_passive) == 0
+    return out
+
+
+def comfort_distribution(runs: pd.DataFrame) -> dict:
+    """{figure: {median, p90, max}} of the comfort figures over ``runs`` (empty if the runs
+    carry none, e.g. a store written before comfort was measured)."""
+    out = {}
+    for name in COMFORT_FIGURES:
+        col = f"comfort_{name}"
+        if col not in runs or runs[col].isna().all():
+            continue
+        x = runs[col].dropna().astype(float).to_numpy()
+        out[name] = {q: round(float(np.percentile(x, p)), 3)
+                     for q, p in COMFORT_QUANTILES.items()}
     return out
 
 
@@ -101,6 +125,15 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                      f"{_fmt(r['mean_completion_s'])} | {paper.get('completions', '-')} | "
                      f"{_fmt(paper.get('mean_completion_s'))} | {r['runs_with_collisions']} | "
                      f"{r['solver_failures']} |")
+    comfort = {s: r.get("comfort", {}) for s, r in summary["strategies"].items()}
+    if any(comfort.values()):
+        lines += ["", "Comfort of the CAVs over the runs of each strategy (median / p90 / max):",
+                  "", "| figure | " + " | ".join(comfort) + " |",
+                  "|---" * (len(comfort) + 1) + "|"]
+        for name, label in COMFORT_FIGURES.items():
+            cells = [" / ".join(_fmt(c[name][q]) for q in COMFORT_QUANTILES)
+                     if name in c else "-" for c in comfort.values()]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if "facilitator_superset" in summary:
         lines += ["", "Superset check (every scene the passive baseline completed, the "
                   f"facilitator completed too): "

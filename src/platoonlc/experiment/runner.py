@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from platoonlc.config import Config
 from platoonlc.errors import ConfigError
-from platoonlc.experiment.store import ResultStore
+from platoonlc.experiment.store import ResultStore, pack_inputs
 from platoonlc.scenarios.scene import Scene
 
 BACKENDS = ("local", "ray")
@@ -54,12 +54,13 @@ class Job:
     strategy: str
 
 
-def run_job(scene_dict: dict, strategy: str, cfg: Config) -> dict:
-    """Simulate one (scene, strategy) pair and return its summary (a worker's task)."""
+def run_job(scene_dict: dict, strategy: str, cfg: Config) -> tuple[dict, bytes]:
+    """Simulate one (scene, strategy) pair (a worker's task): its summary and its packed
+    CAV input trajectory (:func:`platoonlc.experiment.store.pack_inputs`)."""
     from platoonlc.simulation.simulator import simulate
 
-    scene = Scene.from_dict(scene_dict)
-    return simulate(scene, strategy, cfg).summary.to_dict()
+    result = simulate(Scene.from_dict(scene_dict), strategy, cfg)
+    return result.summary.to_dict(), pack_inputs(result.cav_inputs)
 
 
 def fingerprint(scenes: list[Scene], cfg: Config) -> str:
@@ -72,7 +73,7 @@ def fingerprint(scenes: list[Scene], cfg: Config) -> str:
 
 
 def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-           on_done: Callable[[Job, dict], None]) -> None:
+           on_done: Callable[[Job, tuple[dict, bytes]], None]) -> None:
     ctx = get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         todo = iter(jobs)
@@ -97,7 +98,7 @@ def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
 
 
 def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-         address: str | None, on_done: Callable[[Job, dict], None]) -> None:
+         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None]) -> None:
     try:
         import ray
     except ImportError:
@@ -167,8 +168,9 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     bar = tqdm(total=total, initial=total - len(jobs), unit="run", desc="benchmark",
                disable=not show_progress, file=sys.stderr, smoothing=0.05)
 
-    def on_done(job: Job, summary: dict) -> None:
-        store.add(job.index, scenes[job.index].id, job.strategy, summary)
+    def on_done(job: Job, result: tuple[dict, bytes]) -> None:
+        summary, inputs = result
+        store.add(job.index, scenes[job.index].id, job.strategy, summary, inputs)
         bar.update(1)
 
     try:

@@ -4,7 +4,9 @@
    every planner problem (mode and NLP data, trial solves included).
 2. Closed loop with the fast backend on the same scene-strategy pairs: the outcome agreement
    is the share of pairs whose completion outcome (every CAV in the TL, or not) is the same,
-   and collisions are counted.
+   and collisions are counted. Behaviour is compared too: how far the CAVs' applied inputs
+   of the two closed loops are apart (RMS over the run of the difference of a and of delta)
+   and the comfort figures of each (:mod:`platoonlc.simulation.comfort`).
 3. Replay: every recorded problem is solved by both backends, one right after the other (in
    alternating order), so that both see the same machine load; per backend and mode: solves,
    failures, median, p90 and p99 wall time; agreement of the first input and the objective
@@ -21,9 +23,11 @@ import numpy as np
 from tqdm import tqdm
 
 from platoonlc.config import Config
+from platoonlc.experiment.report import COMFORT_FIGURES
 from platoonlc.planning.backends import make_backend
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.synthetic import synthetic_scenes
+from platoonlc.simulation.comfort import input_difference
 from platoonlc.simulation.simulator import simulate
 
 STRATEGY_PAIR = ("passive", "facilitator")
@@ -50,16 +54,21 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     bar = tqdm(total=2 * len(pairs), desc="closed loops", unit="run",
                disable=not show_progress, file=sys.stderr)
     for sc, st in pairs:
-        ref = simulate(sc, st, ipopt_cfg,
-                       recorder=lambda mode, data: records.append((mode.value, data))).summary
+        ref_run = simulate(sc, st, ipopt_cfg,
+                           recorder=lambda mode, data: records.append((mode.value, data)))
         bar.update(1)
-        fast = simulate(sc, st, fast_cfg).summary
+        fast_run = simulate(sc, st, fast_cfg)
         bar.update(1)
+        ref, fast = ref_run.summary, fast_run.summary
         outcomes.append({"scene": sc.id, "strategy": st, "ipopt_completed": ref.completed,
                          "fast_completed": fast.completed,
                          "ipopt_completion_s": ref.completion_time_s,
                          "fast_completion_s": fast.completion_time_s,
-                         "ipopt_collisions": ref.collisions, "fast_collisions": fast.collisions})
+                         "ipopt_collisions": ref.collisions, "fast_collisions": fast.collisions,
+                         "input_difference": input_difference(ref_run.cav_inputs,
+                                                              fast_run.cav_inputs),
+                         "ipopt_comfort": ref.comfort.to_dict(),
+                         "fast_comfort": fast.comfort.to_dict()})
     bar.close()
     backends = {"ipopt": make_backend(ipopt_cfg.planner, "ipopt"),
                 "fast": make_backend(fast_cfg.planner, "fast")}
@@ -106,10 +115,29 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     report["outcome_agreement"] = round(float(np.mean(same)), 4) if same else None
     report["new_collisions"] = int(sum(max(o["fast_collisions"] - o["ipopt_collisions"], 0)
                                        for o in outcomes))
+    report["behaviour"] = _behaviour(outcomes)
     report["scenes"] = k_scenes
     report["problems"] = len(records)
     report["outcomes"] = outcomes
     return report
+
+
+def _behaviour(outcomes: list[dict]) -> dict:
+    """Medians over the closed-loop pairs: input difference and each backend's comfort."""
+    def med(values):
+        v = [x for x in values if x is not None]
+        return round(float(np.median(v)), 4) if v else None
+
+    diff = [o["input_difference"] for o in outcomes]
+    return {
+        "median_rms_a": med(d["rms_a"] for d in diff),
+        "max_rms_a": max((d["rms_a"] for d in diff if d["rms_a"] is not None), default=None),
+        "median_rms_delta": med(d["rms_delta"] for d in diff),
+        "max_rms_delta": max((d["rms_delta"] for d in diff if d["rms_delta"] is not None),
+                             default=None),
+        "comfort": {name: {b: med(o[f"{b}_comfort"][name] for o in outcomes)
+                           for b in ("ipopt", "fast")} for name in COMFORT_FIGURES},
+    }
 
 
 def report_markdown(r: dict) -> str:
@@ -129,4 +157,11 @@ def report_markdown(r: dict) -> str:
               f"closed-loop outcome agreement: {r['outcome_agreement']} over "
               f"{len(r['outcomes'])} scene-strategy pairs; new collisions: "
               f"{r['new_collisions']}"]
+    b = r["behaviour"]
+    lines += [f"closed-loop CAV inputs, fast against IPOPT (RMS over a run): acceleration "
+              f"median {b['median_rms_a']} m/s² (largest {b['max_rms_a']}), steering median "
+              f"{b['median_rms_delta']} rad (largest {b['max_rms_delta']})",
+              "", "| comfort (median over the closed loops) | ipopt | fast |", "|---|---|---|"]
+    lines += [f"| {label} | {b['comfort'][name]['ipopt']} | {b['comfort'][name]['fast']} |"
+              for name, label in COMFORT_FIGURES.items()]
     return "\n".join(lines) + "\n"

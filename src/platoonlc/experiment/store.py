@@ -12,9 +12,13 @@ resuming with other scenes or another config is refused instead of mixing result
 
 from __future__ import annotations
 
+import io
 import json
 import sqlite3
+import zlib
 from pathlib import Path
+
+import numpy as np
 
 from platoonlc.errors import PlatoonLCError
 
@@ -27,9 +31,23 @@ CREATE TABLE IF NOT EXISTS runs (
     scene_id TEXT NOT NULL,
     strategy TEXT NOT NULL,
     summary TEXT NOT NULL,
+    inputs BLOB,
     PRIMARY KEY (scene_index, strategy)
 );
 """
+SELECT_INPUTS = "SELECT scene_id, strategy, inputs FROM runs WHERE inputs IS NOT NULL"
+
+
+def pack_inputs(inputs: np.ndarray) -> bytes:
+    """The CAV input trajectory of a run (steps, n_cav, 2), as float32 .npy, deflated."""
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(inputs, np.float32), allow_pickle=False)
+    return zlib.compress(buf.getvalue())
+
+
+def unpack_inputs(blob: bytes) -> np.ndarray:
+    """Inverse of :func:`pack_inputs`."""
+    return np.load(io.BytesIO(zlib.decompress(blob)), allow_pickle=False)
 
 
 class StoreError(PlatoonLCError):
@@ -45,6 +63,9 @@ class ResultStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.executescript(SCHEMA)
+        columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
+        if "inputs" not in columns:  # a store written before input trajectories were kept
+            self._db.execute("ALTER TABLE runs ADD COLUMN inputs BLOB")
 
     @classmethod
     def open(cls, out: Path, fingerprint: str, resume: bool) -> ResultStore:
@@ -77,26 +98,45 @@ class ResultStore:
         """Keys (scene_index, strategy) of the finished runs."""
         return {(i, s) for i, s in self._db.execute("SELECT scene_index, strategy FROM runs")}
 
-    def add(self, scene_index: int, scene_id: str, strategy: str, summary: dict) -> None:
-        """Store one finished run, atomically."""
+    def add(self, scene_index: int, scene_id: str, strategy: str, summary: dict,
+            inputs: bytes | None = None) -> None:
+        """Store one finished run (its summary and its packed CAV inputs), atomically."""
         with self._db:
             self._db.execute("BEGIN IMMEDIATE")
             self._db.execute(
-                "INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary) "
-                "VALUES (?, ?, ?, ?)",
-                (scene_index, scene_id, strategy, json.dumps(summary)))
+                "INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary, inputs) "
+                "VALUES (?, ?, ?, ?, ?)",
+                (scene_index, scene_id, strategy, json.dumps(summary), inputs))
+
+    @staticmethod
+    def _read_only(path: Path, query: str) -> list[tuple]:
+        try:
+            db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0)
+            try:
+                return list(db.execute(query))
+            finally:
+                db.close()
+        except sqlite3.Error as exc:
+            raise StoreError(f"{path}: not a readable benchmark store ({exc})") from None
 
     @staticmethod
     def read_rows(path: Path) -> list[tuple[int, str, str, dict]]:
         """The runs stored in ``path``, read-only (a benchmark may be writing to it)."""
+        rows = ResultStore._read_only(path, SELECT_RUNS)
         try:
-            db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0)
-            try:
-                return [(i, sid, s, json.loads(js)) for i, sid, s, js in db.execute(SELECT_RUNS)]
-            finally:
-                db.close()
-        except (sqlite3.Error, json.JSONDecodeError) as exc:
+            return [(i, sid, s, json.loads(js)) for i, sid, s, js in rows]
+        except json.JSONDecodeError as exc:
             raise StoreError(f"{path}: not a readable benchmark store ({exc})") from None
+
+    @staticmethod
+    def read_inputs(path: Path) -> dict[tuple[str, str], np.ndarray]:
+        """{(scene_id, strategy): CAV inputs (steps, n_cav, 2)} of the runs of ``path`` that
+        kept them, read-only."""
+        try:
+            return {(sid, s): unpack_inputs(blob)
+                    for sid, s, blob in ResultStore._read_only(path, SELECT_INPUTS)}
+        except (zlib.error, ValueError) as exc:
+            raise StoreError(f"{path}: unreadable input trajectories ({exc})") from None
 
     def rows(self) -> list[tuple[int, str, str, dict]]:
         """Every stored run, ordered by scene and strategy."""

@@ -1,4 +1,5 @@
-"""Metrics of one run: completion, safety (collisions, gaps, TTC), modes, solver statistics."""
+"""Metrics of one run: completion, safety (collisions, gaps, TTC), comfort, modes, solver
+statistics."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from platoonlc.planning.mpc import Mode
+from platoonlc.simulation.comfort import ComfortStats
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class RunSummary:
         min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
         min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.
         mode_time_s: time each CAV spent in each mode [s].
+        comfort: ride comfort of the CAVs (:mod:`platoonlc.simulation.comfort`).
         solver: solver statistics.
         duration_s: simulated time [s]; steps: steps simulated [-]; wall_s: wall time [s].
     """
@@ -66,6 +69,7 @@ class RunSummary:
     min_gap_cav_m: float
     min_ttc_cav_s: float
     mode_time_s: dict
+    comfort: ComfortStats
     solver: SolverStats
     duration_s: float
     steps: int
@@ -83,7 +87,8 @@ def _percentile(x, q) -> float:
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
-def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s):
+def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
+              comfort: ComfortStats):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = np.inf
     for lead, gap, v in gaps:
@@ -126,5 +131,6 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
         mode_time_s={str(a.index): {m.value: round(a.mode_steps[m] * dt, 6) for m in Mode}
                      for a in agents},
-        solver=solver, duration_s=round(steps * dt, 6), steps=steps, wall_s=round(wall_s, 3),
+        comfort=comfort, solver=solver, duration_s=round(steps * dt, 6), steps=steps,
+        wall_s=round(wall_s, 3),
     )

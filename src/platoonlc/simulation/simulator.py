@@ -17,6 +17,7 @@ from platoonlc.coordination.strategies import Coordinator
 from platoonlc.models import geometry
 from platoonlc.models.vehicle import euler_step
 from platoonlc.scenarios.scene import Scene
+from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.traffic.eidm import eidm_acceleration
 
@@ -31,10 +32,13 @@ class RunResult:
     Attributes:
         summary: the run's metrics.
         log: one row per vehicle and step (columns :data:`LOG_COLUMNS`, SI units).
+        cav_inputs: the inputs the CAVs applied, shape (steps, n_cav, 2): a [m/s^2] and
+            delta [rad] of CAV 1, 2, ... at each step.
     """
 
     summary: RunSummary
     log: pd.DataFrame
+    cav_inputs: np.ndarray
 
 
 def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
@@ -84,6 +88,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     n_steps = int(round(sim.duration / dt))
     log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
     gaps = []
+    cav_u, cav_v = [], []
     collided: dict[tuple[int, int], float] = {}
     mode_names = np.array([""] * nv, dtype=object)
     wall0 = time.perf_counter()
@@ -116,6 +121,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             mode_names[a.row] = a.mode.value
             a.mode_steps[a.mode] += 1
         _log_step(log, t, z, u, mode_names)
+        cav_u.append(u[:, cav_rows].T.copy())
+        cav_v.append(z[3, cav_rows].copy())
         fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
                                              z[1] - 0.5 * width, z[1] + 0.5 * width)
         gaps.append((fol_lead, fol_gap, z[3].copy()))
@@ -133,9 +140,14 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             break
     wall = time.perf_counter() - wall0
     frame = _log_frame(log, veh, ids, is_cav, cav_index, length, width, road)
+    inputs = np.array(cav_u).reshape(-1, len(cav_rows), 2)
+    comfort = comfort_stats(inputs[..., 0], inputs[..., 1],
+                            np.array(cav_v).reshape(-1, len(cav_rows)),
+                            (l_f + l_r)[cav_rows], dt, sim.reversal_threshold)
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
-                        is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall)
-    return RunResult(summary=summary, log=frame)
+                        is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
+                        comfort=comfort)
+    return RunResult(summary=summary, log=frame, cav_inputs=inputs)
 
 
 def _log_step(log, t, z, u, modes) -> None:
