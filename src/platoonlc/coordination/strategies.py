@@ -390,6 +390,19 @@ class Coordinator:
                                             in_target_lane=False)
             if res is not None:
                 adopted[1] = res
+        # Whenever every follower still in the OL can change lanes at once, they all do,
+        # wherever they are: the baseline's move, so that the facilitator strategy takes
+        # every simultaneous opening the baseline would take (the superset property by
+        # design). Tried only when every pre-check passes; a CAV whose slot trial below
+        # also runs then solves twice in that step.
+        waiting = [b for b in followers if not b.in_tl and b.mode is not Mode.LC]
+        if waiting and (f.in_tl or f.mode is Mode.LC):
+            trials, _ = self._group_trial(waiting, snap, pred, all_or_nothing=True)
+            if all(trials.values()):
+                for b in waiting:
+                    b.mode = Mode.LC
+                    adopted[b.index] = trials[b.index]
+                return
         # GR -> LC of the followers at their slots.
         # Followers merge front to back: CAV i is ready at its slot once every CAV ahead of
         # it in the formation is in the TL or ready too (a contiguous group may go at once).
