@@ -26,6 +26,13 @@ from platoonlc.traffic.eidm import EIDMParams
 
 #: Planner backends (see :mod:`platoonlc.planning.backends`).
 SOLVERS = ("fast", "ipopt")
+#: The state set Z of e_y in LK and GR mode (``planner.lane_set``).
+LANE_SETS = ("lane", "road")
+#: Formation slots (``coordination.slot_formula``): the DESIGN-NOTES reading of eq. (Pi),
+#: (n - i + 1) spacings ahead of the facilitator, or the formula as printed, (n - i) d_safe.
+SLOT_FORMULAS = ("corrected", "printed")
+#: Speed reference in GR mode (``coordination.gr_speed_ref``).
+GR_SPEED_REFS = ("reference", "v_des")
 
 
 @dataclass(frozen=True)
@@ -90,6 +97,17 @@ class PlannerParams:
             complete, enough for 0.45 m/s of lateral speed at 15 m/s) 0.3 m.
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
+        safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
+            terminal_brake (and each leader's), so the plan ends in a state from which it can
+            still stop (not in the paper; False gives the paper's row on s_N).
+        track_lane_speed: track the speed along the lane, v cos e_psi (not in the paper;
+            False tracks v, as eq. 6 does).
+        lane_set: the state set Z of e_y in LK and GR mode: ``lane`` (the CAV's own lane,
+            widened by the funnel of docs/deviations.md 5c) or ``road`` (the carriageway,
+            the paper's "road boundaries").
+        lc_terminal_steer: the LC terminal set also fixes delta_{N-1} to the steering that
+            holds the TL centre line, atan(L kappa / (1 - kappa e_y,TL)) (0 on a straight
+            road), which makes the terminal set an equilibrium (not in the paper).
     """
 
     horizon: int = 40
@@ -116,6 +134,10 @@ class PlannerParams:
     rti_tol: float = 0.05
     rti_rescue: bool = True
     heading_max: float = 0.03
+    safe_stop_terminal: bool = True
+    track_lane_speed: bool = True
+    lane_set: str = "lane"
+    lc_terminal_steer: bool = True
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -123,6 +145,9 @@ class PlannerParams:
         for f in ("dt", "terminal_brake", "heading_max", "rti_tol", "c_s_terminal"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")
+        if self.lane_set not in LANE_SETS:
+            raise ConfigError(f"planner.lane_set must be one of {', '.join(LANE_SETS)}, "
+                              f"got {self.lane_set!r}")
         if self.solver not in SOLVERS:
             raise ConfigError(f"planner.solver must be one of {', '.join(SOLVERS)}, "
                               f"got {self.solver!r}")
@@ -146,8 +171,23 @@ class CoordinationParams:
         slot_tol: r_satisfied: |d^i - d^i_des| below this [m].
         facilitator_margin: extra free space the facilitator opens beyond n d_safe [m]
             (d^1_des = n d_safe + margin; the paper's Table 1 calls d^1_des a *minimum*).
-        in_lane_tol: a vehicle counts as in a lane while its centre is within half a lane
-            width of the lane centre minus this [m] (used for the OL-front constraint in LC).
+        slot_formula: ``corrected`` (follower i's slot is n - i + 1 spacings of d_safe +
+            margin / n ahead of the facilitator, the DESIGN-NOTES reading) or ``printed``
+            (eq. Pi as printed: (n - i) d_safe, which puts CAV n where the facilitator is).
+        hold_slot_after_merge: a follower that has changed lanes holds its slot (GR) until
+            LC_complete^P (the paper: LC -> LK at once).
+        merge_front_to_back: a follower may start its lane change only when every follower
+            ahead of it in the formation is in the TL or starts with it (the paper: any
+            follower at its slot).
+        gr_speed_ref: speed reference in GR mode: ``reference`` (the reference vehicle's
+            speed) or ``v_des`` (the paper: the road's desired speed).
+        hold_after_abort: after an aborted lane change, hold the lateral position while a
+            car is alongside in the lane to return to (the paper returns at once).
+        lc_ol_front: in LC mode keep the car ahead in the OL as a slacked constraint while
+            the CAV is still in the OL (DESIGN-NOTES; the paper: the TL constraint only).
+        simultaneous_followers: in the facilitator strategy, every follower still in the OL
+            changes lanes at once whenever that is feasible, wherever it is (the superset
+            property by design; the paper: only at the slots).
     """
 
     n_cavs: int = 3
@@ -156,7 +196,13 @@ class CoordinationParams:
     complete_tol_v_lat: float = 0.3
     slot_tol: float = 1.5
     facilitator_margin: float = 3.0
-    in_lane_tol: float = 0.0
+    slot_formula: str = "corrected"
+    hold_slot_after_merge: bool = True
+    merge_front_to_back: bool = True
+    gr_speed_ref: str = "reference"
+    hold_after_abort: bool = True
+    lc_ol_front: bool = True
+    simultaneous_followers: bool = True
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:
@@ -164,6 +210,10 @@ class CoordinationParams:
         for f in ("complete_tol_y", "complete_tol_psi", "complete_tol_v_lat", "slot_tol"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"coordination.{f} must be > 0, got {getattr(self, f)!r}")
+        for f, allowed in (("slot_formula", SLOT_FORMULAS), ("gr_speed_ref", GR_SPEED_REFS)):
+            if getattr(self, f) not in allowed:
+                raise ConfigError(f"coordination.{f} must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, f)!r}")
         if self.facilitator_margin < 0:
             raise ConfigError(
                 f"coordination.facilitator_margin must be >= 0, got {self.facilitator_margin!r}"

@@ -29,7 +29,7 @@ def recorded(mode: Mode, v0: float, front_ub=FREE) -> NLPData:
 def leader_bound(v0: float) -> np.ndarray:
     k = np.arange(N + 1) * CFG.planner.dt
     ub = 25.0 + 10.0 * k - 6.47
-    ub[N - 1] += 10.0**2 / (2 * CFG.planner.terminal_brake)
+    ub[N] += 10.0**2 / (2 * CFG.planner.terminal_brake)
     return ub
 
 

@@ -80,7 +80,7 @@ def test_acc_constraint_keeps_d_safe_behind_a_slower_leader(solver):
     k = np.arange(N + 1) * CFG.planner.dt
     s_front = 30.0 + 10.0 * k
     front = s_front - d_safe
-    front[N - 1] += 10.0**2 / (2 * CFG.planner.terminal_brake)
+    front[N] += 10.0**2 / (2 * CFG.planner.terminal_brake)  # the terminal row
     front[0] += 10.0**2 / (2 * CFG.planner.terminal_brake)  # the brake-now row
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 12.0]), np.zeros(2), Mode.LK, 0.0,
                                 20.0, front_ub=front))
@@ -102,7 +102,7 @@ def test_brake_now_row_brakes_behind_a_leader_that_could_stop(solver):
     k = np.arange(N + 1) * CFG.planner.dt
     s_front = 12.0 + 10.0 * k + k**2
     front = s_front - d_safe
-    front[N - 1] += (10.0 + 2 * k[N - 1]) ** 2 / (2 * b)
+    front[N] += (10.0 + 2 * k[N]) ** 2 / (2 * b)  # the terminal row credits the stop
     front[0] = 12.0 + 10.0**2 / (2 * b) - d_safe
     res = planner.solve(request(np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2), Mode.LK, 0.0,
                                 14.0, front_ub=front))

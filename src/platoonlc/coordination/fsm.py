@@ -33,14 +33,14 @@ def facilitator_transition(mode: Mode, *, lc_feasible: bool, lc_complete: bool,
 
 def follower_transition(mode: Mode, *, lc_feasible: bool, lc_complete: bool,
                         lc_complete_1: bool, lc_complete_p: bool, r_satisfied: bool,
-                        in_target_lane: bool) -> Mode:
+                        in_target_lane: bool, hold_slot: bool = True) -> Mode:
     """Non-facilitator CAV i >= 2: LK -> GR -> LC -> GR -> LK.
 
     LK -> GR when LC_complete^1 (and not yet in the TL); GR -> LC when r_satisfied^i and
     LC_feasible^i; LC -> LK (abort) when LC is no longer feasible. After LC_complete^i the
     CAV keeps holding its slot in the TL (GR) until LC_complete^P, then LK; the paper goes
-    LC -> LK at once, which lets a CAV that changed first drive up into the slot of a CAV
-    still waiting (see docs/deviations.md).
+    LC -> LK at once (``hold_slot = False``), which lets a CAV that changed first drive up
+    into the slot of a CAV still waiting (see docs/deviations.md).
     """
     if mode is Mode.LK:
         return Mode.GR if (lc_complete_1 and not in_target_lane) else Mode.LK
@@ -50,7 +50,7 @@ def follower_transition(mode: Mode, *, lc_feasible: bool, lc_complete: bool,
         return Mode.LC if (r_satisfied and lc_feasible) else Mode.GR
     # LC
     if lc_complete:
-        return Mode.LK if lc_complete_p else Mode.GR
+        return Mode.LK if (lc_complete_p or not hold_slot) else Mode.GR
     return Mode.LC if lc_feasible else Mode.LK
 
 

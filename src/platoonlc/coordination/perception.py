@@ -75,10 +75,10 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
                 d_gap: float, brake: float | None = None) -> np.ndarray:
     """Upper bound on s_k, min_j E[s_j,k] - d_safe, over ``rows`` ahead of ``me``; +inf if none.
 
-    With ``brake`` [m/s^2] the first and the last-but-one entries are the bounds of the
-    planner's safe-stopping rows: entry 0 is where each leader stops if it brakes at
-    ``brake`` from now, s_j + v_j^2 / (2 brake), minus d_safe; entry N-1 credits each
-    leader's predicted state the same way.
+    With ``brake`` [m/s^2] the first and the last entries are the bounds of the planner's
+    safe-stopping rows: entry 0 is where each leader stops if it brakes at ``brake`` from
+    now, s_j + v_j^2 / (2 brake), minus d_safe; entry N credits each leader's predicted
+    state the same way.
     """
     ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
     if ahead.size == 0:
@@ -87,8 +87,7 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     bound = pred.s[ahead] - ds[:, None]
     out = np.min(bound, axis=0)
     if brake is not None:
-        k = pred.s.shape[1] - 2
-        out[k] = np.min(bound[:, k] + pred.v[ahead, k] ** 2 / (2.0 * brake))
+        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * brake))
         out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * brake) - ds)
     return out
 

@@ -131,11 +131,19 @@ class Coordinator:
         margin / n apart, so a follower at its slot can meet the TL constraints of every
         neighbour, whatever the CAVs' lengths. d^i = s^1 - s^i, so slots ahead are negative.
         ``_front_offset`` is CAV 2's distance ahead of the facilitator (0 for n = 1).
+        ``coordination.slot_formula = "printed"`` gives eq. (Pi) as printed instead.
         """
         d_gap = self.cfg.planner.d_gap
         n = len(self.agents)
+        f = self.agents[0]
+        if self.cfg.coordination.slot_formula == "printed":
+            # eq. (Pi) as printed, d^i_des = (n - i) d_safe: CAV n's slot is the
+            # facilitator's own place (kept to show that it cannot work).
+            offsets = {a.index: -(n - a.index) * float(d_safe(d_gap, f.length, a.length))
+                       for a in self.agents[1:]}
+            return offsets, -min(offsets.values(), default=0.0)
         step = self.cfg.coordination.facilitator_margin / n
-        order = [self.agents[0]] + self.agents[:0:-1]  # facilitator, CAV n, ..., CAV 2
+        order = [f] + self.agents[:0:-1]  # facilitator, CAV n, ..., CAV 2
         offsets, ahead = {}, 0.0
         for behind, a in zip(order, order[1:], strict=False):
             ahead += float(d_safe(d_gap, behind.length, a.length)) + step
@@ -197,18 +205,19 @@ class Coordinator:
         u_prev = np.array([snap.a[r], snap.delta[r]])
         kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
         d_gap = cfg.planner.d_gap
+        co = cfg.coordination
         if mode is Mode.LC:
             # OL front (slacked) only while the CAV is still in the OL.
             guess = self._ey_guess(a, snap)
-            in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band)
-            front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
-                                pred, d_gap, cfg.planner.terminal_brake)
-            front = np.where(in_ol, front, np.inf)
+            in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band) & co.lc_ol_front
+            ol_front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
+                                   pred, d_gap, cfg.planner.terminal_brake)
+            front = np.where(in_ol, ol_front, np.inf)
             occupants = self._tl_occupants(a, snap, pred, lc_group or set())
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
             tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake)
             # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
-            now = front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
+            now = ol_front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
                 else tl_front[0]
             front = np.minimum(front, tl_front)
             front[0] = now
@@ -216,7 +225,7 @@ class Coordinator:
             half = 0.5 * snap.width[r]
             v_des = self.v_des
             f = self.agents[0]
-            if a.index > 1 and f.in_tl:
+            if a.index > 1 and f.in_tl and co.gr_speed_ref == "reference":
                 # A follower merging into the facilitator's gap keeps the formation's speed.
                 v_des = float(min(pred.v[f.row, 0], self.v_des))
             return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=self.tl,
@@ -233,12 +242,15 @@ class Coordinator:
         if mode is Mode.GR:
             ref, d_des = self.gap_target(a, snap, pred)
             if ref >= 0:
-                # In GR the speed reference is the reference vehicle's (see deviations).
-                s_ref, v_des = pred.s[ref], float(min(pred.v[ref, 0], self.v_des))
-        lo, hi = cfg.road.lane_bounds(lane)
+                s_ref = pred.s[ref]
+                if co.gr_speed_ref == "reference":
+                    # In GR the speed reference is the reference vehicle's (see deviations).
+                    v_des = float(min(pred.v[ref, 0], self.v_des))
+        lo, hi = (cfg.road.lane_bounds(lane) if cfg.planner.lane_set == "lane"
+                  else cfg.road.road_bounds())
         half = 0.5 * snap.width[r]
         y_des = lane
-        if self._return_blocked(a, lane, snap, pred):
+        if co.hold_after_abort and self._return_blocked(a, lane, snap, pred):
             # Back from an aborted lane change while a car is alongside in the lane to
             # return to: hold the lateral position until it is clear.
             y_des = float(snap.e_y[r])
@@ -363,11 +375,13 @@ class Coordinator:
         f.mode = facilitator_transition(f.mode, lc_feasible=f.mode is Mode.LC,
                                         lc_complete=f.in_tl, lc_complete_p=lc_p,
                                         in_target_lane=f.in_tl)
+        co = self.cfg.coordination
         for b in followers:
             b.mode = follower_transition(b.mode, lc_feasible=b.mode is Mode.LC,
                                          lc_complete=b.in_tl, lc_complete_1=f.in_tl,
                                          lc_complete_p=lc_p, r_satisfied=False,
-                                         in_target_lane=b.in_tl)
+                                         in_target_lane=b.in_tl,
+                                         hold_slot=co.hold_slot_after_merge)
         # LK -> LC of the facilitator (or of the whole platoon at once, if feasible).
         if f.mode is Mode.LK and not f.in_tl:
             fresh = [a for a in self.agents if a.mode is Mode.LK and not a.in_tl]
@@ -396,7 +410,7 @@ class Coordinator:
         # design). Tried only when every pre-check passes; a CAV whose slot trial below
         # also runs then solves twice in that step.
         waiting = [b for b in followers if not b.in_tl and b.mode is not Mode.LC]
-        if waiting and (f.in_tl or f.mode is Mode.LC):
+        if co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC):
             trials, _ = self._group_trial(waiting, snap, pred, all_or_nothing=True)
             if all(trials.values()):
                 for b in waiting:
@@ -410,10 +424,11 @@ class Coordinator:
         for b in followers:
             if b.in_tl or b.mode is Mode.LC:
                 continue
-            if b.mode is Mode.GR and self.r_satisfied(b, snap) and all(
-                    c.in_tl or c in ready for c in followers if c.index < b.index):
+            if b.mode is Mode.GR and self.r_satisfied(b, snap) and (
+                    not co.merge_front_to_back
+                    or all(c.in_tl or c in ready for c in followers if c.index < b.index)):
                 ready.append(b)
-            else:
+            elif co.merge_front_to_back:
                 break
         if ready:
             trials, _ = self._group_trial(ready, snap, pred, all_or_nothing=False)

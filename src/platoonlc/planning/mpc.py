@@ -66,8 +66,9 @@ class PlanRequest:
         kappa: road curvature at each stage k = 0..N-1 [1/m], shape (N,).
         front_ub: upper bound on s_k - eps_k from the vehicles ahead, E[s_front] - d_safe [m],
             shape (N+1,); +inf where there is none (6i). Entry 0 bounds s_1 + v_1^2 / (2 b_term)
-            against every leader braking from now, entry N-1 bounds s + v^2 / (2 b_term)
-            against the predicted leaders (safe stopping; see :func:`front_bound`).
+            against every leader braking from now, entry N bounds s_N + v_N^2 / (2 b_term)
+            against the predicted leaders (safe stopping; see :func:`front_bound`); entry
+            N-1 is not used.
         tl_lb, tl_ub: hard bounds on s_k from the TL rear and front vehicles (6h) [m],
             shape (N+1,); -inf / +inf where there is none. Used in LC mode only.
         s_ref: reference positions for the gap d_k = s_ref_k - s_k [m], shape (N+1,) (GR).
@@ -151,6 +152,8 @@ class MPCPlanner:
         self._lbg_base[rows + 2] = -np.inf
         self._ubg_base[rows + 2] = np.inf
         self._acc_rows = rows + 2
+        #: the front_ub entry of each ACC row
+        self._acc_entries = np.r_[np.arange(self.n - 1), self.n]
 
     def _base_bounds(self):
         lb = np.full(self._lay.nw, -np.inf)
@@ -302,7 +305,8 @@ class MPCPlanner:
         lbx[xi[1:, 3]] = min(self.vp.v_min, v0)
         ubx[xi[1:, 3]] = max(self.vp.v_max, v0)
         ubg = self._ubg_base.copy()
-        ubg[self._acc_rows] = req.front_ub[:n] - s0
+        # Row k < N-1 bounds s_k (row 0: the brake-now row on s_1, v_1), row N-1 s_N.
+        ubg[self._acc_rows] = req.front_ub[self._acc_entries] - s0
         if not self.pp.safe_stop_now:
             ubg[self._acc_rows[0]] = np.inf
         if req.mode is not Mode.LC:
@@ -314,8 +318,12 @@ class MPCPlanner:
             ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
             lbx[xi[n, 2]] = ubx[xi[n, 2]] = 0.0
-            # delta_{N-1} = 0 makes the terminal set an equilibrium (control invariant).
-            lbx[xi[n, 5]] = ubx[xi[n, 5]] = 0.0
+            if self.pp.lc_terminal_steer:
+                # The steering that holds the TL centre line (0 on a straight road) makes
+                # the terminal set an equilibrium: e_psi stays 0 after stage N.
+                kap = float(req.kappa[-1])
+                lbx[xi[n, 5]] = ubx[xi[n, 5]] = math.atan(
+                    self.vp.wheelbase * kap / (1.0 - kap * req.y_des))
             if req.tl_lb is not None:
                 lbx[xi[1:, 0]] = req.tl_lb[1:] - s0
             if req.tl_ub is not None:

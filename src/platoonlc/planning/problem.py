@@ -10,8 +10,10 @@ Constraint rows per stage k < N: dynamics (6b) ``x_{k+1} - F(x_k, u_k)`` (NX row
 Euler of eq. (1) from :mod:`platoonlc.models.vehicle`), the rate of a, the rate of delta, and
 the ACC row ``s_k - eps_k``. Two ACC rows are safe-stopping rows instead: row 0 bounds
 ``s_1 + v_1^2 / (2 b_term) - eps_0`` (stop behind every leader that brakes from now) and
-the last one ``s_{N-1} + v_{N-1}^2 / (2 b_term) - eps`` (stop behind the predicted leader);
-the terminal slack is scaled so that a metre of it costs ``c_s_terminal``.
+the last one ``s_N + v_N^2 / (2 b_term) - eps`` (stop behind the predicted leader, from the
+plan's last state; ``planner.safe_stop_terminal = False`` makes it the plain row on s_N);
+the terminal slack is scaled so that a metre of it costs ``c_s_terminal``. The rows bound
+s_1 .. s_{N-2} and s_N (s_{N-1} lies between them).
 
 Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
 vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
@@ -119,19 +121,22 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
         # Speed is tracked along the lane (v cos e_psi), so weaving cannot "save" speed
-        # error. (Not ds/dt: its factor 1 / (1 - e_y kappa) would reward the inside of a
-        # curve, and a CAV short of speed would bang between its lane edges.)
-        v_lane = x[3] * ca.cos(x[2])
-        # The lane-speed residual is the only nonlinear residual, and its curvature in
-        # e_psi is large exactly when the CAV is held below v_des (a leader ahead): the
-        # exact Hessian of c_v^2 (v cos e_psi - v_des)^2 has 2 c_v^2 (v_des - v cos e_psi)
-        # v cos e_psi on the e_psi diagonal, which Gauss-Newton drops. Without it the GN
-        # model of a plan held 10 m/s below v_des is almost flat in e_psi while its
-        # gradient is not, so each real-time step overshoots to the mirror-image weave and
-        # the closed loop steers left-right at every step. Only the non-negative part is
-        # kept, so the Hessian stays positive semidefinite.
-        i_psi = lay.x_idx(k).start + 2
-        curv[i_psi, i_psi] = 2 * pp.c_v**2 * ca.fmax(v_des - v_lane, 0) * ca.fmax(v_lane, 0)
+        # error (planner.track_lane_speed; False tracks v, as the paper). (Not ds/dt: its
+        # factor 1 / (1 - e_y kappa) would reward the inside of a curve, and a CAV short of
+        # speed would bang between its lane edges.)
+        v_lane = x[3] * ca.cos(x[2]) if pp.track_lane_speed else x[3]
+        if pp.track_lane_speed:
+            # The lane-speed residual is the only nonlinear residual, and its curvature in
+            # e_psi is large exactly when the CAV is held below v_des (a leader ahead): the
+            # exact Hessian of c_v^2 (v cos e_psi - v_des)^2 has 2 c_v^2 (v_des - v cos
+            # e_psi) v cos e_psi on the e_psi diagonal, which Gauss-Newton drops. Without
+            # it the GN model of a plan held 10 m/s below v_des is almost flat in e_psi
+            # while its gradient is not, so each real-time step overshoots to the
+            # mirror-image weave and the closed loop steers left-right at every step. Only
+            # the non-negative part is kept, so the Hessian stays positive semidefinite.
+            i_psi = lay.x_idx(k).start + 2
+            curv[i_psi, i_psi] = (2 * pp.c_v**2 * ca.fmax(v_des - v_lane, 0)
+                                  * ca.fmax(v_lane, 0))
         res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
                 q_d * (s_ref[k] - x[0] - d_des)]
         if k == n:
@@ -151,11 +156,14 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             g.append(z_next[0] + z_next[3] ** 2 / (2 * pp.terminal_brake) - u[2])
         elif k < n - 1:
             g.append(x[0] - u[2])
-        else:
-            # Terminal safe-stopping condition: own braking distance counted in.
-            # Its slack is scaled so that one metre of it costs c_s_terminal while the
-            # cost gradient stays c_s (a 40x larger linear cost doubled the QP time).
-            g.append(x[0] + x[3] ** 2 / (2 * pp.terminal_brake)
+        elif pp.safe_stop_terminal:
+            # Terminal safe-stopping condition on the plan's last state x_N = F(x_{N-1},
+            # u_{N-1}) (stage-local through F): own braking distance counted in. Its slack
+            # is scaled so that one metre of it costs c_s_terminal while the cost gradient
+            # stays c_s (a 40x larger linear cost doubled the QP time).
+            g.append(z_next[0] + z_next[3] ** 2 / (2 * pp.terminal_brake)
                      - u[2] * (pp.c_s / pp.c_s_terminal))
+        else:
+            g.append(z_next[0] - u[2])  # the paper's ACC row, on s_N
     return SymbolicProblem(w=w, p=p, residual=ca.vertcat(*res), linear_cost=lin,
                            g=ca.vertcat(*g), curvature=curv)
