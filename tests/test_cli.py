@@ -100,3 +100,22 @@ def test_bench_solver_smoke_run_works_and_agrees():
     assert rep["fast"]["failures"] <= rep["ipopt"]["failures"] + 0.01 * rep["problems"]
     assert rep["agreement"]["median_first_input_diff"] < 1e-2
     assert rep["agreement"]["median_rel_objective_gap"] < 1e-2
+
+
+def test_config_prints_the_effective_configuration_as_toml(tmp_path):
+    import tomllib
+
+    from platoonlc.config import apply_overrides, preset_config
+
+    for preset in ("default", "paper", "realistic"):
+        r = run("config", "--preset", preset)
+        assert r.returncode == 0, r.stderr
+        printed = tomllib.loads(r.stdout)
+        # What it prints is the whole configuration: read back, it is the preset itself.
+        assert apply_overrides(preset_config("default"), printed) == preset_config(preset)
+    over = tmp_path / "c.toml"
+    over.write_text("[planner]\nhorizon = 30\n")
+    r = run("config", "--preset", "paper", "--config", str(over))
+    assert tomllib.loads(r.stdout)["planner"]["horizon"] == 30
+    r = run("config", "--preset", "nonsense")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

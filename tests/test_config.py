@@ -41,3 +41,48 @@ def test_dt_mismatch():
     cfg = Config()
     with pytest.raises(ConfigError, match="dt"):
         cfg.replace(planner=dataclasses.replace(cfg.planner, dt=0.1))
+
+
+def test_presets_load_and_the_paper_preset_sets_the_papers_values():
+    from platoonlc.config import PRESETS, preset_config
+
+    assert set(PRESETS) == {"default", "paper", "realistic"}
+    assert preset_config("default") == Config()
+    paper = preset_config("paper")
+    assert paper.planner.c_s == 20.0 and paper.planner.c_s_quad == 0.0
+    assert paper.vehicle.v_min == 1.0 and paper.vehicle.rate_bounds == "per_second"
+    # Table 2's rate bounds in its units: 2 m/s^3 and 0.3 rad/s.
+    assert paper.vehicle.step_rate_bounds(paper.planner.dt) == pytest.approx(
+        (-0.1, 0.1, -0.015, 0.015))
+    assert not (paper.planner.safe_stop_now or paper.planner.safe_stop_terminal)
+    assert paper.planner.heading_max == float("inf") and paper.planner.lane_set == "road"
+    assert paper.coordination.facilitator_margin == 0.0
+    assert not paper.coordination.simultaneous_followers
+    for name in PRESETS:
+        preset_config(name)
+    with pytest.raises(ConfigError, match="unknown preset"):
+        preset_config("nonsense")
+
+
+def test_config_file_over_a_preset(tmp_path):
+    from platoonlc.config import preset_config
+
+    p = tmp_path / "c.toml"
+    p.write_text("[planner]\nc_s = 30\n")
+    cfg = load_config(p, base=preset_config("paper"))
+    assert cfg.planner.c_s == 30.0 and cfg.vehicle.rate_bounds == "per_second"
+
+
+def test_non_utf8_config_is_a_config_error(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_bytes(b"[planner]\nc_s = 3\n# \xff\xfe\n")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        load_config(p)
+
+
+@pytest.mark.parametrize("value", ["lanes", "ROAD"])
+def test_bad_choice_fields_are_named(tmp_path, value):
+    p = tmp_path / "c.toml"
+    p.write_text(f'[planner]\nlane_set = "{value}"\n')
+    with pytest.raises(ConfigError, match="planner.lane_set"):
+        load_config(p)

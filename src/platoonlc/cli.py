@@ -1,5 +1,5 @@
-"""Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``calibrate``,
-``bench-solver``.
+"""Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``compare``,
+``calibrate``, ``bench-solver``, ``config``.
 
 Bad input (an unknown strategy, a malformed config or scene file, a negative duration)
 prints one line ``platoonlc: error: ...`` and exits with status 2.
@@ -16,7 +16,7 @@ import click
 from tqdm import tqdm
 
 from platoonlc import __version__
-from platoonlc.config import SOLVERS, Config, load_config
+from platoonlc.config import PRESETS, SOLVERS, Config, config_toml, load_config, preset_config
 from platoonlc.coordination.strategies import STRATEGIES
 from platoonlc.errors import ConfigError, PlatoonLCError
 from platoonlc.fileio import write_text_atomic
@@ -44,6 +44,20 @@ def _solver_option(fn):
     return click.option(
         "--solver", type=click.Choice(SOLVERS), default=None,
         help="Planner backend (default: planner.solver of the config, 'fast').")(fn)
+
+
+def _config_options(fn):
+    """``--preset NAME`` and ``--config FILE`` (the file overrides the preset's fields)."""
+    fn = click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+                      default=None, help="TOML file overriding parameters of the preset.")(fn)
+    return click.option("--preset", type=click.Choice(PRESETS), default="default",
+                        show_default=True,
+                        help="Shipped configuration: the defaults, the paper's, or realistic "
+                             "rate bounds (platoonlc config --preset NAME shows it).")(fn)
+
+
+def _load(preset: str, config: Path | None) -> Config:
+    return load_config(config, base=preset_config(preset))
 
 
 def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
@@ -90,13 +104,13 @@ def cli() -> None:
 @cli.command()
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
               default=Path("out/demo"), show_default=True, help="Output folder.")
-@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="TOML file overriding parameters.")
+@_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_solver_option
-def demo(out: Path, config: Path | None, duration: float | None, solver: str | None) -> None:
+def demo(out: Path, preset: str, config: Path | None, duration: float | None,
+         solver: str | None) -> None:
     """Run the built-in dense scene with both strategies and compare them."""
-    cfg = _with_options(load_config(config), duration, solver)
+    cfg = _with_options(_load(preset, config), duration, solver)
     scene = builtin_scene(cfg.coordination.n_cavs)
     results = {}
     for strategy in ("facilitator", "passive"):
@@ -112,15 +126,14 @@ def demo(out: Path, config: Path | None, duration: float | None, solver: str | N
 @click.option("--strategy", type=click.Choice(STRATEGIES), required=True)
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="TOML file overriding parameters.")
+@_config_options
 @click.option("--scene", "scene_spec", default=None,
               help="Scene FILE.jsonl:INDEX or FILE.json (default: the built-in scene).")
 @_solver_option
-def simulate_cmd(strategy: str, out: Path, duration: float | None, config: Path | None,
-                 scene_spec: str | None, solver: str | None) -> None:
+def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
+                 config: Path | None, scene_spec: str | None, solver: str | None) -> None:
     """Run one strategy on one scene and write its results."""
-    cfg = _with_options(load_config(config), duration, solver)
+    cfg = _with_options(_load(preset, config), duration, solver)
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
@@ -197,12 +210,11 @@ def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, out) -> Non
 @click.option("--ray-address", default=None, help="Join this Ray cluster (default: start one).")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
-@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="TOML file overriding parameters.")
+@_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_solver_option
 def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategies, workers,
-                  backend, ray_address, out, resume, config, duration, solver) -> None:
+                  backend, ray_address, out, resume, preset, config, duration, solver) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -214,7 +226,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     if bad or not names:
         raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
                           f"choose from {', '.join(STRATEGIES)}")
-    cfg = _with_options(load_config(config), duration, solver)
+    cfg = _with_options(_load(preset, config), duration, solver)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
     t0 = time.perf_counter()
@@ -274,21 +286,30 @@ def compare_cmd(ref, other, as_json) -> None:
               help="Number of fixed synthetic scenes (both strategies each).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-@click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="TOML file overriding parameters.")
-def bench_solver_cmd(k: int, as_json: bool, duration: float | None,
+@_config_options
+def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
                      config: Path | None) -> None:
     """Replay the planner problems of K scenes through both backends; compare them."""
     from platoonlc.experiment.solverbench import bench_solver, report_markdown
 
     if k < 1:
         raise ConfigError(f"--scenes must be >= 1, got {k}")
-    cfg = _with_options(load_config(config), duration)
+    cfg = _with_options(_load(preset, config), duration)
     report = bench_solver(k, cfg)
     if as_json:
         click.echo(json.dumps(report, indent=2))
     else:
         click.echo(report_markdown(report))
+
+
+@cli.command("config")
+@_config_options
+def config_cmd(preset: str, config: Path | None) -> None:
+    """Print the effective configuration (a preset, a TOML file over it) as TOML."""
+    click.echo(f"# platoonlc {__version__}: preset {preset!r}"
+               + (f", then {config}" if config else "") + "; every field with its value. "
+               "Units and meanings: the docstrings of platoonlc.config.")
+    click.echo(config_toml(_load(preset, config)), nl=False)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,10 +14,13 @@ naming the field and the value.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import tomli_w
 
 from platoonlc.errors import ConfigError
 from platoonlc.models.road import Road
@@ -238,6 +241,9 @@ class SimulationParams:
             (negative: always run the full duration).
         reversal_threshold: smallest swing of a CAV's acceleration that counts as a
             reversal in the comfort figures [m/s^2] (:mod:`platoonlc.simulation.comfort`).
+        steer_reversal_threshold: the same for the steering angle [rad].
+        chatter_window: a reversal this soon after the previous one counts as input
+            chatter [s] (traffic makes a CAV reverse in seconds, chatter at every step).
     """
 
     duration: float = 25.0
@@ -249,11 +255,13 @@ class SimulationParams:
     npc_accel_noise: float = 0.0
     stop_when_complete_s: float = -1.0
     reversal_threshold: float = 0.2
+    steer_reversal_threshold: float = 0.005
+    chatter_window: float = 0.25
 
     def __post_init__(self) -> None:
-        if not self.reversal_threshold > 0:
-            raise ConfigError(f"simulation.reversal_threshold must be > 0, "
-                              f"got {self.reversal_threshold!r}")
+        for f in ("reversal_threshold", "steer_reversal_threshold", "chatter_window"):
+            if not getattr(self, f) > 0:
+                raise ConfigError(f"simulation.{f} must be > 0, got {getattr(self, f)!r}")
         if not self.duration > 0:
             raise ConfigError(f"simulation.duration must be > 0, got {self.duration!r}")
         if not self.dt > 0:
@@ -338,8 +346,29 @@ def apply_overrides(cfg: Config, data: dict) -> Config:
     return dataclasses.replace(cfg, **sections)
 
 
+#: Shipped presets (``--preset NAME``): ``default`` is :class:`Config` as it is; the others
+#: are TOML files of :mod:`platoonlc.presets` over it.
+PRESETS = ("default", "paper", "realistic")
+
+
+def preset_config(name: str = "default") -> Config:
+    """The configuration of the preset ``name`` (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
+    if name == "default":
+        return Config()
+    text = importlib.resources.files("platoonlc.presets").joinpath(f"{name}.toml").read_text(
+        encoding="utf-8")
+    return apply_overrides(Config(), tomllib.loads(text))
+
+
+def config_toml(cfg: Config) -> str:
+    """Every field of ``cfg`` as TOML, one table per section (``platoonlc config``)."""
+    return tomli_w.dumps(cfg.to_dict())
+
+
 def load_config(path: str | Path | None, base: Config | None = None) -> Config:
-    """Read a TOML file over ``base`` (default: the paper's parameters)."""
+    """Read a TOML file over ``base`` (default: the defaults, :class:`Config`)."""
     cfg = base or Config()
     if path is None:
         return cfg
@@ -348,6 +377,9 @@ def load_config(path: str | Path | None, base: Config | None = None) -> Config:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file {p} is not UTF-8 text ({exc.reason} at byte "
+                          f"{exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

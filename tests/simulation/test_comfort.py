@@ -25,7 +25,7 @@ def test_comfort_stats_known_answer():
     a = np.array([[0.0], [1.0], [1.0], [0.0]])
     delta = np.array([[0.0], [0.1], [0.1], [0.1]])
     v = np.full((4, 1), 10.0)
-    c = comfort_stats(a, delta, v, np.array([4.0]), DT, 0.2)
+    c = comfort_stats(a, delta, v, np.array([4.0]), DT, 0.2, 0.005, 0.25)
     assert c.max_jerk == pytest.approx(20.0)
     assert c.rms_jerk == pytest.approx(np.sqrt((0 + 400 + 0 + 400) / 4))
     assert c.max_steer_rate == pytest.approx(2.0)

@@ -26,7 +26,9 @@ from platoonlc.fileio import write_text_atomic  # noqa: E402
 COMFORT_FIGURES = {"max_jerk": "largest jerk [m/s³]", "rms_jerk": "RMS jerk [m/s³]",
                    "max_steer_rate": "largest steering rate [rad/s]",
                    "max_lat_accel": "largest lateral acceleration [m/s²]",
-                   "accel_reversals": "acceleration reversals > threshold [-]"}
+                   "accel_reversals": "acceleration reversals > threshold [-]",
+                   "accel_chatter": "acceleration chatter (reversals < 0.25 s apart) [-]",
+                   "steer_chatter": "steering chatter (reversals < 0.25 s apart) [-]"}
 #: Quantiles of the comfort distribution in summary.json and summary.md.
 COMFORT_QUANTILES = {"median": 50, "p90": 90, "max": 100}
 

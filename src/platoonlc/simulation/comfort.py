@@ -10,8 +10,11 @@ All figures are over every CAV and every step of a run, from the inputs the CAVs
   (speed times yaw rate), its largest magnitude;
 * acceleration reversals: how often a(t) changes direction by more than a threshold
   [m/s^2] (a zig-zag count with hysteresis: a reversal counts once a(t) has moved back by
-  the threshold from its last extreme value), summed over the CAVs. Input chatter shows up
-  here at once: a CAV that flips between +1 and -1 m/s^2 scores one reversal a step.
+  the threshold from its last extreme value), summed over the CAVs. Stop-and-go traffic
+  makes a few; input chatter makes one a step (a CAV that flips between +1 and -1 m/s^2);
+* chatter: the reversals of a(t) (threshold as above) and of delta(t) (its own threshold
+  [rad]) that come within a short window [s] of the previous one, i.e. inputs that flip
+  faster than a driver or any traffic would make them (traffic reverses in seconds).
 
 :func:`input_difference` measures how far two runs' CAV inputs are apart (the fast
 backend's closed loop against the IPOPT reference, say).
@@ -35,6 +38,10 @@ class ComfortStats:
         max_lat_accel: largest |lateral acceleration| [m/s^2].
         accel_reversals: acceleration reversals larger than the threshold, all CAVs [-].
         accel_reversals_per_cav: the same per CAV, CAV 1 first [-].
+        accel_chatter: acceleration reversals within the chatter window of the previous
+            one, all CAVs [-].
+        steer_chatter: steering reversals (by more than the steering threshold) within the
+            chatter window of the previous one, all CAVs [-].
     """
 
     max_jerk: float
@@ -43,23 +50,28 @@ class ComfortStats:
     max_lat_accel: float
     accel_reversals: int
     accel_reversals_per_cav: list
+    accel_chatter: int
+    steer_chatter: int
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def reversals(x: np.ndarray, threshold: float) -> int:
-    """Direction changes of the sequence ``x`` by more than ``threshold`` (hysteresis).
+def reversal_steps(x: np.ndarray, threshold: float) -> list[int]:
+    """Indices at which the sequence ``x`` has reversed direction by more than
+    ``threshold`` (hysteresis).
 
     The first move by more than the threshold sets the direction and is no reversal; from
-    then on, every move back by more than the threshold from the last extreme counts one.
+    then on, every move back by more than the threshold from the last extreme counts one,
+    at the index where the move back exceeds the threshold.
     """
     x = np.asarray(x, float)
+    steps: list[int] = []
     if x.size < 2:
-        return 0
-    count, direction = 0, 0
+        return steps
+    direction = 0
     hi = lo = float(x[0])
-    for value in x[1:]:
+    for k, value in enumerate(x[1:], start=1):
         if direction == 0:
             hi, lo = max(hi, value), min(lo, value)
             if hi - value > threshold:
@@ -70,17 +82,31 @@ def reversals(x: np.ndarray, threshold: float) -> int:
             if value > hi:
                 hi = value
             elif hi - value > threshold:
-                count, direction, lo = count + 1, -1, value
+                steps.append(k)
+                direction, lo = -1, value
         else:
             if value < lo:
                 lo = value
             elif value - lo > threshold:
-                count, direction, hi = count + 1, 1, value
-    return count
+                steps.append(k)
+                direction, hi = 1, value
+    return steps
+
+
+def reversals(x: np.ndarray, threshold: float) -> int:
+    """Direction changes of the sequence ``x`` by more than ``threshold`` (hysteresis)."""
+    return len(reversal_steps(x, threshold))
+
+
+def chatter(x: np.ndarray, threshold: float, window_steps: int) -> int:
+    """Reversals of ``x`` (by more than ``threshold``) at most ``window_steps`` after the
+    previous reversal."""
+    return int(np.sum(np.diff(reversal_steps(x, threshold)) <= window_steps))
 
 
 def comfort_stats(a: np.ndarray, delta: np.ndarray, v: np.ndarray, wheelbase: np.ndarray,
-                  dt: float, threshold: float) -> ComfortStats:
+                  dt: float, threshold: float, steer_threshold: float,
+                  chatter_window: float) -> ComfortStats:
     """Comfort of a run from the CAVs' applied inputs.
 
     Args:
@@ -89,6 +115,8 @@ def comfort_stats(a: np.ndarray, delta: np.ndarray, v: np.ndarray, wheelbase: np
         wheelbase: l_f + l_r of each CAV [m], shape (n_cav,).
         dt: step [s].
         threshold: smallest acceleration swing that counts as a reversal [m/s^2].
+        steer_threshold: smallest steering swing that counts as a reversal [rad].
+        chatter_window: a reversal this soon after the previous one is chatter [s].
     """
     a = np.asarray(a, float)
     delta = np.asarray(delta, float)
@@ -96,6 +124,7 @@ def comfort_stats(a: np.ndarray, delta: np.ndarray, v: np.ndarray, wheelbase: np
     steer_rate = np.diff(delta, axis=0, prepend=0.0) / dt
     lat = np.asarray(v, float) ** 2 * np.tan(delta) / np.asarray(wheelbase, float)[None, :]
     per_cav = [reversals(a[:, i], threshold) for i in range(a.shape[1])]
+    window = int(round(chatter_window / dt))
     return ComfortStats(
         max_jerk=round(float(np.max(np.abs(jerk), initial=0.0)), 6),
         rms_jerk=round(float(np.sqrt(np.mean(jerk**2))) if jerk.size else 0.0, 6),
@@ -103,6 +132,9 @@ def comfort_stats(a: np.ndarray, delta: np.ndarray, v: np.ndarray, wheelbase: np
         max_lat_accel=round(float(np.max(np.abs(lat), initial=0.0)), 6),
         accel_reversals=int(sum(per_cav)),
         accel_reversals_per_cav=per_cav,
+        accel_chatter=sum(chatter(a[:, i], threshold, window) for i in range(a.shape[1])),
+        steer_chatter=sum(chatter(delta[:, i], steer_threshold, window)
+                          for i in range(a.shape[1])),
     )
 
 

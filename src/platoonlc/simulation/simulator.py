@@ -143,7 +143,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     inputs = np.array(cav_u).reshape(-1, len(cav_rows), 2)
     comfort = comfort_stats(inputs[..., 0], inputs[..., 1],
                             np.array(cav_v).reshape(-1, len(cav_rows)),
-                            (l_f + l_r)[cav_rows], dt, sim.reversal_threshold)
+                            (l_f + l_r)[cav_rows], dt, sim.reversal_threshold,
+                            sim.steer_reversal_threshold, sim.chatter_window)
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
                         comfort=comfort)
