@@ -1,5 +1,5 @@
-"""Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``compare``,
-``calibrate``, ``bench-solver``, ``config``.
+"""Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``ablation``,
+``compare``, ``calibrate``, ``bench-solver``, ``config``.
 
 Bad input (an unknown strategy, a malformed config or scene file, a negative duration)
 prints one line ``platoonlc: error: ...`` and exits with status 2.
@@ -200,6 +200,15 @@ def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, out) -> Non
     click.echo(f"wrote {len(scenes)} scenes to {out} ({label}; {draws} draws)")
 
 
+def _strategy_list(spec: str) -> list[str]:
+    names = [x.strip() for x in spec.split(",") if x.strip()]
+    bad = [x for x in names if x not in STRATEGIES]
+    if bad or not names:
+        raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
+                          f"choose from {', '.join(STRATEGIES)}")
+    return names
+
+
 @cli.command("benchmark")
 @_source_options
 @click.option("--strategies", default="passive,facilitator", show_default=True,
@@ -221,11 +230,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     from platoonlc.experiment.report import write_report
     from platoonlc.experiment.runner import run_benchmark
 
-    names = [x.strip() for x in strategies.split(",") if x.strip()]
-    bad = [x for x in names if x not in STRATEGIES]
-    if bad or not names:
-        raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
-                          f"choose from {', '.join(STRATEGIES)}")
+    names = _strategy_list(strategies)
     cfg = _with_options(_load(preset, config), duration, solver)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
@@ -242,6 +247,36 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     click.echo(f"{summary['scenes']} scenes x {len(names)} strategies in "
                f"{time.perf_counter() - t0:.0f} s wall ({workers} {backend} workers); "
                f"wrote {out}/results.csv, summary.json, summary.md, completion_times.png")
+
+
+@cli.command("ablation")
+@_source_options
+@click.option("--variants", default="all", show_default=True,
+              help="Comma-separated variants (see docs/results.md), or all.")
+@click.option("--strategies", default="passive,facilitator", show_default=True,
+              help="Comma-separated strategies.")
+@click.option("--workers", type=int, default=1, show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, variants, strategies,
+                 workers, out, resume, duration) -> None:
+    """Every deviation from the paper undone one at a time, and the presets, on the same
+    scenes: one benchmark per variant and OUT/ablation.md with a row per variant."""
+    from platoonlc.experiment.ablation import ablation_markdown, parse_variants, run_ablation
+
+    chosen = parse_variants(variants)
+    names = _strategy_list(strategies)
+    if duration is not None and not duration > 0:
+        raise ConfigError(f"--duration must be > 0, got {duration!r}")
+    base = {"coordination": {"n_cavs": n_cavs}}
+    if duration is not None:
+        base["simulation"] = {"duration": duration}
+    scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    table = run_ablation(scenes, names, chosen, out, workers, base, resume)
+    _write_jsonl(out / "scenes.jsonl", scenes)
+    click.echo(f"# Ablation: {label}, seed {seed}, {len(scenes)} scenes\n")
+    click.echo(ablation_markdown(table, names))
 
 
 @cli.command("calibrate")
