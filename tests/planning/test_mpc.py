@@ -136,6 +136,23 @@ def test_lc_into_a_too_short_gap_is_infeasible(solver):
     assert not res.success
 
 
+def test_solver_detects_an_unreachable_gap_behind_consistent_bounds(solver):
+    # The TL corridor is open at every stage (lb < ub: no bound check can reject it), but its
+    # rear end runs away at 4 m/s^2 and the CAV can accelerate at 2: only the solve can tell.
+    planner = make_planner(solver)
+    t = np.arange(N + 1) * CFG.planner.dt
+    lb = 0.1 + 15.0 * t + 2.0 * t**2
+    ub = lb + 3.0
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
+                                15.0, tl_lb=lb, tl_ub=ub))
+    assert res.status != "infeasible_bounds", "rejected before the solver ran"
+    assert not res.success and res.iterations > 0
+    # The same corridor, its rear end moving at the CAV's speed, is a feasible lane change.
+    res = planner.solve(request(np.array([0.0, 0.0, 0.0, 15.0]), np.zeros(2), Mode.LC, 3.8,
+                                15.0, tl_lb=-8.0 + 15.0 * t, tl_ub=8.0 + 15.0 * t))
+    assert res.success
+
+
 def test_gr_tracks_the_gap_to_the_reference(solver):
     planner = make_planner(solver)
     z, u = np.array([0.0, 0.0, 0.0, 14.0]), np.zeros(2)

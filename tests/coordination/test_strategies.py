@@ -1,0 +1,136 @@
+"""The coordination itself: FSM inputs, virtual vehicles, V2V, the passive consensus, and
+the paper's central claim in closed loop."""
+
+import numpy as np
+import pytest
+
+from platoonlc.config import Config
+from platoonlc.coordination.perception import Snapshot, d_safe, predict_all
+from platoonlc.coordination.strategies import Coordinator
+from platoonlc.coordination.v2v import V2VBus
+from platoonlc.planning.mpc import Mode
+from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.simulation.simulator import simulate
+
+CFG = Config()
+N, DT = CFG.planner.horizon, CFG.planner.dt
+TL = CFG.road.tl_offset
+L_CAR, L_NPC = 4.47, 4.5
+
+
+def snapshot(cavs, npcs) -> Snapshot:
+    """CAVs (rows 0..n-1, front-most first) then NPCs; each (s, e_y, v)."""
+    rows = list(cavs) + list(npcs)
+    n = len(rows)
+    arr = np.array(rows, float)
+    return Snapshot(s=arr[:, 0], e_y=arr[:, 1], e_psi=np.zeros(n), v=arr[:, 2],
+                    a=np.zeros(n), delta=np.zeros(n),
+                    length=np.array([L_CAR] * len(cavs) + [L_NPC] * len(npcs)),
+                    width=np.array([2.0] * len(cavs) + [1.9] * len(npcs)),
+                    is_cav=np.array([True] * len(cavs) + [False] * len(npcs)),
+                    cav_index=np.array(list(range(1, len(cavs) + 1)) + [0] * len(npcs)))
+
+
+def prediction(coord, snap, step=0):
+    return predict_all(snap, coord.bus, step, N, DT, CFG.road, CFG.planner.sigma2)
+
+
+PLATOON = [(100.0, 0.0, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)]
+
+
+def test_gap_target_of_the_facilitator_is_the_nearer_leader_in_either_lane():
+    coord = Coordinator("facilitator", CFG, [0, 1, 2], 15.0)
+    f = coord.agents[0]
+    # Facilitator in the TL; NPC 3 ahead in the OL at 125 m, NPC 4 ahead in the TL at 140 m.
+    snap = snapshot([(100.0, TL, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)],
+                    [(125.0, 0.0, 9.0), (140.0, TL, 9.0), (70.0, TL, 9.0)])
+    ref, d_des = coord.gap_target(f, snap, prediction(coord, snap))
+    assert ref == 3
+    m = CFG.coordination.facilitator_margin / 3
+    expected = coord._front_offset + float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC)) + m
+    assert d_des == pytest.approx(expected)
+    assert d_des == pytest.approx(3 * (CFG.planner.d_gap + L_CAR) + 3 * m, abs=0.05)
+    # Every other CAV regulates its gap to the facilitator, at its own slot.
+    for b in coord.agents[1:]:
+        assert coord.gap_target(b, snap, prediction(coord, snap)) == (0, coord.slot_offset[
+            b.index])
+    # No NPC ahead in either lane: no reference.
+    alone = snapshot([(100.0, TL, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)],
+                     [(70.0, TL, 9.0)])
+    assert coord.gap_target(f, alone, prediction(coord, alone)) == (-1, 0.0)
+
+
+def test_r_satisfied_within_the_slot_tolerance():
+    coord = Coordinator("facilitator", CFG, [0, 1, 2], 15.0)
+    tol = CFG.coordination.slot_tol
+    c3 = coord.agents[2]
+    slot = 100.0 - coord.slot_offset[3]  # CAV 3's slot: ahead of the facilitator
+    for ds, ok in ((0.0, True), (0.9 * tol, True), (-0.9 * tol, True), (1.1 * tol, False),
+                   (-1.1 * tol, False)):
+        snap = snapshot([(100.0, TL, 10.0), (120.0, 0.0, 10.0), (slot + ds, 0.0, 10.0)], [])
+        assert coord.r_satisfied(c3, snap) is ok, ds
+
+
+def test_virtual_vehicles_of_a_group_enter_each_others_tl_constraints():
+    coord = Coordinator("passive", CFG, [0, 1, 2], 15.0)
+    snap = snapshot(PLATOON, [(60.0, TL, 10.0)])
+    pred = prediction(coord, snap)
+    c2 = coord.agents[1]
+    # Alone, CAV 2 sees only the NPC in the TL; changing with CAVs 1 and 3, their virtual
+    # vehicles (projections onto the TL) bound its lane change too.
+    assert list(coord._tl_occupants(c2, snap, pred, set())) == [3]
+    assert sorted(coord._tl_occupants(c2, snap, pred, {1, 2, 3})) == [0, 2, 3]
+    req = coord._request(c2, Mode.LC, snap, pred, {1, 2, 3})
+    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_CAR))
+    assert req.tl_ub[0] == pytest.approx(100.0 - ds)  # CAV 1 ahead
+    assert req.tl_lb[0] == pytest.approx(86.0 + ds)  # CAV 3 behind
+
+
+def test_v2v_prediction_is_the_shifted_plan_anchored_at_the_measured_position():
+    bus = V2VBus()
+    n = 10
+    s_now, v_now = 50.0, 8.0
+    # Without a plan: constant speed, lane kept.
+    s, e_y, v = bus.prediction(1, 0, n, DT, s_now, 0.3, v_now)
+    np.testing.assert_allclose(s, s_now + v_now * DT * np.arange(n + 1))
+    assert np.all(e_y == 0.3) and np.all(v == v_now)
+    # A plan made two steps ago: shifted by two stages, anchored at s_now, extended at the
+    # speed of its last state past its end.
+    k = np.arange(n + 1)
+    plan = np.column_stack([40.0 + 10.0 * DT * k, np.linspace(0.0, TL, n + 1), np.zeros(n + 1),
+                            10.0 + 0.1 * k])
+    bus.publish(2, 5, plan)
+    s, e_y, v = bus.prediction(2, 7, n, DT, s_now, 1.0, v_now)
+    np.testing.assert_allclose(e_y[:n - 1], plan[2:, 1])
+    np.testing.assert_allclose(v[:n - 1], plan[2:, 3])
+    assert s[0] == pytest.approx(s_now)
+    np.testing.assert_allclose(np.diff(s[:n - 1]), np.diff(plan[2:, 0]))
+    assert np.all(e_y[n - 1:] == plan[-1, 1])
+    np.testing.assert_allclose(np.diff(s[n - 2:]), DT * plan[-1, 3])
+
+
+def test_passive_consensus_is_all_or_nothing_while_the_facilitator_goes_alone():
+    # The TL is open beside and ahead of CAV 1, but a TL car sits beside CAV 3.
+    snap = snapshot(PLATOON, [(86.0, TL, 10.0), (160.0, TL, 10.0), (140.0, 0.0, 10.0)])
+    passive = Coordinator("passive", CFG, [0, 1, 2], 10.0)
+    passive.step(snap, 0, 0.0)
+    assert [a.mode for a in passive.agents] == [Mode.LK] * 3
+    facilitator = Coordinator("facilitator", CFG, [0, 1, 2], 10.0)
+    facilitator.step(snap, 0, 0.0)
+    assert [a.mode for a in facilitator.agents] == [Mode.LC, Mode.LK, Mode.LK]
+    # With the TL open beside all three, the baseline goes, all at once.
+    open_tl = snapshot(PLATOON, [(40.0, TL, 10.0), (160.0, TL, 10.0), (140.0, 0.0, 10.0)])
+    passive = Coordinator("passive", CFG, [0, 1, 2], 10.0)
+    passive.step(open_tl, 0, 0.0)
+    assert [a.mode for a in passive.agents] == [Mode.LC] * 3
+
+
+def test_central_claim_facilitator_completes_where_the_baseline_cannot():
+    # The paper's claim on one scene (the built-in dense scene): TL gaps fit one CAV, not
+    # three, so the baseline never changes lanes, while the facilitator opens the gap.
+    fac = simulate(builtin_scene(), "facilitator", CFG).summary
+    base = simulate(builtin_scene(), "passive", CFG).summary
+    assert fac.completed and not base.completed
+    assert fac.collisions == 0 and base.collisions == 0
+    assert base.mode_time_s["1"]["LC"] == 0.0  # the baseline never even tried
+    assert fac.mode_time_s["1"]["GR"] > 0 and fac.cav_completion_s[0] < fac.cav_completion_s[1]
