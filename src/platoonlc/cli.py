@@ -83,14 +83,16 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
 def comparison_table(results: dict[str, RunResult]) -> str:
     """Markdown table comparing the strategies of one scene."""
     head = ("| strategy | completed | completion time [s] | collisions | min gap [m] "
-            "| min TTC [s] | solves | failures | median [ms] | p99 [ms] |")
-    rows = [head, "|" + "---|" * 10]
+            "| min TTC [s] | RMS jerk [m/s³] | accel. chatter | solves | failures "
+            "| median [ms] | p99 [ms] |")
+    rows = [head, "|" + "---|" * 12]
     for name, res in results.items():
         s = res.summary
         ct = "-" if s.completion_time_s is None else f"{s.completion_time_s:.2f}"
         ttc = "inf" if s.min_ttc_s == float("inf") else f"{s.min_ttc_s:.2f}"
         rows.append(f"| {name} | {'yes' if s.completed else 'no'} | {ct} | {s.collisions} "
-                    f"| {s.min_gap_m:.2f} | {ttc} | {s.solver.solves} | {s.solver.failures} "
+                    f"| {s.min_gap_m:.2f} | {ttc} | {s.comfort.rms_jerk:.2f} "
+                    f"| {s.comfort.accel_chatter} | {s.solver.solves} | {s.solver.failures} "
                     f"| {s.solver.median_ms:.1f} | {s.solver.p99_ms:.1f} |")
     return "\n".join(rows)
 

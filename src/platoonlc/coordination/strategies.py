@@ -387,11 +387,8 @@ class Coordinator:
             fresh = [a for a in self.agents if a.mode is Mode.LK and not a.in_tl]
             trials, solved = {}, set()
             if len(fresh) == len(self.agents) > 1:
-                trials, solved = self._group_trial(fresh, snap, pred, all_or_nothing=True)
-                if all(trials.values()):
-                    for a in fresh:
-                        a.mode = Mode.LC
-                        adopted[a.index] = trials[a.index]
+                switched, trials, solved = self._go_together(fresh, snap, pred, adopted)
+                if switched:
                     return
             # At most one trial solve per CAV and step: if the platoon trial already solved
             # the facilitator's problem, its answer stands for this step.
@@ -410,13 +407,9 @@ class Coordinator:
         # design). Tried only when every pre-check passes; a CAV whose slot trial below
         # also runs then solves twice in that step.
         waiting = [b for b in followers if not b.in_tl and b.mode is not Mode.LC]
-        if co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC):
-            trials, _ = self._group_trial(waiting, snap, pred, all_or_nothing=True)
-            if all(trials.values()):
-                for b in waiting:
-                    b.mode = Mode.LC
-                    adopted[b.index] = trials[b.index]
-                return
+        if (co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC)
+                and self._go_together(waiting, snap, pred, adopted)[0]):
+            return
         # GR -> LC of the followers at their slots.
         # Followers merge front to back: CAV i is ready at its slot once every CAV ahead of
         # it in the formation is in the TL or ready too (a contiguous group may go at once).
@@ -439,6 +432,17 @@ class Coordinator:
                                              in_target_lane=b.in_tl)
                 if trials[b.index] is not None:
                     adopted[b.index] = trials[b.index]
+
+    def _go_together(self, group: list[CAVAgent], snap, pred, adopted):
+        """The group trial, all or nothing: if every CAV of ``group`` can change lanes at
+        once, all switch to LC with their trial plans. Returns (switched, trials, solved)."""
+        trials, solved = self._group_trial(group, snap, pred, all_or_nothing=True)
+        switched = all(trials.values())
+        if switched:
+            for a in group:
+                a.mode = Mode.LC
+                adopted[a.index] = trials[a.index]
+        return switched, trials, solved
 
     def _passive_modes(self, snap, pred, complete, adopted) -> None:
         for a in self.agents:
