@@ -93,11 +93,9 @@ class PlannerParams:
             a CAV that must slow down faster than a_min allows (a facilitator opening its
             gap, a CAV squeezed behind its leader) "brakes" by weaving, since heading costs
             forward progress (cos e_psi); the weave grows until the lane bound makes the
-            problem infeasible. Any heading still buys lost progress (1 - cos e_psi), which the
-            gap and speed terms reward, so a plan that must slow down rides this bound: at
-            0.1 rad the facilitator swayed 0.9 m in its lane while it braked in GR on the
-            built-in scene; at 0.03 rad (the heading at which a lane change counts as
-            complete, enough for 0.45 m/s of lateral speed at 15 m/s) 0.3 m.
+            problem infeasible. 0.1 rad costs at most 0.5 % of forward speed. (Since the
+            gap term counts the distance driven, not s, the bound rarely binds: see
+            docs/deviations.md 9.)
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
@@ -136,7 +134,7 @@ class PlannerParams:
     rti_max_iter: int = 10
     rti_tol: float = 0.05
     rti_rescue: bool = True
-    heading_max: float = 0.03
+    heading_max: float = 0.1
     safe_stop_terminal: bool = True
     track_lane_speed: bool = True
     lane_set: str = "lane"

@@ -202,6 +202,25 @@ def test_gr_that_must_brake_harder_than_a_min_does_not_weave(solver):
     assert worst <= psi_max + 1e-4
 
 
+def test_gr_gap_term_does_not_pay_for_lost_progress(solver):
+    # At the reference's speed, 15 m ahead of its slot: only the gap term wants the CAV to
+    # fall back. It counts the distance driven, so weaving buys nothing and the plans stay on
+    # the lane centre (with the gap on s they wove up to the heading bound, left and right on
+    # alternate steps: the steering chatter of docs/solver.md).
+    planner = make_planner(solver)
+    z, u = np.array([0.0, 3.8, 0.0, 10.0]), np.zeros(2)
+    weave = 0.0
+    for _ in range(40):
+        s_ref = z[0] - 15.0 + 10.0 * CFG.planner.dt * np.arange(N + 1)
+        res = planner.solve(request(z, u, Mode.GR, 3.8, 10.0, s_ref=s_ref, d_des=0.0,
+                                    ey_lb=2.9, ey_ub=4.7))
+        assert res.success, res.status
+        weave = max(weave, float(np.abs(res.states[:, 1] - 3.8).max()))
+        u = res.inputs[0]
+        z = euler_step(z, u, 0.0, CFG.planner.dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
+    assert weave < 0.02, f"GR plans weave {weave:.3f} m off the lane centre"
+
+
 def test_lk_returns_a_large_heading_within_the_horizon(solver):
     # Right after an abort: heading 0.3 rad and steering still turned. The plan exists, stays
     # inside the heading funnel and is back within heading_max by the end of the horizon
@@ -212,7 +231,7 @@ def test_lk_returns_a_large_heading_within_the_horizon(solver):
         res = planner.solve(request(z0, u0, Mode.LK, 0.0, 10.0, ey_ub=2.5))
         assert res.success, res.status
         psi = np.abs(res.states[:, 2])
-        bound = planner._funnel(np.concatenate([z0, u0]), ZK, -0.9, 2.5)[0]
+        bound = planner._funnel(np.concatenate([z0, u0, [0.0]]), ZK, -0.9, 2.5)[0]
         assert np.all(psi[1:] <= bound + 1e-4)
         assert psi[back_by:].max() <= hmax + 1e-4
 
@@ -234,7 +253,7 @@ def test_lateral_funnel_cannot_be_ridden_out_of_the_lane(solver):
     # its lane): it may not get there by re-widening the bound step after step.
     planner = make_planner(solver)
     z, u = np.array([0.0, 0.9, 0.1, 10.0]), np.zeros(2)
-    x0 = np.concatenate([z, u])
+    x0 = np.concatenate([z, u, [0.0]])  # sigma_0 = s_0 = 0
     unavoidable = planner._funnel(x0, ZK, -0.95, 0.95)[2].max()
     worst = 0.0
     for _ in range(60):

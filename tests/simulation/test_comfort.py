@@ -68,7 +68,8 @@ def test_no_input_chatter_once_the_platoon_is_in(demo_run):
 
 
 def test_facilitator_does_not_sway_in_its_lane_while_it_opens_the_gap(demo_run):
-    # With heading_max = 0.1 rad it swung from 3.55 to 4.43 m while braking in GR.
+    # With the gap term on s (not the distance driven) it swung from 3.55 to 4.43 m in the
+    # TL while braking in GR: any heading bought lost progress.
     cfg = Config()
     log = demo_run.log
     t1 = demo_run.summary.cav_completion_s[0]

@@ -35,6 +35,8 @@ LC_GUESS_TOL = 0.5
 #: Floor of the speed used to build that guess [m/s] and bound of its heading [-] (sin).
 V_GUESS_MIN = 1.0
 PSI_GUESS_MAX = 0.5
+#: Index of sigma, the distance driven along the lane, in the planner state.
+SIGMA = NX - 1
 #: Time constant of the heading return of the reference rollout behind the LK/GR heading
 #: funnel [s].
 HEADING_RETURN_TIME = 0.5
@@ -171,6 +173,7 @@ class MPCPlanner:
         if self._w_prev is not None:
             w = self._w_prev.copy()
             w[self._xi[:, 0]] -= s0
+            w[self._xi[:, SIGMA]] -= s0
             xs = w[self._xi]
             us = w[self._ui]
             xs[:-1] = xs[1:]
@@ -182,7 +185,7 @@ class MPCPlanner:
         w = np.zeros(self._lay.nw)
         k = np.arange(self.n + 1)
         xs = np.tile(x0, (self.n + 1, 1))
-        xs[:, 0] = x0[0] + k * self.pp.dt * x0[3]
+        xs[:, 0] = xs[:, SIGMA] = x0[0] + k * self.pp.dt * x0[3]
         w[self._xi] = xs
         us = np.zeros((self.n, NU))
         us[:, 0], us[:, 1] = x0[4], x0[5]
@@ -246,7 +249,7 @@ class MPCPlanner:
             z = euler_step(z, (acc, delta), kap, dt, vp.l_f, vp.l_r, lib=math)
             us[k, 0], us[k, 1] = acc, delta
             xs[k + 1, :4] = z
-            xs[k + 1, 4], xs[k + 1, 5] = acc, delta
+            xs[k + 1, 4], xs[k + 1, 5], xs[k + 1, SIGMA] = acc, delta, z[0]
             if settled is not None and delta == target and abs(z[2]) <= settled:
                 xs[k + 2:] = xs[k + 1]
                 us[k + 1:] = us[k]
@@ -295,7 +298,7 @@ class MPCPlanner:
         n = self.n
         # Work relative to the current position: s is shifted by s0 in and out.
         s0 = float(req.z0[0])
-        x0 = np.concatenate([np.asarray(req.z0, float), np.asarray(req.u_prev, float)])
+        x0 = np.concatenate([np.asarray(req.z0, float), np.asarray(req.u_prev, float), [0.0]])
         x0[0] = 0.0
         lbx, ubx = self._lbx_base.copy(), self._ubx_base.copy()
         xi = self._xi
@@ -360,6 +363,7 @@ class MPCPlanner:
         ok = out.accepted(self._backend.feasibility_tol)
         w = out.w
         w[xi[:, 0]] += s0
+        w[xi[:, SIGMA]] += s0
         if ok and commit:
             self._w_prev = w
         return PlanResult(

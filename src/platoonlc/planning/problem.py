@@ -2,8 +2,11 @@
 
 Decision vector, stage-wise: ``w = x0 u0 x1 u1 ... x_{N-1} u_{N-1} xN`` with
 
-* state ``x = [s, e_y, e_psi, v, a_prev, delta_prev]``: the Frenet bicycle state of eq. (1)
-  plus the previous input, so that the input-rate bounds (6c) are stage-local;
+* state ``x = [s, e_y, e_psi, v, a_prev, delta_prev, sigma]``: the Frenet bicycle state of
+  eq. (1), the previous input, so that the input-rate bounds (6c) are stage-local, and
+  sigma, the distance driven measured along the lane being tracked
+  (``sigma_{k+1} = sigma_k + dt v_k / (1 - kappa_k y_des)``, ``sigma_0 = s_0``), which the
+  gap term of GR mode uses in place of s (see :func:`symbolic_problem`);
 * input ``u = [a, delta, eps]``: acceleration, steering and the ACC slack eps of (6i)-(6j).
 
 Constraint rows per stage k < N: dynamics (6b) ``x_{k+1} - F(x_k, u_k)`` (NX rows, forward
@@ -35,7 +38,7 @@ import numpy as np
 from platoonlc.config import PlannerParams
 from platoonlc.models.vehicle import euler_step
 
-NX = 6  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev]
+NX = 7  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev, sigma]
 NU = 3  #: planner input size [a, delta, eps]
 NP_FIXED = 6  #: fixed parameters [v_des, y_des, q_d, d_des, l_f, l_r]
 NG_STAGE = NX + 3  #: constraint rows per stage k < N: dynamics, rate a, rate delta, ACC
@@ -137,8 +140,13 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             i_psi = lay.x_idx(k).start + 2
             curv[i_psi, i_psi] = (2 * pp.c_v**2 * ca.fmax(v_des - v_lane, 0)
                                   * ca.fmax(v_lane, 0))
+        # The gap d = s_ref - sigma counts the distance driven, not the progress along the
+        # road: with s, any heading "lost" progress (1 - cos e_psi) that a CAV falling back
+        # to its slot is paid for, and GR plans wove inside the horizon, left and right on
+        # alternate steps (the steering chatter of docs/solver.md). Driving along the lane,
+        # sigma = s.
         res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
-                q_d * (s_ref[k] - x[0] - d_des)]
+                q_d * (s_ref[k] - x[6] - d_des)]
         if k == n:
             break
         u = w[lay.u_idx(k)]
@@ -147,7 +155,8 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
         lin += pp.c_s * u[2]
         z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, l_f, l_r, lib=ca)
         x_next = w[lay.x_idx(k + 1)]
-        g.append(x_next - ca.vertcat(z_next, u[0], u[1]))
+        sigma_next = x[6] + pp.dt * x[3] / (1 - kappa[k] * y_des)
+        g.append(x_next - ca.vertcat(z_next, u[0], u[1], sigma_next))
         g.append(u[0] - x[4])
         g.append(u[1] - x[5])
         if k == 0:
