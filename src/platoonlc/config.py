@@ -101,6 +101,10 @@ class PlannerParams:
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
+        gap_on_distance_driven: the GR gap term d = s_ref - sigma counts the distance
+            driven along the lane (sigma) instead of the progress s (not in the paper;
+            False gives d = s_ref - s, eqs. dk+1). With s, any heading bought lost progress,
+            and GR plans wove left and right on alternate steps.
         track_lane_speed: track the speed along the lane, v cos e_psi (not in the paper;
             False tracks v, as eq. 6 does).
         lane_set: the state set Z of e_y in LK and GR mode: ``lane`` (the CAV's own lane,
@@ -136,6 +140,7 @@ class PlannerParams:
     rti_rescue: bool = True
     heading_max: float = 0.1
     safe_stop_terminal: bool = True
+    gap_on_distance_driven: bool = True
     track_lane_speed: bool = True
     lane_set: str = "lane"
     lc_terminal_steer: bool = True

@@ -146,7 +146,7 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
         # alternate steps (the steering chatter of docs/solver.md). Driving along the lane,
         # sigma = s.
         res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
-                q_d * (s_ref[k] - x[6] - d_des)]
+                q_d * (s_ref[k] - (x[6] if pp.gap_on_distance_driven else x[0]) - d_des)]
         if k == n:
             break
         u = w[lay.u_idx(k)]
