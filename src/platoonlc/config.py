@@ -194,6 +194,9 @@ class CoordinationParams:
         simultaneous_followers: in the facilitator strategy, every follower still in the OL
             changes lanes at once whenever that is feasible, wherever it is (the superset
             property by design; the paper: only at the slots).
+        keep_tl_after_crossing: a lane change that becomes infeasible once the CAV's centre
+            is in the TL ends there, and the CAV keeps the TL (the paper: back to the OL,
+            across the lane line again).
     """
 
     n_cavs: int = 3
@@ -209,6 +212,7 @@ class CoordinationParams:
     hold_after_abort: bool = True
     lc_ol_front: bool = True
     simultaneous_followers: bool = True
+    keep_tl_after_crossing: bool = True
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:

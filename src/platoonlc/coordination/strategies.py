@@ -475,9 +475,17 @@ class Coordinator:
             aborting = [a for a in self.agents if a.mode is Mode.LC] if lc_failed else []
         else:
             aborting = [a for a in self.agents if a.mode is Mode.LC and a.index not in results]
+        co = self.cfg.coordination
         for a in aborting:
-            a.stats.aborts += 1
             results.pop(a.index, None)
+            if co.keep_tl_after_crossing and abs(snap.e_y[a.row] - self.tl) < (
+                    0.5 * self.cfg.road.lane_width):
+                # Its centre is already in the TL: going back across the lane line is the
+                # riskier way out, so the lane change ends here and the CAV keeps the TL.
+                a.in_tl = True
+                self._lane_change_done(a)
+                continue
+            a.stats.aborts += 1
             if self.strategy == "passive":
                 a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=False,
                                             any_infeasible=True, in_target_lane=False)
@@ -504,6 +512,21 @@ class Coordinator:
                 a.stats.failures += 1
                 u[a.index - 1] = self._fallback(a, snap, step)
         return u
+
+    def _lane_change_done(self, a: CAVAgent) -> None:
+        """The FSM transition of an LC that ended with the CAV in the TL."""
+        lc_p = all(b.in_tl for b in self.agents[1:])
+        if self.strategy == "passive":
+            a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=True,
+                                        any_infeasible=False, in_target_lane=True)
+        elif a.index == 1:
+            a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=True,
+                                            lc_complete_p=lc_p, in_target_lane=True)
+        else:
+            a.mode = follower_transition(
+                a.mode, lc_feasible=False, lc_complete=True, lc_complete_1=True,
+                lc_complete_p=lc_p, r_satisfied=False, in_target_lane=True,
+                hold_slot=self.cfg.coordination.hold_slot_after_merge)
 
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
         """Safe action after a failed solve: the previous plan shifted, else the strongest

@@ -74,6 +74,7 @@ VARIANTS = (
     _undo("return-at-once", "14c", "coordination", hold_after_abort=False),
     _undo("v_min-1", "21", "vehicle", v_min=1.0),
     _undo("followers-at-slots-only", "29", "coordination", simultaneous_followers=False),
+    _undo("abort-back-across", "31", "coordination", keep_tl_after_crossing=False),
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
