@@ -119,3 +119,20 @@ def test_config_prints_the_effective_configuration_as_toml(tmp_path):
     assert tomllib.loads(r.stdout)["planner"]["horizon"] == 30
     r = run("config", "--preset", "nonsense")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_ablation_runs_each_variant_on_the_same_scenes(tmp_path):
+    out = tmp_path / "abl"
+    r = run("ablation", "--count", "1", "--duration", "1", "--variants",
+            "default,slots-as-printed", "--workers", "1", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    table = json.loads((out / "ablation.json").read_text())
+    assert [row["variant"] for row in table] == ["default", "slots-as-printed"]
+    assert table[1]["overrides"] == {"coordination": {"slot_formula": "printed"}}
+    assert all(row["runs"] == 2 for row in table)
+    md = (out / "ablation.md").read_text()
+    assert md.count("| default |") == 2 and md.count("| slots-as-printed | 10 |") == 2
+    for v in ("default", "slots-as-printed"):
+        assert (out / v / "results.sqlite").is_file()
+    r = run("ablation", "--count", "1", "--variants", "nonsense", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "unknown nonsense" in r.stderr

@@ -134,3 +134,25 @@ def test_central_claim_facilitator_completes_where_the_baseline_cannot():
     assert fac.collisions == 0 and base.collisions == 0
     assert base.mode_time_s["1"]["LC"] == 0.0  # the baseline never even tried
     assert fac.mode_time_s["1"]["GR"] > 0 and fac.cav_completion_s[0] < fac.cav_completion_s[1]
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_lane_change_cut_off_past_the_lane_line_ends_in_the_tl(keep):
+    # CAV 2 is changing lanes, its centre already 0.8 m from the TL centre, when a TL car
+    # right beside it closes its corridor: the LC solve fails. By default it keeps the TL
+    # (the lane change ends there); the paper's rule sends it back across to the OL.
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
+                                                       keep_tl_after_crossing=keep))
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    f, c2 = coord.agents[0], coord.agents[1]
+    f.mode, f.in_tl = Mode.GR, True
+    c2.mode = Mode.LC
+    snap = snapshot([(120.0, TL, 10.0), (100.0, TL - 0.8, 10.0), (86.0, 0.0, 10.0)],
+                    [(105.0, TL, 10.0)])
+    coord.step(snap, 0, 0.0)
+    if keep:
+        assert c2.in_tl and c2.mode is Mode.GR and c2.stats.aborts == 0
+    else:
+        assert not c2.in_tl and c2.mode is Mode.LK and c2.stats.aborts == 1
