@@ -478,24 +478,10 @@ class Coordinator:
         co = self.cfg.coordination
         for a in aborting:
             results.pop(a.index, None)
-            if co.keep_tl_after_crossing and abs(snap.e_y[a.row] - self.tl) < (
-                    0.5 * self.cfg.road.lane_width):
-                # Its centre is already in the TL: going back across the lane line is the
-                # riskier way out, so the lane change ends here and the CAV keeps the TL.
-                a.in_tl = True
-                self._lane_change_done(a)
-                continue
-            a.stats.aborts += 1
-            if self.strategy == "passive":
-                a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=False,
-                                            any_infeasible=True, in_target_lane=False)
-            elif a.index == 1:
-                a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=False,
-                                                lc_complete_p=False, in_target_lane=False)
-            else:
-                a.mode = follower_transition(a.mode, lc_feasible=False, lc_complete=False,
-                                             lc_complete_1=True, lc_complete_p=False,
-                                             r_satisfied=False, in_target_lane=False)
+            # A CAV whose centre is already in the TL keeps it: going back across the lane
+            # line is the riskier way out, so the lane change ends there.
+            self._end_lane_change(a, done=co.keep_tl_after_crossing and abs(
+                snap.e_y[a.row] - self.tl) < 0.5 * self.cfg.road.lane_width)
         u = np.zeros((len(self.agents), 2))
         for a in self.agents:
             res = results.get(a.index)
@@ -513,19 +499,24 @@ class Coordinator:
                 u[a.index - 1] = self._fallback(a, snap, step)
         return u
 
-    def _lane_change_done(self, a: CAVAgent) -> None:
-        """The FSM transition of an LC that ended with the CAV in the TL."""
-        lc_p = all(b.in_tl for b in self.agents[1:])
+    def _end_lane_change(self, a: CAVAgent, done: bool) -> None:
+        """The FSM transition of a lane change whose LC solve failed: ``done`` if it ends with
+        the CAV in the TL, else an abort back to the OL."""
+        if done:
+            a.in_tl = True
+        else:
+            a.stats.aborts += 1
+        lc_p = done and all(b.in_tl for b in self.agents[1:])
         if self.strategy == "passive":
-            a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=True,
-                                        any_infeasible=False, in_target_lane=True)
+            a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=done,
+                                        any_infeasible=not done, in_target_lane=done)
         elif a.index == 1:
-            a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=True,
-                                            lc_complete_p=lc_p, in_target_lane=True)
+            a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=done,
+                                            lc_complete_p=lc_p, in_target_lane=done)
         else:
             a.mode = follower_transition(
-                a.mode, lc_feasible=False, lc_complete=True, lc_complete_1=True,
-                lc_complete_p=lc_p, r_satisfied=False, in_target_lane=True,
+                a.mode, lc_feasible=False, lc_complete=done, lc_complete_1=True,
+                lc_complete_p=lc_p, r_satisfied=False, in_target_lane=done,
                 hold_slot=self.cfg.coordination.hold_slot_after_merge)
 
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
