@@ -73,7 +73,8 @@ class PlanRequest:
             N-1 is not used.
         tl_lb, tl_ub: hard bounds on s_k from the TL rear and front vehicles (6h) [m],
             shape (N+1,); -inf / +inf where there is none. Used in LC mode only.
-        s_ref: reference positions for the gap d_k = s_ref_k - s_k [m], shape (N+1,) (GR).
+        s_ref: reference positions for the gap d_k = s_ref_k - sigma_k (sigma: the distance
+            driven, or s with planner.gap_on_distance_driven = False) [m], shape (N+1,) (GR).
         d_des: desired gap d^i_des [m] (GR).
         ey_lb, ey_ub: lateral bounds on e_y_k, k >= 1 [m] (the set Z): the road in LC mode,
             the CAV's own lane in LK and GR mode; both already shrunk by half the width.
