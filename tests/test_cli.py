@@ -136,3 +136,18 @@ def test_ablation_runs_each_variant_on_the_same_scenes(tmp_path):
         assert (out / v / "results.sqlite").is_file()
     r = run("ablation", "--count", "1", "--variants", "nonsense", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "unknown nonsense" in r.stderr
+
+
+def test_profile_says_where_the_time_goes():
+    r = run("profile", "--scenes", "1", "--duration", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    parts = {p["part"]: p for p in rep["parts"]}
+    run_s = parts["closed-loop run"]["seconds"]
+    assert run_s > 0 and parts["closed-loop run"]["share"] == 1.0
+    # The tree: a part never takes more than the part it belongs to.
+    assert parts["QP (HPIPM)"]["seconds"] <= parts["backend"]["seconds"] <= (
+        parts["planner solves"]["seconds"]) <= parts["coordination step"]["seconds"] <= run_s
+    assert parts["QP (HPIPM)"]["calls"] >= rep["solves"] > 0
+    assert parts["logging"]["calls"] == 21  # 20 steps and the final frame
+    assert run("profile", "--scenes", "0").returncode == 2

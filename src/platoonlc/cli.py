@@ -1,5 +1,5 @@
 """Command-line interface: ``demo``, ``simulate``, ``scenes``, ``benchmark``, ``ablation``,
-``compare``, ``calibrate``, ``bench-solver``, ``config``.
+``compare``, ``calibrate``, ``bench-solver``, ``profile``, ``config``.
 
 Bad input (an unknown strategy, a malformed config or scene file, a negative duration)
 prints one line ``platoonlc: error: ...`` and exits with status 2.
@@ -337,6 +337,27 @@ def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
         click.echo(json.dumps(report, indent=2))
     else:
         click.echo(report_markdown(report))
+
+
+@cli.command("profile")
+@click.option("--scenes", "k", type=int, default=3, show_default=True,
+              help="Number of fixed synthetic scenes (seed 0).")
+@click.option("--strategy", type=click.Choice(STRATEGIES), default="facilitator",
+              show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_config_options
+@_solver_option
+def profile_cmd(k: int, strategy: str, as_json: bool, duration: float | None, preset: str,
+                config: Path | None, solver: str | None) -> None:
+    """Where a closed-loop run's time goes: QP, function evaluations, requests, perception,
+    simulation, logging (cProfile over K fixed scenes)."""
+    from platoonlc.experiment.profile import profile_markdown, profile_runs
+
+    if k < 1:
+        raise ConfigError(f"--scenes must be >= 1, got {k}")
+    report = profile_runs(k, strategy, _with_options(_load(preset, config), duration, solver))
+    click.echo(json.dumps(report, indent=2) if as_json else profile_markdown(report), nl=False)
 
 
 @cli.command("config")

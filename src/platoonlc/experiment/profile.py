@@ -1,0 +1,127 @@
+"""``platoonlc profile``: where the time of a closed-loop run goes.
+
+A fixed set of synthetic scenes (seed 0) runs under :mod:`cProfile`; the report gives the
+cumulative time of each part of the loop, as a tree (a part's time includes its children):
+
+* the whole run (``simulate``), and within it:
+* the coordination step (FSMs, LC_feasible, requests, solves, V2V), within it the planner
+  solves, within those the backend (the QPs, the CasADi function evaluations, the merit
+  evaluations of the line search), and beside them the request building (bounds, funnels
+  and rollouts) and the perception (predictions of everyone);
+* the traffic and the physics of the simulator (EIDM, leaders, integration, collisions);
+* logging (the per-step log and the final frame) and the run's metrics.
+
+Every later speed-up is judged against this in the same run (the machines are shared and
+noisy): run it before and after, on the same commit's scenes.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import pstats
+import sys
+import time
+
+from tqdm import tqdm
+
+from platoonlc.config import Config
+from platoonlc.planning.backends import make_backend
+from platoonlc.scenarios.synthetic import synthetic_scenes
+from platoonlc.simulation.simulator import simulate
+
+SCENE_SEED = 0  #: the fixed scenes of the profile
+
+def _parts():
+    """The parts of a run: (label, depth in the tree, functions); a part's time is the
+    cumulative time of its functions."""
+    from platoonlc.coordination import perception, strategies
+    from platoonlc.models import geometry
+    from platoonlc.planning import backends, mpc
+    from platoonlc.simulation import comfort, metrics, simulator
+    from platoonlc.traffic import eidm
+
+    rti, ipopt = backends.RTIBackend, backends.IpoptBackend
+    return (
+        ("closed-loop run", 0, [simulator.simulate]),
+        ("coordination step", 1, [strategies.Coordinator.step]),
+        ("planner solves", 2, [mpc.MPCPlanner.solve]),
+        ("backend", 3, [rti.solve, ipopt.solve]),
+        ("QP (HPIPM)", 4, [rti._solve_qp]),
+        ("NLP function evaluations", 4, [backends._Buffered.__call__]),
+        ("merit evaluations (line search)", 4, [rti._merit]),
+        ("IPOPT (rescues, or the ipopt backend)", 4, [ipopt._solve]),
+        ("funnels and rollouts", 3, [mpc.MPCPlanner._funnel]),
+        ("request building", 2, [strategies.Coordinator._request]),
+        ("perception (predictions)", 2, [perception.predict_all]),
+        ("traffic: EIDM", 1, [eidm.eidm_acceleration]),
+        ("physics: leaders and collisions", 1, [geometry.leaders, geometry.collisions]),
+        ("logging", 1, [simulator._log_step, simulator._log_frame]),
+        ("metrics", 1, [metrics.summarise, comfort.comfort_stats]),
+    )
+
+
+def _key(fn) -> tuple[str, int, str]:
+    code = fn.__code__
+    return code.co_filename, code.co_firstlineno, code.co_name
+
+
+def _cumulative(stats: pstats.Stats, funcs) -> tuple[float, int]:
+    """(cumulative seconds, calls) of the functions ``funcs`` in ``stats``."""
+    total, calls = 0.0, 0
+    for fn in funcs:
+        entry = stats.stats.get(_key(fn))
+        if entry is not None:
+            total += entry[3]
+            calls += entry[1]
+    return total, calls
+
+
+def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
+                 show_progress: bool = True) -> dict:
+    """Run ``strategy`` on ``k_scenes`` fixed scenes under cProfile; the parts of the time."""
+    cfg = cfg or Config()
+    scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
+    make_backend(cfg.planner)  # built once per process, outside the profile
+    prof = cProfile.Profile()
+    solves = 0
+    wall0 = time.perf_counter()
+    for sc in tqdm(scenes, desc="profile", unit="run", disable=not show_progress,
+                   file=sys.stderr):
+        prof.enable()
+        res = simulate(sc, strategy, cfg)
+        prof.disable()
+        solves += res.summary.solver.solves
+    wall = time.perf_counter() - wall0
+    stats = pstats.Stats(prof)
+    table = _parts()
+    total = _cumulative(stats, table[0][2])[0]
+    parts = []
+    for label, depth, funcs in table:
+        seconds, calls = _cumulative(stats, funcs)
+        parts.append({"part": label, "depth": depth, "seconds": round(seconds, 4),
+                      "share": round(seconds / total, 4) if total else None, "calls": calls})
+    top = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:15]
+    return {"scenes": k_scenes, "strategy": strategy, "solves": solves,
+            "wall_s": round(wall, 3), "profiled_s": round(total, 4),
+            "ms_per_solve": round(1e3 * total / solves, 4) if solves else None,
+            "parts": parts,
+            "top_self_time": [{"function": f"{name} ({filename.rsplit('/', 1)[-1]}:{line})",
+                               "self_s": round(tt, 4), "calls": nc}
+                              for (filename, line, name), (_cc, nc, tt, _ct, _c) in top]}
+
+
+def profile_markdown(r: dict) -> str:
+    """The parts as an indented table, then the functions with the most self time."""
+    lines = [f"{r['scenes']} scenes, {r['strategy']}: {r['profiled_s']:.2f} s profiled "
+             f"({r['solves']} solves, {r['ms_per_solve']} ms of run time per solve; profiling "
+             f"slows Python code, so compare profiles with profiles)", "",
+             "| part (includes the parts below it) | seconds | share of the run | calls |",
+             "|---|---|---|---|"]
+    for p in r["parts"]:
+        indent = "› " * p["depth"]
+        share = "-" if p["share"] is None else f"{100 * p['share']:.1f} %"
+        lines.append(f"| {indent}{p['part']} | {p['seconds']:.3f} | {share} | {p['calls']} |")
+    lines += ["", "| function (most self time) | self seconds | calls |", "|---|---|---|"]
+    lines += [f"| `{t['function']}` | {t['self_s']:.3f} | {t['calls']} |"
+              for t in r["top_self_time"]]
+    return "\n".join(lines) + "\n"
