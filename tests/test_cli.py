@@ -151,3 +151,29 @@ def test_profile_says_where_the_time_goes():
     assert parts["QP (HPIPM)"]["calls"] >= rep["solves"] > 0
     assert parts["logging"]["calls"] == 21  # 20 steps and the final frame
     assert run("profile", "--scenes", "0").returncode == 2
+
+
+@pytest.mark.parametrize("args, says", [
+    (["scenes", "--count", "2", "--n-cavs", "0"], "--n-cavs must be in 2..6"),
+    (["scenes", "--count", "2", "--n-cavs", "1"], "--n-cavs must be in 2..6"),
+    (["scenes", "--count", "2", "--n-cavs", "-2"], "--n-cavs must be in 2..6"),
+    (["scenes", "--count", "2", "--seed", "-1"], "--seed must be >= 0"),
+    (["simulate", "--strategy", "passive", "--duration", "inf"], "--duration must be in"),
+    (["simulate", "--strategy", "passive", "--duration", "nan"], "--duration must be in"),
+])
+def test_bad_values_get_one_line_and_exit_2(tmp_path, args, says):
+    r = run(*args, "--out", str(tmp_path / "out.jsonl"))
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out.jsonl").exists()
+
+
+def test_an_output_path_that_cannot_be_written_gets_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    for args in (["scenes", "--count", "1", "--out", str(blocker / "x.jsonl")],
+                 ["simulate", "--strategy", "passive", "--duration", "0.1", "--out",
+                  str(blocker / "x")]):
+        r = run(*args)
+        assert r.returncode == 2 and "cannot write" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1

@@ -86,3 +86,26 @@ def test_bad_choice_fields_are_named(tmp_path, value):
     p.write_text(f'[planner]\nlane_set = "{value}"\n')
     with pytest.raises(ConfigError, match="planner.lane_set"):
         load_config(p)
+
+
+@pytest.mark.parametrize("toml, field", [
+    ("[simulation]\nduration = inf\n", "simulation.duration"),
+    ("[simulation]\nduration = 1e9\n", "simulation.duration"),
+    ("[simulation]\nseed = -1\n", "simulation.seed"),
+    ("[road]\ncurvature = nan\n", "road.curvature"),
+    ("[planner]\nc_s = nan\n", "planner.c_s"),
+    ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
+    ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
+    ("[planner]\ntol = -1\n", "planner.tol"),
+])
+def test_non_finite_and_out_of_range_values_are_named(tmp_path, toml, field):
+    p = tmp_path / "c.toml"
+    p.write_text(toml)
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_config(p)
+
+
+def test_inf_is_allowed_where_it_means_no_bound(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[planner]\nheading_max = inf\n")
+    assert load_config(p).planner.heading_max == float("inf")

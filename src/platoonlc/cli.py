@@ -16,7 +16,15 @@ import click
 from tqdm import tqdm
 
 from platoonlc import __version__
-from platoonlc.config import PRESETS, SOLVERS, Config, config_toml, load_config, preset_config
+from platoonlc.config import (
+    MAX_DURATION_S,
+    PRESETS,
+    SOLVERS,
+    Config,
+    config_toml,
+    load_config,
+    preset_config,
+)
 from platoonlc.coordination.strategies import STRATEGIES
 from platoonlc.errors import ConfigError, PlatoonLCError
 from platoonlc.fileio import write_text_atomic
@@ -32,8 +40,9 @@ def _with_options(cfg: Config, duration: float | None = None,
                   solver: str | None = None) -> Config:
     """Apply the command-line overrides of the config file."""
     if duration is not None:
-        if not duration > 0:
-            raise ConfigError(f"--duration must be > 0, got {duration!r}")
+        if not 0 < duration <= MAX_DURATION_S:
+            raise ConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, "
+                              f"got {duration!r}")
         cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
     if solver is not None:
         cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver=solver))
@@ -142,6 +151,8 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
 
 
 SOURCES = ("synthetic", "ngsim")
+#: Platoon sizes the scene sources draw (a platoon has a facilitator and followers).
+MIN_CAVS, MAX_CAVS = 2, 6
 
 
 def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,
@@ -155,6 +166,10 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
 
     if count < 1:
         raise ConfigError(f"--count must be >= 1, got {count}")
+    if not MIN_CAVS <= n_cavs <= MAX_CAVS:
+        raise ConfigError(f"--n-cavs must be in {MIN_CAVS}..{MAX_CAVS}, got {n_cavs}")
+    if seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
     if not max_gap > 0:
         raise ConfigError(f"--max-gap must be > 0, got {max_gap}")
     if source == "synthetic":
@@ -384,6 +399,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except PlatoonLCError as exc:
         click.echo(f"platoonlc: error: {' '.join(str(exc).split())}", err=True)
+        return EXIT_USAGE
+    except OSError as exc:  # an output path that cannot be written (/proc/x, FILE/x, ...)
+        where = f"{exc.filename}: " if exc.filename else ""
+        click.echo(f"platoonlc: error: cannot write {where}{exc.strerror or exc}", err=True)
         return EXIT_USAGE
     return 0
 

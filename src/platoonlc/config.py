@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.resources
+import math
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -34,6 +35,10 @@ LANE_SETS = ("lane", "road")
 #: Formation slots (``coordination.slot_formula``): the DESIGN-NOTES reading of eq. (Pi),
 #: (n - i + 1) spacings ahead of the facilitator, or the formula as printed, (n - i) d_safe.
 SLOT_FORMULAS = ("corrected", "printed")
+#: Longest simulated time a run may ask for [s] (a run is about 0.1 s of CPU per second).
+MAX_DURATION_S = 3600.0
+#: Float fields for which +-inf means "no bound" (every other float must be finite).
+INFINITE_OK = {"planner.heading_max"}
 #: Speed reference in GR mode (``coordination.gr_speed_ref``).
 GR_SPEED_REFS = ("reference", "v_des")
 
@@ -157,6 +162,10 @@ class PlannerParams:
         if self.solver not in SOLVERS:
             raise ConfigError(f"planner.solver must be one of {', '.join(SOLVERS)}, "
                               f"got {self.solver!r}")
+        if self.max_iter < 1:
+            raise ConfigError(f"planner.max_iter must be >= 1, got {self.max_iter!r}")
+        if not self.tol > 0:
+            raise ConfigError(f"planner.tol must be > 0, got {self.tol!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
@@ -269,8 +278,11 @@ class SimulationParams:
         for f in ("reversal_threshold", "steer_reversal_threshold", "chatter_window"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"simulation.{f} must be > 0, got {getattr(self, f)!r}")
-        if not self.duration > 0:
-            raise ConfigError(f"simulation.duration must be > 0, got {self.duration!r}")
+        if not 0 < self.duration <= MAX_DURATION_S:
+            raise ConfigError(f"simulation.duration must be in (0, {MAX_DURATION_S:g}] s, "
+                              f"got {self.duration!r}")
+        if self.seed < 0:
+            raise ConfigError(f"simulation.seed must be >= 0, got {self.seed!r}")
         if not self.dt > 0:
             raise ConfigError(f"simulation.dt must be > 0, got {self.dt!r}")
         if not self.npc_max_brake > 0:
@@ -315,6 +327,8 @@ def _coerce(section: str, name: str, value, typ):
     if typ is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"config field {where} must be a number, got {value!r}")
+        if math.isnan(value) or (math.isinf(value) and where not in INFINITE_OK):
+            raise ConfigError(f"config field {where} must be a finite number, got {value!r}")
         return float(value)
     if typ is int:
         if isinstance(value, bool) or not isinstance(value, int):
