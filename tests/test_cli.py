@@ -177,3 +177,17 @@ def test_an_output_path_that_cannot_be_written_gets_one_line(tmp_path):
         r = run(*args)
         assert r.returncode == 2 and "cannot write" in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_scene_id_with_math_markup_is_plotted_as_text(tmp_path):
+    from platoonlc.scenarios.builtin import builtin_scene
+
+    scene = builtin_scene().to_dict()
+    scene["id"] = r"$\foo$ 50%"
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    out = tmp_path / "run"
+    r = run("simulate", "--strategy", "passive", "--duration", "0.1", "--scene", str(path),
+            "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "states.png").stat().st_size > 0 and (out / "snapshots.png").stat().st_size > 0

@@ -50,3 +50,34 @@ def test_index_out_of_range(tmp_path):
     with pytest.raises(SceneError, match="no index 3"):
         load_scene(f"{p}:3")
     assert isinstance(builtin_scene(), Scene)
+
+
+def _write(tmp_path, data) -> str:
+    p = tmp_path / "scene.json"
+    p.write_text(json.dumps(data))
+    return str(p)
+
+
+def test_malformed_scene_files_are_scene_errors(tmp_path):
+    good = builtin_scene().to_dict()
+    raw = tmp_path / "raw.json"
+    raw.write_bytes(b'{"id": "\xff\xfe"}')
+    with pytest.raises(SceneError, match="not UTF-8"):
+        load_scene(str(raw))
+    raw.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(SceneError, match="nested too deeply"):
+        load_scene(str(raw))
+    lines = tmp_path / "s.jsonl"
+    lines.write_text(json.dumps(good) + "\n")
+    with pytest.raises(SceneError):  # a superscript digit is no index
+        load_scene(f"{lines}:\u00b2")
+    dup = json.loads(json.dumps(good))
+    dup["vehicles"][5]["id"] = dup["vehicles"][4]["id"]
+    with pytest.raises(SceneError, match="vehicle ids repeat"):
+        load_scene(_write(tmp_path, dup))
+    frac = json.loads(json.dumps(good))
+    frac["vehicles"][4]["id"] = 7.9
+    with pytest.raises(SceneError, match="vehicle id must be an integer"):
+        load_scene(_write(tmp_path, frac))
+    frac["vehicles"][4]["id"] = 4321.0  # an integral float is an integer
+    assert load_scene(_write(tmp_path, frac)).vehicles[4].id == 4321

@@ -108,8 +108,9 @@ class Scene:
     def from_dict(cls, d: dict, where: str = "scene") -> Scene:
         try:
             vehicles = tuple(
-                VehicleSpec(id=int(v["id"]), role=str(v["role"]),
-                            cav_index=None if v.get("cav_index") is None else int(v["cav_index"]),
+                VehicleSpec(id=_integer(v["id"], "vehicle id"), role=str(v["role"]),
+                            cav_index=None if v.get("cav_index") is None
+                            else _integer(v["cav_index"], "cav_index"),
                             lane=str(v["lane"]), s=float(v["s"]), v=float(v["v"]),
                             length=float(v["length"]), width=float(v["width"]),
                             l_f=None if v.get("l_f") is None else float(v["l_f"]),
@@ -134,10 +135,22 @@ def as_vehicle(spec: VehicleSpec, length: float, width: float) -> VehicleSpec:
     return replace(spec, length=length, width=width, l_f=None, l_r=None)
 
 
+def _integer(value, what: str) -> int:
+    """``value`` as an int if it is one (7 or 7.0, not 7.9, "7" or true)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or (
+            isinstance(value, float) and not value.is_integer()):
+        raise SceneError(f"{what} must be an integer, got {value!r}")
+    return int(value)
+
+
 def validate_scene(scene: Scene) -> None:
     """Raise :class:`SceneError` unless the scene is usable."""
     if not (math.isfinite(scene.v_des) and scene.v_des > 0):
         raise SceneError(f"scene {scene.id}: v_des must be > 0, got {scene.v_des!r}")
+    ids = [v.id for v in scene.vehicles]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise SceneError(f"scene {scene.id}: vehicle ids repeat: {dup}")
     cav_idx = []
     for v in scene.vehicles:
         if v.role not in ("cav", "npc"):
@@ -173,12 +186,17 @@ def validate_scene(scene: Scene) -> None:
 
 def load_scene(spec: str) -> Scene:
     """Load ``FILE.jsonl:INDEX`` (0-based line) or ``FILE.json`` into a :class:`Scene`."""
-    path, _, index = spec.rpartition(":") if spec.rsplit(":", 1)[-1].isdigit() else (spec, "", "")
+    last = spec.rsplit(":", 1)[-1]
+    path, _, index = spec.rpartition(":") if (last.isascii() and last.isdigit()) else (
+        spec, "", "")
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
     if index:
         lines = [ln for ln in text.splitlines() if ln.strip()]
         i = int(index)
@@ -191,6 +209,8 @@ def load_scene(spec: str) -> Scene:
         data = json.loads(raw)
     except json.JSONDecodeError as exc:
         raise SceneError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
+    except RecursionError:
+        raise SceneError(f"{where}: JSON nested too deeply to be a scene") from None
     if not isinstance(data, dict):
         raise SceneError(f"{where}: a scene must be a JSON object")
     return Scene.from_dict(data, where)

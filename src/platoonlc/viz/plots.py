@@ -20,6 +20,11 @@ CAV_COLOURS = ("tab:orange", "tab:red", "tab:purple", "tab:brown", "tab:pink")
 SNAPSHOT_WINDOW = (-45.0, 55.0)
 
 
+def _plain(text: str) -> str:
+    """``text`` shown as it is: a scene id like ``$x$`` is no math for matplotlib."""
+    return text.replace("$", r"\$")
+
+
 def plot_states(log: pd.DataFrame, path: Path, title: str = "") -> None:
     """s, e_y, v, a, delta and mode of each CAV over time (Fig. 3 bottom)."""
     cav = log[log.role == "cav"]
@@ -40,7 +45,7 @@ def plot_states(log: pd.DataFrame, path: Path, title: str = "") -> None:
     axes[5].grid(alpha=0.3)
     axes[0].legend(loc="upper left", fontsize=8)
     if title:
-        axes[0].set_title(title)
+        axes[0].set_title(_plain(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -92,7 +97,7 @@ def plot_snapshots(log: pd.DataFrame, road: Road, path: Path,
         ax.set_title(f"({tag}) t = {t:.2f} s", fontsize=9, loc="left")
     axes[-1].set_xlabel("s [m]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(_plain(title))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
