@@ -34,6 +34,8 @@ from platoonlc.simulation.simulator import RunResult, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
 
 EXIT_USAGE = 2
+#: Exit status of a benchmark in which some runs failed (the others are stored).
+EXIT_RUN_ERRORS = 1
 
 
 def _with_options(cfg: Config, duration: float | None = None,
@@ -257,13 +259,17 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     try:
         _write_jsonl(out / "scenes.jsonl", scenes)
         summary = write_report(store.rows(), names, out, f"Table 3: {label}",
-                               f"{label}, seed {seed}, {draws} draws")
+                               f"{label}, seed {seed}, {draws} draws", store.errors())
     finally:
         store.close()
     click.echo((out / "summary.md").read_text(encoding="utf-8"))
     click.echo(f"{summary['scenes']} scenes x {len(names)} strategies in "
                f"{time.perf_counter() - t0:.0f} s wall ({workers} {backend} workers); "
                f"wrote {out}/results.csv, summary.json, summary.md, completion_times.png")
+    if summary["errors"]:
+        click.echo(f"platoonlc: {len(summary['errors'])} runs failed with an error (listed "
+                   f"in {out}/summary.md); --resume runs them again", err=True)
+        raise click.exceptions.Exit(EXIT_RUN_ERRORS)
 
 
 @cli.command("ablation")
@@ -388,7 +394,7 @@ def config_cmd(preset: str, config: Path | None) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``platoonlc`` console script."""
     try:
-        cli.main(args=argv, prog_name="platoonlc", standalone_mode=False)
+        status = cli.main(args=argv, prog_name="platoonlc", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except click.ClickException as exc:
@@ -404,7 +410,8 @@ def main(argv: list[str] | None = None) -> int:
         where = f"{exc.filename}: " if exc.filename else ""
         click.echo(f"platoonlc: error: cannot write {where}{exc.strerror or exc}", err=True)
         return EXIT_USAGE
-    return 0
+    # Without standalone mode click returns a command's Exit status instead of raising it.
+    return status if isinstance(status, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

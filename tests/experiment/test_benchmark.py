@@ -181,3 +181,46 @@ def test_ray_address_where_no_cluster_answers_is_one_line_and_fast(tmp_path):
     assert "no Ray cluster answers" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert time.monotonic() - t0 < 30
     assert not out.exists()
+
+
+def _workers_of(pid: int) -> list[int]:
+    """Process ids of the spawned worker processes below ``pid``."""
+    out = []
+    for child in Path("/proc").iterdir():
+        if not child.name.isdigit():
+            continue
+        try:
+            stat = (child / "stat").read_text().rsplit(")", 1)[1].split()
+            cmd = (child / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat[1]) == pid and b"spawn_main" in cmd:
+            out.append(int(child.name))
+    return out
+
+
+def test_a_worker_killed_by_the_os_is_an_error_row_not_a_stop(uninterrupted, tmp_path):
+    out = tmp_path / "oom"
+    proc = subprocess.Popen([EXE, *ARGS, "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    victims = []
+    while not victims and time.monotonic() < deadline and proc.poll() is None:
+        if stored(out) >= 1:
+            victims = _workers_of(proc.pid)
+        time.sleep(0.05)
+    assert victims, "no worker process to kill"
+    os.kill(victims[0], signal.SIGKILL)  # as the OOM killer would
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, err  # the benchmark went on, and says runs failed
+    assert "failed with an error" in err and "--resume" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["errors"] and all("worker process died" in e["message"]
+                                     for e in summary["errors"])
+    assert "Runs that failed with an error" in (out / "summary.md").read_text()
+    assert stored(out) + len(summary["errors"]) == 6
+    # --resume runs the failed ones again; then the results equal an uninterrupted run.
+    r = run(*ARGS, "--workers", "2", "--out", str(out), "--resume")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((out / "summary.json").read_text())["errors"] == []
+    pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))

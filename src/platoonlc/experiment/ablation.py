@@ -127,7 +127,9 @@ def run_ablation(scenes: list[Scene], strategies: list[str], variants: list[Vari
         store = run_benchmark(scenes, strategies, v.config(base_overrides), out / v.name,
                               workers=workers, resume=resume)
         try:
-            table.append(variant_row(v, store.rows(), strategies))
+            row = variant_row(v, store.rows(), strategies)
+            row["errors"] = len(store.errors())
+            table.append(row)
         finally:
             store.close()
         write_text_atomic(out / "ablation.json", json.dumps(table, indent=2) + "\n")

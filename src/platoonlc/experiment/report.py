@@ -136,6 +136,11 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
             cells = [" / ".join(_fmt(c[name][q]) for q in COMFORT_QUANTILES)
                      if name in c else "-" for c in comfort.values()]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    errors = summary.get("errors", [])
+    if errors:
+        lines += ["", f"Runs that failed with an error: {len(errors)} (`--resume` runs them "
+                  f"again; they are not in the table above):"]
+        lines += [f"- {e['scene_id']} {e['strategy']}: {e['message']}" for e in errors]
     if "facilitator_superset" in summary:
         lines += ["", "Superset check (every scene the passive baseline completed, the "
                   f"facilitator completed too): "
@@ -173,12 +178,15 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     plt.close(fig)
 
 
-def write_report(rows, strategies: list[str], out: Path, title: str, source: str) -> dict:
-    """Write results.csv, summary.json, summary.md and completion_times.png into ``out``."""
+def write_report(rows, strategies: list[str], out: Path, title: str, source: str,
+                 errors: list[dict] | None = None) -> dict:
+    """Write results.csv, summary.json, summary.md and completion_times.png into ``out``;
+    ``errors`` are the runs that failed (``ResultStore.errors``)."""
     df = results_frame(rows)
     write_text_atomic(out / "results.csv", df.to_csv(index=False))
     summary = summarise_results(df, strategies)
     summary["source"] = source
+    summary["errors"] = errors or []
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(out / "summary.md", summary_markdown(summary, title, source))
     plot_completion_times(df, strategies, out / "completion_times.png", title)

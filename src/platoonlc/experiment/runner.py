@@ -2,7 +2,9 @@
 
 Runs are independent and deterministic (the simulation has no hidden randomness), so the
 order in which workers finish does not change any result. Each finished run is stored at
-once (:mod:`platoonlc.experiment.store`); ``resume`` skips the runs already stored.
+once (:mod:`platoonlc.experiment.store`); ``resume`` skips the runs already stored. A run
+that fails (an exception, or a worker process that dies) is stored as an error row and the
+benchmark goes on; ``resume`` runs it again.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import socket
 import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -72,33 +75,63 @@ def fingerprint(scenes: list[Scene], cfg: Config) -> str:
     return h.hexdigest()
 
 
+#: Error message of the runs in flight when a worker process died.
+WORKER_DIED = "its worker process died (killed by the operating system, e.g. out of memory)"
+
+
+def _error_text(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())
+
+
 def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-           on_done: Callable[[Job, tuple[dict, bytes]], None]) -> None:
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        todo = iter(jobs)
+           on_done: Callable[[Job, tuple[dict, bytes]], None],
+           on_error: Callable[[Job, str], None]) -> None:
+    """Run ``jobs`` on worker processes. A run that raises is an error row; a worker that
+    dies breaks the pool, so the runs in flight become error rows and a fresh pool takes
+    the rest."""
+    todo = iter(jobs)
+    while _pool_round(todo, scenes, cfg, workers, on_done, on_error):
+        pass
+
+
+def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
+                on_error) -> bool:
+    """Run the jobs of the iterator ``todo`` on one pool; True if a worker died (the jobs
+    left in ``todo`` want a fresh pool)."""
+    broken = False
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         running = {}
 
-        def submit() -> bool:
+        def submit() -> None:
             job = next(todo, None)
-            if job is None:
-                return False
-            running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy, cfg)] = job
-            return True
+            if job is not None:
+                running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
+                                    cfg)] = job
 
         for _ in range(2 * workers):
-            if not submit():
-                break
+            submit()
         while running:
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
                 job = running.pop(fut)
-                on_done(job, fut.result())
-                submit()
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    broken = True
+                    on_error(job, WORKER_DIED)
+                    continue
+                except Exception as exc:  # noqa: BLE001 - any failure of one run
+                    on_error(job, _error_text(exc))
+                else:
+                    on_done(job, result)
+                if not broken:
+                    submit()
+    return broken
 
 
 def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None]) -> None:
+         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None],
+         on_error: Callable[[Job, str], None]) -> None:
     try:
         import ray
     except ImportError:
@@ -137,7 +170,12 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 job = pending.pop(ref)
-                on_done(job, ray.get(ref))
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a task error or a dead worker
+                    on_error(job, _error_text(exc))
+                else:
+                    on_done(job, result)
                 submit()
     finally:
         if started:
@@ -173,12 +211,16 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
         store.add(job.index, scenes[job.index].id, job.strategy, summary, inputs)
         bar.update(1)
 
+    def on_error(job: Job, message: str) -> None:
+        store.add_error(job.index, scenes[job.index].id, job.strategy, message)
+        bar.update(1)
+
     try:
         if jobs:
             if backend == "local":
-                _local(jobs, scenes, cfg, workers, on_done)
+                _local(jobs, scenes, cfg, workers, on_done, on_error)
             else:
-                _ray(jobs, scenes, cfg, workers, ray_address, on_done)
+                _ray(jobs, scenes, cfg, workers, ray_address, on_done, on_error)
     finally:
         bar.close()
     return store

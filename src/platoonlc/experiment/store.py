@@ -34,6 +34,13 @@ CREATE TABLE IF NOT EXISTS runs (
     inputs BLOB,
     PRIMARY KEY (scene_index, strategy)
 );
+CREATE TABLE IF NOT EXISTS errors (
+    scene_index INTEGER NOT NULL,
+    scene_id TEXT NOT NULL,
+    strategy TEXT NOT NULL,
+    message TEXT NOT NULL,
+    PRIMARY KEY (scene_index, strategy)
+);
 """
 SELECT_INPUTS = "SELECT scene_id, strategy, inputs FROM runs WHERE inputs IS NOT NULL"
 
@@ -107,6 +114,23 @@ class ResultStore:
                 "INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary, inputs) "
                 "VALUES (?, ?, ?, ?, ?)",
                 (scene_index, scene_id, strategy, json.dumps(summary), inputs))
+            self._db.execute("DELETE FROM errors WHERE scene_index = ? AND strategy = ?",
+                             (scene_index, strategy))
+
+    def add_error(self, scene_index: int, scene_id: str, strategy: str, message: str) -> None:
+        """Record a run that failed with an error (``--resume`` runs it again)."""
+        with self._db:
+            self._db.execute("BEGIN IMMEDIATE")
+            self._db.execute(
+                "INSERT OR REPLACE INTO errors (scene_index, scene_id, strategy, message) "
+                "VALUES (?, ?, ?, ?)", (scene_index, scene_id, strategy, message))
+
+    def errors(self) -> list[dict]:
+        """The runs that failed with an error and have not run since, in scene order."""
+        return [{"scene_index": i, "scene_id": sid, "strategy": s, "message": m}
+                for i, sid, s, m in self._db.execute(
+                    "SELECT scene_index, scene_id, strategy, message FROM errors "
+                    "ORDER BY scene_index, strategy")]
 
     @staticmethod
     def _read_only(path: Path, query: str) -> list[tuple]:
