@@ -201,8 +201,8 @@ class CoordinationParams:
         lc_ol_front: in LC mode keep the car ahead in the OL as a slacked constraint while
             the CAV is still in the OL (DESIGN-NOTES; the paper: the TL constraint only).
         simultaneous_followers: in the facilitator strategy, every follower still in the OL
-            changes lanes at once whenever that is feasible, wherever it is (the superset
-            property by design; the paper: only at the slots).
+            changes lanes at once whenever that is feasible, wherever it is (the baseline's
+            move, for the superset property; the paper: only at the slots).
         keep_tl_after_crossing: a lane change that becomes infeasible once the CAV's centre
             is in the TL ends there, and the CAV keeps the TL (the paper: back to the OL,
             across the lane line again).

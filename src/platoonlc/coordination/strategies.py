@@ -403,9 +403,9 @@ class Coordinator:
                 adopted[1] = res
         # Whenever every follower still in the OL can change lanes at once, they all do,
         # wherever they are: the baseline's move, so that the facilitator strategy takes
-        # every simultaneous opening the baseline would take (the superset property by
-        # design). Tried only when every pre-check passes; a CAV whose slot trial below
-        # also runs then solves twice in that step.
+        # every simultaneous opening it meets (for the superset property; docs/deviations
+        # 29). Tried only when every pre-check passes; a CAV whose slot trial below also
+        # runs then solves twice in that step.
         waiting = [b for b in followers if not b.in_tl and b.mode is not Mode.LC]
         if (co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC)
                 and self._go_together(waiting, snap, pred, adopted)[0]):
