@@ -28,6 +28,15 @@ def test_toml_overrides(tmp_path):
     ("[eidm]\nc = 'cool'\n", "eidm.c"),
     ("[eidm]\nc = 3\n", "eidm.c"),
     ("[planner]\nhorizon = \n", "not valid TOML"),
+    # non-finite and out-of-range values
+    ("[simulation]\nduration = inf\n", "simulation.duration"),
+    ("[simulation]\nduration = 1e9\n", "simulation.duration"),
+    ("[simulation]\nseed = -1\n", "simulation.seed"),
+    ("[road]\ncurvature = nan\n", "road.curvature"),
+    ("[planner]\nc_s = nan\n", "planner.c_s"),
+    ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
+    ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
+    ("[planner]\ntol = -1\n", "planner.tol"),
 ])
 def test_bad_fields_are_named(tmp_path, text, needle):
     p = tmp_path / "c.toml"
@@ -85,23 +94,6 @@ def test_bad_choice_fields_are_named(tmp_path, value):
     p = tmp_path / "c.toml"
     p.write_text(f'[planner]\nlane_set = "{value}"\n')
     with pytest.raises(ConfigError, match="planner.lane_set"):
-        load_config(p)
-
-
-@pytest.mark.parametrize("toml, field", [
-    ("[simulation]\nduration = inf\n", "simulation.duration"),
-    ("[simulation]\nduration = 1e9\n", "simulation.duration"),
-    ("[simulation]\nseed = -1\n", "simulation.seed"),
-    ("[road]\ncurvature = nan\n", "road.curvature"),
-    ("[planner]\nc_s = nan\n", "planner.c_s"),
-    ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
-    ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
-    ("[planner]\ntol = -1\n", "planner.tol"),
-])
-def test_non_finite_and_out_of_range_values_are_named(tmp_path, toml, field):
-    p = tmp_path / "c.toml"
-    p.write_text(toml)
-    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         load_config(p)
 
 
