@@ -38,13 +38,16 @@ EXIT_USAGE = 2
 EXIT_RUN_ERRORS = 1
 
 
+def _check_duration(duration: float) -> None:
+    if not 0 < duration <= MAX_DURATION_S:
+        raise ConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {duration!r}")
+
+
 def _with_options(cfg: Config, duration: float | None = None,
                   solver: str | None = None) -> Config:
     """Apply the command-line overrides of the config file."""
     if duration is not None:
-        if not 0 < duration <= MAX_DURATION_S:
-            raise ConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, "
-                              f"got {duration!r}")
+        _check_duration(duration)
         cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
     if solver is not None:
         cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver=solver))
@@ -290,10 +293,9 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, variants,
 
     chosen = parse_variants(variants)
     names = _strategy_list(strategies)
-    if duration is not None and not duration > 0:
-        raise ConfigError(f"--duration must be > 0, got {duration!r}")
     base = {"coordination": {"n_cavs": n_cavs}}
     if duration is not None:
+        _check_duration(duration)
         base["simulation"] = {"duration": duration}
     scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
     table = run_ablation(scenes, names, chosen, out, workers, base, resume)
