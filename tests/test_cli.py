@@ -150,6 +150,9 @@ def test_profile_says_where_the_time_goes():
         parts["planner solves"]["seconds"]) <= parts["coordination step"]["seconds"] <= run_s
     assert parts["QP (HPIPM)"]["calls"] >= rep["solves"] > 0
     assert parts["logging"]["calls"] == 21  # 20 steps and the final frame
+    # The unprofiled pass: real run and solve times, a solve shorter than a run.
+    u = rep["unprofiled"]
+    assert 0 < u["solve_ms_median"] <= u["solve_ms_p99_max"] < 1e3 * u["run_s_median"]
     assert run("profile", "--scenes", "0").returncode == 2
 
 

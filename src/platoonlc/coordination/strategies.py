@@ -122,6 +122,7 @@ class Coordinator:
         self.tl = road.tl_offset
         #: the slots of the formation, from the CAVs' own lengths (see :meth:`_slots`)
         self.slot_offset, self._front_offset = self._slots()
+        self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
 
     def _slots(self) -> tuple[dict[int, float], float]:
         """({i: signed slot offset d^i_des of follower i}, offset of the formation's front).
@@ -188,11 +189,21 @@ class Coordinator:
         return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 
     # ---------------------------------------------------------------- requests
+    def _occupying(self, snap: Snapshot, pred: Predictions, band) -> np.ndarray:
+        """``occupies`` for every row and ``band``, computed once per step and band (the
+        requests of every CAV, mode and trial of a step share it; do not modify)."""
+        key = (id(pred), float(band[0]), float(band[1]))
+        mask = self._occ.get(key)
+        if mask is None:
+            mask = occupies(pred, np.arange(snap.s.size), snap.width, band)
+            self._occ[key] = mask
+        return mask
+
     def _front_rows(self, a: CAVAgent, snap: Snapshot, pred: Predictions, bands) -> np.ndarray:
         rows = np.arange(snap.s.size)
         mask = np.zeros(rows.size, bool)
         for band in bands:
-            mask |= occupies(pred, rows, snap.width, band)
+            mask |= self._occupying(snap, pred, band)
         mask[a.row] = False
         return rows[mask]
 
@@ -267,7 +278,7 @@ class Coordinator:
         if abs(snap.e_y[r] - lane) <= 0.5 * road.lane_width:
             return False
         rows = np.arange(snap.s.size)
-        in_lane = occupies(pred, rows, snap.width, road.lane_bounds(lane))
+        in_lane = self._occupying(snap, pred, road.lane_bounds(lane)).copy()
         in_lane[r] = False
         others = rows[in_lane]
         if others.size == 0:
@@ -291,7 +302,7 @@ class Coordinator:
         """Rows that constrain CAV ``a`` in the TL: vehicles in (or heading for) the TL,
         plus the virtual vehicles of the other CAVs changing lanes with it."""
         rows = np.arange(snap.s.size)
-        in_tl = occupies(pred, rows, snap.width, self.tl_band)
+        in_tl = self._occupying(snap, pred, self.tl_band).copy()
         for b in self.agents:
             if b is a:
                 continue
@@ -351,6 +362,7 @@ class Coordinator:
         """Decide every CAV's input for this step: array (n_cav, 2) of [a, delta]."""
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.planner.sigma2)
+        self._occ = {}
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
         adopted: dict[int, PlanResult] = {}
         if self.strategy == "facilitator":

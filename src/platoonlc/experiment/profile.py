@@ -22,6 +22,7 @@ import pstats
 import sys
 import time
 
+import numpy as np
 from tqdm import tqdm
 
 from platoonlc.config import Config
@@ -92,6 +93,8 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
         prof.disable()
         solves += res.summary.solver.solves
     wall = time.perf_counter() - wall0
+    # The same scenes once more without the profiler: the times a user's runs take.
+    plain = [simulate(sc, strategy, cfg).summary for sc in scenes]
     stats = pstats.Stats(prof)
     table = _parts()
     total = _cumulative(stats, table[0][2])[0]
@@ -104,6 +107,11 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
     return {"scenes": k_scenes, "strategy": strategy, "solves": solves,
             "wall_s": round(wall, 3), "profiled_s": round(total, 4),
             "ms_per_solve": round(1e3 * total / solves, 4) if solves else None,
+            "unprofiled": {
+                "run_s_median": round(float(np.median([m.wall_s for m in plain])), 4),
+                "solve_ms_median": round(float(np.median(
+                    [m.solver.median_ms for m in plain])), 4),
+                "solve_ms_p99_max": round(max(m.solver.p99_ms for m in plain), 4)},
             "parts": parts,
             "top_self_time": [{"function": f"{name} ({filename.rsplit('/', 1)[-1]}:{line})",
                                "self_s": round(tt, 4), "calls": nc}
@@ -112,9 +120,13 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
 
 def profile_markdown(r: dict) -> str:
     """The parts as an indented table, then the functions with the most self time."""
+    u = r["unprofiled"]
     lines = [f"{r['scenes']} scenes, {r['strategy']}: {r['profiled_s']:.2f} s profiled "
              f"({r['solves']} solves, {r['ms_per_solve']} ms of run time per solve; profiling "
              f"slows Python code, so compare profiles with profiles)", "",
+             f"Without the profiler: {u['run_s_median']:.3f} s per run (median over the "
+             f"scenes); solve time median {u['solve_ms_median']:.3f} ms, p99 up to "
+             f"{u['solve_ms_p99_max']:.3f} ms.", "",
              "| part (includes the parts below it) | seconds | share of the run | calls |",
              "|---|---|---|---|"]
     for p in r["parts"]:

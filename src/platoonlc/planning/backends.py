@@ -214,8 +214,9 @@ class RTIBackend:
         jg = ca.jacobian(g, w)
         # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
         # lbx - w <= dw <= ubx - w.
+        # f and g at the linearisation point come along, for the merit there.
         qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
-                              [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w])
+                              [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         structure = {"N": n, "nx": [NX] * (n + 1), "nu": [NU] * n + [0],
                      "ng": [NG_PATH] * n + [0]}
@@ -227,8 +228,8 @@ class RTIBackend:
         self._fg = _Buffered(eval_fg, inputs=[self._w, self._p])
         qp_inputs = {name: np.zeros(self._qp.sparsity_in(i).nnz())
                      for i, name in enumerate(self._qp.name_in())}
-        for name, arr in zip(("h", "g", "a", "lba", "uba", "lbx", "ubx"),
-                             self._data.outputs, strict=True):
+        qp_names = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
+        for name, arr in zip(qp_names, self._data.outputs[:len(qp_names)], strict=True):
             qp_inputs[name] = arr
         self._qp_inputs = [qp_inputs[name] for name in self._qp.name_in()]
         self._qp_outputs = [np.zeros(self._qp.sparsity_out(i).nnz())
@@ -247,16 +248,16 @@ class RTIBackend:
         ev()
         return bool(buf.stats().get("success", False))
 
-    def _merit(self, data: NLPData, mu: float) -> tuple[float, float]:
+    def _merit(self, data: NLPData, mu: float, f=None, g=None) -> tuple[float, float]:
         """Exact L1 merit ``f + mu * (total violation)`` at the current iterate, and the
-        largest violation."""
-        self._fg()
-        g = self._fg.outputs[1]
-        total = (np.sum(np.maximum(data.lbg - g, 0.0)) + np.sum(np.maximum(g - data.ubg, 0.0))
-                 + np.sum(np.maximum(data.lbx - self._w, 0.0))
-                 + np.sum(np.maximum(self._w - data.ubx, 0.0)))
-        return float(self._fg.outputs[0][0]) + mu * total, constraint_violation(
-            self._w, g, data)
+        largest violation; ``f`` and ``g`` are evaluated unless given."""
+        if g is None:
+            self._fg()
+            f, g = self._fg.outputs
+        lo = np.concatenate((data.lbg - g, g - data.ubg, data.lbx - self._w,
+                             self._w - data.ubx))
+        np.maximum(lo, 0.0, out=lo)
+        return float(f[0]) + mu * float(lo.sum()), float(lo.max(initial=0.0))
 
     def solve(self, data: NLPData) -> BackendResult:
         return solve_with_retry(self._solve, data, self.feasibility_tol)
@@ -284,7 +285,7 @@ class RTIBackend:
             # iteration on the weakly non-convex parts of the problem.
             mu = MERIT_MARGIN * max(float(np.max(np.abs(lam_a), initial=0.0)),
                                     float(np.max(np.abs(lam_x), initial=0.0)), 1.0)
-            phi0, _ = self._merit(data, mu)
+            phi0, _ = self._merit(data, mu, *self._data.outputs[-2:])
             dx = self._qp_x.copy()
             alpha = 1.0
             self._w += dx
