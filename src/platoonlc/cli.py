@@ -25,7 +25,7 @@ from platoonlc.config import (
     load_config,
     preset_config,
 )
-from platoonlc.coordination.strategies import STRATEGIES
+from platoonlc.coordination.strategies import STRATEGIES, strategy_name
 from platoonlc.errors import ConfigError, PlatoonLCError
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
@@ -117,6 +117,20 @@ def cli() -> None:
     """Cooperative lane changes of CAV platoons with a facilitator (Kim & Borrelli)."""
 
 
+def _strategy_option(ctx, param, value):
+    """--strategy: one name of the library (checked here, K against the platoon later)."""
+    if value is None:
+        return value
+    try:
+        return strategy_name(value)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+STRATEGY_HELP = (f"{', '.join(STRATEGIES)}, or facilitator:K (CAV K as the facilitator); "
+                 "docs/strategies.md.")
+
+
 @cli.command()
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
               default=Path("out/demo"), show_default=True, help="Output folder.")
@@ -139,7 +153,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 
 
 @cli.command("simulate")
-@click.option("--strategy", type=click.Choice(STRATEGIES), required=True)
+@click.option("--strategy", required=True, callback=_strategy_option, help=STRATEGY_HELP)
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_config_options
@@ -224,17 +238,26 @@ def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, out) -> Non
 
 def _strategy_list(spec: str) -> list[str]:
     names = [x.strip() for x in spec.split(",") if x.strip()]
-    bad = [x for x in names if x not in STRATEGIES]
-    if bad or not names:
-        raise ConfigError(f"--strategies: unknown {', '.join(bad) or '(none)'}; "
-                          f"choose from {', '.join(STRATEGIES)}")
-    return names
+    if names == ["all"]:
+        return list(STRATEGIES)
+    if not names:
+        raise ConfigError(f"--strategies: none given; choose from all, "
+                          f"{', '.join(STRATEGIES)} or facilitator:K")
+    try:
+        out = [strategy_name(x) for x in names]
+    except ConfigError as exc:
+        raise ConfigError(f"--strategies: {exc}") from None
+    if len(set(out)) < len(out):
+        raise ConfigError(f"--strategies: {spec!r} names a strategy twice")
+    return out
+
+
 
 
 @cli.command("benchmark")
 @_source_options
 @click.option("--strategies", default="passive,facilitator", show_default=True,
-              help="Comma-separated strategies.")
+              help="Comma-separated strategies, or all: " + STRATEGY_HELP)
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--backend", type=click.Choice(("local", "ray")), default="local",
               show_default=True, help="Worker processes, or a Ray cluster.")
@@ -280,7 +303,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
 @click.option("--variants", default="all", show_default=True,
               help="Comma-separated variants (see docs/results.md), or all.")
 @click.option("--strategies", default="passive,facilitator", show_default=True,
-              help="Comma-separated strategies.")
+              help="Comma-separated strategies, or all: " + STRATEGY_HELP)
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
@@ -365,8 +388,8 @@ def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
 @cli.command("profile")
 @click.option("--scenes", "k", type=int, default=3, show_default=True,
               help="Number of fixed synthetic scenes (seed 0).")
-@click.option("--strategy", type=click.Choice(STRATEGIES), default="facilitator",
-              show_default=True)
+@click.option("--strategy", default="facilitator", show_default=True,
+              callback=_strategy_option, help=STRATEGY_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_config_options

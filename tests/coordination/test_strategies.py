@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from platoonlc.config import Config
+from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot, d_safe, predict_all
-from platoonlc.coordination.strategies import Coordinator
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.builtin import builtin_scene

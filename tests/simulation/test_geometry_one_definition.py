@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from platoonlc.config import Config
-from platoonlc.coordination.strategies import Coordinator
+from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.problem import NP_FIXED

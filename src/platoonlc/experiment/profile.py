@@ -35,7 +35,7 @@ SCENE_SEED = 0  #: the fixed scenes of the profile
 def _parts():
     """The parts of a run: (label, depth in the tree, functions); a part's time is the
     cumulative time of its functions."""
-    from platoonlc.coordination import perception, strategies
+    from platoonlc.coordination import coordinator, perception
     from platoonlc.models import geometry
     from platoonlc.planning import backends, mpc
     from platoonlc.simulation import comfort, metrics, simulator
@@ -44,7 +44,7 @@ def _parts():
     rti, ipopt = backends.RTIBackend, backends.IpoptBackend
     return (
         ("closed-loop run", 0, [simulator.simulate]),
-        ("coordination step", 1, [strategies.Coordinator.step]),
+        ("coordination step", 1, [coordinator.Coordinator.step]),
         ("planner solves", 2, [mpc.MPCPlanner.solve]),
         ("backend", 3, [rti.solve, ipopt.solve]),
         ("QP (HPIPM)", 4, [rti._solve_qp]),
@@ -52,7 +52,7 @@ def _parts():
         ("merit evaluations (line search)", 4, [rti._merit]),
         ("IPOPT (rescues, or the ipopt backend)", 4, [ipopt._solve]),
         ("funnels and rollouts", 3, [mpc.MPCPlanner._funnel]),
-        ("request building", 2, [strategies.Coordinator._request]),
+        ("request building", 2, [coordinator.Coordinator._request]),
         ("perception (predictions)", 2, [perception.predict_all]),
         ("traffic: EIDM", 1, [eidm.eidm_acceleration]),
         ("physics: leaders and collisions", 1, [geometry.leaders, geometry.collisions]),

@@ -32,6 +32,10 @@ COMFORT_FIGURES = {"max_jerk": "largest jerk [m/s³]", "rms_jerk": "RMS jerk [m/
 #: Quantiles of the comfort distribution in summary.json and summary.md.
 COMFORT_QUANTILES = {"median": 50, "p90": 90, "max": 100}
 
+#: NPC braking harder than this counts as hard braking in the report [m/s^2] (the EIDM's
+#: comfortable deceleration is 1.5-2; 4 is an emergency stop's beginning).
+HARD_BRAKE = 4.0
+
 #: The paper's Table 3 (200 NGSIM I-80 scenes).
 PAPER_TABLE3 = {"passive": {"completions": 27, "mean_completion_s": 12.20},
                 "facilitator": {"completions": 57, "mean_completion_s": 12.64}}
@@ -45,7 +49,7 @@ def _flatten(summary: dict) -> dict:
         elif k == "cav_completion_s":
             for i, t in enumerate(v, start=1):
                 row[f"cav{i}_completion_s"] = t
-        elif k in ("solver", "comfort"):
+        elif k in ("solver", "comfort", "traffic"):
             for sk, sv in v.items():
                 row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, list) else sv
         else:
@@ -85,7 +89,9 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
             "solves": int(d["solver_solves"].sum()),
             "median_solve_ms": round(float(d["solver_median_ms"].median()), 3) if len(d) else None,
             "comfort": comfort_distribution(d),
+            "traffic": traffic_figures(d),
         }
+    _paired_figures(df, strategies, out)
     if {"passive", "facilitator"} <= set(strategies):
         comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
                               aggfunc="first")
@@ -95,6 +101,41 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
             out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
             out["facilitator_superset"] = len(only_passive) == 0
     return out
+
+
+def traffic_figures(runs: pd.DataFrame) -> dict:
+    """What the runs cost the NPCs (:class:`TrafficStats`): mean delay, the hardest braking
+    (p90 and max over the runs) and the smallest CAV-NPC TTC (empty for old stores)."""
+    if "traffic_npc_delay_s" not in runs or runs["traffic_npc_delay_s"].isna().all():
+        return {}
+    delay = runs["traffic_npc_delay_s"].astype(float)
+    brake = runs["traffic_npc_max_brake"].astype(float)
+    ttc = runs["traffic_min_ttc_cav_npc_s"].astype(float).dropna()
+    return {"npc_delay_mean_s": round(float(delay.mean()), 3),
+            "npc_brake_p90": round(float(np.percentile(brake, 90)), 3),
+            "npc_brake_max": round(float(brake.max()), 3),
+            "runs_npc_brake_over_4": int((brake > HARD_BRAKE).sum()),
+            "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None}
+
+
+def _paired_figures(df: pd.DataFrame, strategies: list[str], out: dict) -> None:
+    """Pairwise dominance (scenes one strategy completes that another does not) and the NPC
+    delay each strategy adds to the passive baseline's on the same scenes."""
+    if len(strategies) < 2 or df.empty:
+        return
+    comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
+                          aggfunc="first").astype(bool)
+    names = [s for s in strategies if s in comp.columns]
+    out["dominance"] = {a: {b: int((comp[a] & ~comp[b]).sum()) for b in names if b != a}
+                        for a in names}
+    if "passive" in names and "traffic_npc_delay_s" in df:
+        delay = df.pivot_table(index="scene_id", columns="strategy",
+                               values="traffic_npc_delay_s", aggfunc="first")
+        for s in names:
+            both = delay[[s]].assign(base=delay["passive"]).dropna()
+            if len(both) and out["strategies"][s].get("traffic"):
+                out["strategies"][s]["traffic"]["npc_delay_vs_passive_s"] = round(
+                    float((both[s] - both["base"]).mean()), 3)
 
 
 def comfort_distribution(runs: pd.DataFrame) -> dict:
@@ -118,15 +159,40 @@ def _fmt(x, nd=2) -> str:
 def summary_markdown(summary: dict, title: str, source: str) -> str:
     """Table 3 with the paper's figures beside it."""
     lines = [f"# {title}", "", f"Source: {source}; {summary['scenes']} scenes.", "",
-             "| strategy | completions | mean completion time [s] | paper: completions "
-             "| paper: mean [s] | runs with collisions | solver failures |",
-             "|---|---|---|---|---|---|---|"]
+             "| strategy | completions | mean completion time [s] | median [s] "
+             "| paper: completions | paper: mean [s] | runs with collisions "
+             "| solver failures |",
+             "|---|---|---|---|---|---|---|---|"]
     for s, r in summary["strategies"].items():
         paper = PAPER_TABLE3.get(s, {})
         lines.append(f"| {s} | {r['completions']} / {r['runs']} | "
-                     f"{_fmt(r['mean_completion_s'])} | {paper.get('completions', '-')} | "
+                     f"{_fmt(r['mean_completion_s'])} | {_fmt(r.get('median_completion_s'))} "
+                     f"| {paper.get('completions', '-')} | "
                      f"{_fmt(paper.get('mean_completion_s'))} | {r['runs_with_collisions']} | "
                      f"{r['solver_failures']} |")
+    traffic = {s: r.get("traffic", {}) for s, r in summary["strategies"].items()}
+    if any(traffic.values()):
+        lines += ["", "What each strategy costs the traffic: NPC delay against free flow "
+                  "(mean over the runs, and its mean excess over the passive baseline's on the "
+                  f"same scenes), the hardest NPC braking, runs where an NPC braked harder "
+                  f"than {HARD_BRAKE:g} m/s², the smallest CAV-NPC time-to-collision:", "",
+                  "| strategy | NPC delay [veh·s] | vs passive [veh·s] | hardest NPC braking, "
+                  "p90 / max [m/s²] | runs with NPC braking > "
+                  f"{HARD_BRAKE:g} m/s² | min TTC CAV-NPC [s] |",
+                  "|---|---|---|---|---|---|"]
+        for s, t in traffic.items():
+            if t:
+                lines.append(f"| {s} | {_fmt(t['npc_delay_mean_s'], 1)} | "
+                             f"{_fmt(t.get('npc_delay_vs_passive_s'), 1)} | "
+                             f"{_fmt(t['npc_brake_p90'])} / {_fmt(t['npc_brake_max'])} | "
+                             f"{t['runs_npc_brake_over_4']} | {_fmt(t['min_ttc_cav_npc_s'])} |")
+    dom = summary.get("dominance")
+    if dom:
+        names = list(dom)
+        lines += ["", "Dominance: scenes the row's strategy completes and the column's does "
+                  "not:", "", "| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+        lines += [f"| {a} | " + " | ".join("-" if a == b else str(dom[a][b]) for b in names)
+                  + " |" for a in names]
     comfort = {s: r.get("comfort", {}) for s, r in summary["strategies"].items()}
     if any(comfort.values()):
         lines += ["", "Comfort of the CAVs over the runs of each strategy (median / p90 / max):",
@@ -155,12 +221,16 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
                           title: str) -> None:
     """Completions per strategy and the distribution of completion times."""
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
-    colours = {"passive": "tab:gray", "facilitator": "tab:orange"}
+    fixed = {"passive": "tab:gray", "facilitator": "tab:orange"}
+    cycle = iter(c for c in plt.rcParams["axes.prop_cycle"].by_key()["color"]
+                 if c not in ("#7f7f7f", "#ff7f0e"))
+    colours = {s: fixed.get(s) or next(cycle, None) for s in strategies}
     for s in strategies:
         d = df[(df["strategy"] == s) & df["completed"].astype(bool)]
         t = np.sort(d["completion_time_s"].astype(float).to_numpy())
         n = int((df["strategy"] == s).sum())
         ax0.bar(s, len(t), color=colours.get(s))
+        ax0.tick_params(axis="x", labelrotation=30 if len(strategies) > 3 else 0)
         if len(t):
             ax1.step(t, np.arange(1, len(t) + 1) / max(n, 1), where="post",
                      label=f"{s} ({len(t)}/{n})", color=colours.get(s))

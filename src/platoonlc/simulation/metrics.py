@@ -38,6 +38,31 @@ class SolverStats:
 
 
 @dataclass(frozen=True)
+class TrafficStats:
+    """What a run costs the surrounding traffic (the NPCs).
+
+    Attributes:
+        npc_delay_s: vehicle-seconds the NPCs lost against free flow at the scene's
+            desired speed, sum over NPCs and steps of max(0, 1 - v / v_des) dt [veh s].
+            Paired over the same scenes, the difference between two strategies is the
+            delay one imposes beyond the other (the scene's own congestion cancels).
+        npc_max_brake: the hardest braking of any NPC [m/s^2] (positive; 0 if none braked).
+        min_ttc_cav_npc_s: smallest time-to-collision between a CAV and an NPC that follow
+            each other in a lane, either way round [s] (inf if never closing).
+    """
+
+    npc_delay_s: float
+    npc_max_brake: float
+    min_ttc_cav_npc_s: float
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        if not np.isfinite(d["min_ttc_cav_npc_s"]):
+            d["min_ttc_cav_npc_s"] = None
+        return d
+
+
+@dataclass(frozen=True)
 class RunSummary:
     """The summary of one run (``summary.json``).
 
@@ -53,6 +78,7 @@ class RunSummary:
         min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.
         mode_time_s: time each CAV spent in each mode [s].
         comfort: ride comfort of the CAVs (:mod:`platoonlc.simulation.comfort`).
+        traffic: what the run cost the NPCs (:class:`TrafficStats`).
         solver: solver statistics.
         duration_s: simulated time [s]; steps: steps simulated [-]; wall_s: wall time [s].
     """
@@ -70,6 +96,7 @@ class RunSummary:
     min_ttc_cav_s: float
     mode_time_s: dict
     comfort: ComfortStats
+    traffic: TrafficStats
     solver: SolverStats
     duration_s: float
     steps: int
@@ -77,6 +104,7 @@ class RunSummary:
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        d["traffic"] = self.traffic.to_dict()
         for k in ("min_gap_m", "min_ttc_s", "min_gap_cav_m", "min_ttc_cav_s"):
             if not np.isfinite(d[k]):
                 d[k] = None
@@ -88,9 +116,9 @@ def _percentile(x, q) -> float:
 
 
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
-              comfort: ComfortStats):
+              comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float):
     dt = cfg.simulation.dt
-    min_gap = min_ttc = min_gap_c = min_ttc_c = np.inf
+    min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
         has = lead >= 0
         if not has.any():
@@ -107,6 +135,9 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         if cav_pair.any():
             min_gap_c = min(min_gap_c, g[cav_pair].min())
             min_ttc_c = min(min_ttc_c, ttc[cav_pair].min())
+        mixed = is_cav[i] != is_cav[j]
+        if mixed.any():
+            min_ttc_cn = min(min_ttc_cn, ttc[mixed].min())
     agents = coord.agents
     times = [a.completed_at for a in agents]
     completed = all(t is not None for t in times)
@@ -131,6 +162,10 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
         mode_time_s={str(a.index): {m.value: round(a.mode_steps[m] * dt, 6) for m in Mode}
                      for a in agents},
-        comfort=comfort, solver=solver, duration_s=round(steps * dt, 6), steps=steps,
+        comfort=comfort,
+        traffic=TrafficStats(npc_delay_s=round(float(npc_delay_s), 4),
+                             npc_max_brake=round(float(npc_max_brake), 4),
+                             min_ttc_cav_npc_s=float(min_ttc_cn)),
+        solver=solver, duration_s=round(steps * dt, 6), steps=steps,
         wall_s=round(wall_s, 3),
     )

@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 
 from platoonlc.config import Config
+from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
-from platoonlc.coordination.strategies import Coordinator
 from platoonlc.models import geometry
 from platoonlc.models.vehicle import euler_step
 from platoonlc.scenarios.scene import Scene
@@ -91,6 +91,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     cav_u, cav_v = [], []
     collided: dict[tuple[int, int], float] = {}
     mode_names = np.array([""] * nv, dtype=object)
+    npc_delay, npc_brake = 0.0, 0.0
     wall0 = time.perf_counter()
     end_step = n_steps
     for step in range(n_steps):
@@ -117,6 +118,11 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         # vehicles do not reverse
         u_new[0] = np.maximum(u_new[0], -z[3] / dt)
         u = u_new
+        if npc.any():
+            # What the run costs the traffic (TrafficStats): delay against free flow and
+            # the hardest braking.
+            npc_delay += dt * float(np.sum(np.maximum(1.0 - z[3, npc] / scene.v_des, 0.0)))
+            npc_brake = max(npc_brake, -float(np.min(u[0, npc])))
         for a in coord.agents:
             mode_names[a.row] = a.mode.value
             a.mode_steps[a.mode] += 1
@@ -147,7 +153,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                             sim.steer_reversal_threshold, sim.chatter_window)
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
-                        comfort=comfort)
+                        comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake)
     return RunResult(summary=summary, log=frame, cav_inputs=inputs)
 
 

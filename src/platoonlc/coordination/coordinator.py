@@ -1,9 +1,12 @@
-"""The two lane-change strategies: the proactive facilitator and the passive baseline.
+"""The coordination mechanics shared by every lane-change strategy.
 
 Each CAV has its own :class:`CAVAgent` (FSM mode, lane, MPC planner, warm start, counters).
 At every step the :class:`Coordinator` runs the distributed logic on one shared snapshot:
-FSM inputs, lazily evaluated LC_feasible (cheap corridor pre-check, then a trial LC solve
-that is adopted as the plan when the CAV switches), one mode solve per CAV, V2V publishing.
+the strategy's FSMs (:mod:`platoonlc.coordination.strategies`), lazily evaluated
+LC_feasible (cheap corridor pre-check, then a trial LC solve that is adopted as the plan when
+the CAV switches), one mode solve per CAV, V2V publishing. The strategy decides the modes;
+the coordinator builds the requests, runs the trials and the solves, and keeps the
+formation of the facilitator strategies (slots, gap targets).
 """
 
 from __future__ import annotations
@@ -13,11 +16,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from platoonlc.config import Config
-from platoonlc.coordination.fsm import (
-    facilitator_transition,
-    follower_transition,
-    passive_transition,
-)
 from platoonlc.coordination.perception import (
     Predictions,
     Snapshot,
@@ -28,13 +26,11 @@ from platoonlc.coordination.perception import (
     predict_all,
     rear_bound,
 )
+from platoonlc.coordination.strategies import make_strategy
 from platoonlc.coordination.v2v import V2VBus
-from platoonlc.errors import ConfigError
 from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
-
-STRATEGIES = ("facilitator", "passive")
 
 
 @dataclass
@@ -104,9 +100,8 @@ class Coordinator:
 
     def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float,
                  bodies: list[tuple[float, float, float, float]] | None = None):
-        if strategy not in STRATEGIES:
-            raise ConfigError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
-        self.strategy = strategy
+        self.policy = make_strategy(strategy, len(cav_rows))
+        self.strategy = self.policy.name
         self.cfg = cfg
         self.v_des = v_des
         veh = cfg.vehicle
@@ -120,31 +115,45 @@ class Coordinator:
         self.ol_band = road.lane_bounds(0.0)
         self.tl_band = road.lane_bounds(road.tl_offset)
         self.tl = road.tl_offset
-        #: the slots of the formation, from the CAVs' own lengths (see :meth:`_slots`)
-        self.slot_offset, self._front_offset = self._slots()
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
+        #: the facilitator (None in strategies without one, or while none is chosen), the
+        #: other CAVs in their formation order (front to back in the TL) and their slots
+        self.fac: CAVAgent | None = None
+        self.formation: list[CAVAgent] = []
+        self.slot_offset: dict[int, float] = {}
+        self._front_offset = 0.0
+        self.policy.setup(self)
+
+    def set_facilitator(self, fac: CAVAgent | None) -> None:
+        """Make ``fac`` the facilitator: the others form up ahead of it in the TL, in their
+        platoon order, and their slots follow from their lengths (:meth:`_slots`)."""
+        self.fac = fac
+        self.formation = [a for a in self.agents if a is not fac] if fac is not None else []
+        self.slot_offset, self._front_offset = self._slots() if fac is not None else ({}, 0.0)
 
     def _slots(self) -> tuple[dict[int, float], float]:
-        """({i: signed slot offset d^i_des of follower i}, offset of the formation's front).
+        """({i: signed slot offset d^i_des of CAV i}, offset of the formation's front).
 
-        In the TL the formation is, front to back: CAV 2, CAV 3, ..., CAV n, the facilitator.
+        In the TL the formation is, front to back: the other CAVs in their platoon order,
+        then the facilitator (CAV 2, ..., CAV n, CAV 1 for the paper's facilitator).
         Neighbours in it stand d_safe of that pair (d_gap + half of each length) plus
-        margin / n apart, so a follower at its slot can meet the TL constraints of every
-        neighbour, whatever the CAVs' lengths. d^i = s^1 - s^i, so slots ahead are negative.
-        ``_front_offset`` is CAV 2's distance ahead of the facilitator (0 for n = 1).
+        margin / n apart, so a CAV at its slot can meet the TL constraints of every
+        neighbour, whatever the CAVs' lengths. d^i = s^f - s^i, so slots ahead are negative.
+        ``_front_offset`` is the front CAV's distance ahead of the facilitator (0 for n = 1).
         ``coordination.slot_formula = "printed"`` gives eq. (Pi) as printed instead.
         """
         d_gap = self.cfg.planner.d_gap
         n = len(self.agents)
-        f = self.agents[0]
+        f = self.fac
+        others = self.formation
         if self.cfg.coordination.slot_formula == "printed":
-            # eq. (Pi) as printed, d^i_des = (n - i) d_safe: CAV n's slot is the
+            # eq. (Pi) as printed, d^i_des = (n - i) d_safe: the last CAV's slot is the
             # facilitator's own place (kept to show that it cannot work).
-            offsets = {a.index: -(n - a.index) * float(d_safe(d_gap, f.length, a.length))
-                       for a in self.agents[1:]}
+            offsets = {a.index: -(len(others) - 1 - k) * float(d_safe(d_gap, f.length, a.length))
+                       for k, a in enumerate(others)}
             return offsets, -min(offsets.values(), default=0.0)
         step = self.cfg.coordination.facilitator_margin / n
-        order = [f] + self.agents[:0:-1]  # facilitator, CAV n, ..., CAV 2
+        order = [f] + others[::-1]  # facilitator, then the formation from its back
         offsets, ahead = {}, 0.0
         for behind, a in zip(order, order[1:], strict=False):
             ahead += float(d_safe(d_gap, behind.length, a.length)) + step
@@ -165,7 +174,7 @@ class Coordinator:
         The facilitator's reference is the nearer NPC ahead in the TL or the OL (d^1 =
         min(ds_TL, ds_OL)); every other CAV's reference is the facilitator."""
         n_cav = len(self.agents)
-        if a.index == 1:
+        if a is self.fac:
             npc_rows = np.nonzero(~snap.is_cav)[0]
             leads = []
             for band in (self.tl_band, self.ol_band):
@@ -176,15 +185,15 @@ class Coordinator:
             if not leads:
                 return -1, 0.0
             j = min(leads, key=lambda r: snap.s[r])
-            front = self.agents[1] if n_cav > 1 else a
+            front = self.formation[0] if self.formation else a
             d_des = self._front_offset + float(
                 d_safe(self.cfg.planner.d_gap, front.length, snap.length[j])
             ) + self.cfg.coordination.facilitator_margin / n_cav
             return j, d_des
-        return self.agents[0].row, self.slot_offset[a.index]
+        return self.fac.row, self.slot_offset[a.index]
 
     def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
-        f = self.agents[0]
+        f = self.fac
         d = snap.s[f.row] - snap.s[a.row]
         return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 
@@ -235,8 +244,9 @@ class Coordinator:
             lo, hi = cfg.road.road_bounds()
             half = 0.5 * snap.width[r]
             v_des = self.v_des
-            f = self.agents[0]
-            if a.index > 1 and f.in_tl and co.gr_speed_ref == "reference":
+            f = self.fac
+            if (f is not None and a is not f and f.in_tl
+                    and co.gr_speed_ref == "reference"):
                 # A follower merging into the facilitator's gap keeps the formation's speed.
                 v_des = float(min(pred.v[f.row, 0], self.v_des))
             return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=self.tl,
@@ -325,7 +335,7 @@ class Coordinator:
         s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
         return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
 
-    def _group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
+    def group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
         """LC_feasible of each CAV of a group changing together, as its trial LC plan (None
         if infeasible); each sees the others' virtual vehicles, a group of one is a solo
         trial. With ``all_or_nothing`` no solve runs unless every pre-check passes.
@@ -365,112 +375,27 @@ class Coordinator:
         self._occ = {}
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
         adopted: dict[int, PlanResult] = {}
-        if self.strategy == "facilitator":
-            self._facilitator_modes(snap, pred, complete, adopted)
-        else:
-            self._passive_modes(snap, pred, complete, adopted)
+        self.policy.modes(self, snap, pred, complete, adopted)
         for a in self.agents:
             if a.in_tl and a.completed_at is None:
                 a.completed_at = t
         return self._solve_and_publish(snap, pred, step, adopted)
 
-    def _settle(self, a: CAVAgent, complete: dict[int, bool]) -> None:
+    def settle(self, a: CAVAgent, complete: dict[int, bool]) -> None:
+        """LC_complete^i: a CAV in LC whose lane change is complete is in the TL."""
         if a.mode is Mode.LC and complete[a.index]:
             a.in_tl = True
 
-    def _facilitator_modes(self, snap, pred, complete, adopted) -> None:
-        f = self.agents[0]
-        followers = self.agents[1:]
-        for a in self.agents:
-            self._settle(a, complete)
-        lc_p = all(b.in_tl for b in followers)
-        f.mode = facilitator_transition(f.mode, lc_feasible=f.mode is Mode.LC,
-                                        lc_complete=f.in_tl, lc_complete_p=lc_p,
-                                        in_target_lane=f.in_tl)
-        co = self.cfg.coordination
-        for b in followers:
-            b.mode = follower_transition(b.mode, lc_feasible=b.mode is Mode.LC,
-                                         lc_complete=b.in_tl, lc_complete_1=f.in_tl,
-                                         lc_complete_p=lc_p, r_satisfied=False,
-                                         in_target_lane=b.in_tl,
-                                         hold_slot=co.hold_slot_after_merge)
-        # LK -> LC of the facilitator (or of the whole platoon at once, if feasible).
-        if f.mode is Mode.LK and not f.in_tl:
-            fresh = [a for a in self.agents if a.mode is Mode.LK and not a.in_tl]
-            trials, solved = {}, set()
-            if len(fresh) == len(self.agents) > 1:
-                switched, trials, solved = self._go_together(fresh, snap, pred, adopted)
-                if switched:
-                    return
-            # At most one trial solve per CAV and step: if the platoon trial already solved
-            # the facilitator's problem, its answer stands for this step.
-            if 1 in solved:
-                res = trials[1]
-            else:
-                res = self._group_trial([f], snap, pred, False)[0][1]
-            f.mode = facilitator_transition(f.mode, lc_feasible=res is not None,
-                                            lc_complete=False, lc_complete_p=lc_p,
-                                            in_target_lane=False)
-            if res is not None:
-                adopted[1] = res
-        # Whenever every follower still in the OL can change lanes at once, they all do,
-        # wherever they are: the baseline's move, so that the facilitator strategy takes
-        # every simultaneous opening it meets (for the superset property; docs/deviations
-        # 29). Tried only when every pre-check passes; a CAV whose slot trial below also
-        # runs then solves twice in that step.
-        waiting = [b for b in followers if not b.in_tl and b.mode is not Mode.LC]
-        if (co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC)
-                and self._go_together(waiting, snap, pred, adopted)[0]):
-            return
-        # GR -> LC of the followers at their slots.
-        # Followers merge front to back: CAV i is ready at its slot once every CAV ahead of
-        # it in the formation is in the TL or ready too (a contiguous group may go at once).
-        ready = []
-        for b in followers:
-            if b.in_tl or b.mode is Mode.LC:
-                continue
-            if b.mode is Mode.GR and self.r_satisfied(b, snap) and (
-                    not co.merge_front_to_back
-                    or all(c.in_tl or c in ready for c in followers if c.index < b.index)):
-                ready.append(b)
-            elif co.merge_front_to_back:
-                break
-        if ready:
-            trials, _ = self._group_trial(ready, snap, pred, all_or_nothing=False)
-            for b in ready:
-                b.mode = follower_transition(b.mode, lc_feasible=trials[b.index] is not None,
-                                             lc_complete=False, lc_complete_1=f.in_tl,
-                                             lc_complete_p=lc_p, r_satisfied=True,
-                                             in_target_lane=b.in_tl)
-                if trials[b.index] is not None:
-                    adopted[b.index] = trials[b.index]
-
-    def _go_together(self, group: list[CAVAgent], snap, pred, adopted):
+    def go_together(self, group: list[CAVAgent], snap, pred, adopted):
         """The group trial, all or nothing: if every CAV of ``group`` can change lanes at
         once, all switch to LC with their trial plans. Returns (switched, trials, solved)."""
-        trials, solved = self._group_trial(group, snap, pred, all_or_nothing=True)
+        trials, solved = self.group_trial(group, snap, pred, all_or_nothing=True)
         switched = all(trials.values())
         if switched:
             for a in group:
                 a.mode = Mode.LC
                 adopted[a.index] = trials[a.index]
         return switched, trials, solved
-
-    def _passive_modes(self, snap, pred, complete, adopted) -> None:
-        for a in self.agents:
-            self._settle(a, complete)
-            if a.mode is Mode.LC and a.in_tl:
-                a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=True,
-                                            any_infeasible=False, in_target_lane=True)
-        waiting = [a for a in self.agents if not a.in_tl]
-        if waiting and all(a.mode is Mode.LK for a in waiting):
-            trials, _ = self._group_trial(waiting, snap, pred, all_or_nothing=True)
-            go = all(trials.values())
-            for a in waiting:
-                a.mode = passive_transition(a.mode, all_feasible=go, lc_complete=False,
-                                            any_infeasible=False, in_target_lane=False)
-                if go:
-                    adopted[a.index] = trials[a.index]
 
     def _solve_and_publish(self, snap, pred, step, adopted) -> np.ndarray:
         results: dict[int, PlanResult] = dict(adopted)
@@ -482,7 +407,7 @@ class Coordinator:
                 a.record(res)
                 if res.success:
                     results[a.index] = res
-        if self.strategy == "passive":
+        if self.policy.joint_abort:
             lc_failed = any(a.mode is Mode.LC and a.index not in results for a in self.agents)
             aborting = [a for a in self.agents if a.mode is Mode.LC] if lc_failed else []
         else:
@@ -518,18 +443,7 @@ class Coordinator:
             a.in_tl = True
         else:
             a.stats.aborts += 1
-        lc_p = done and all(b.in_tl for b in self.agents[1:])
-        if self.strategy == "passive":
-            a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=done,
-                                        any_infeasible=not done, in_target_lane=done)
-        elif a.index == 1:
-            a.mode = facilitator_transition(a.mode, lc_feasible=False, lc_complete=done,
-                                            lc_complete_p=lc_p, in_target_lane=done)
-        else:
-            a.mode = follower_transition(
-                a.mode, lc_feasible=False, lc_complete=done, lc_complete_1=True,
-                lc_complete_p=lc_p, r_satisfied=False, in_target_lane=done,
-                hold_slot=self.cfg.coordination.hold_slot_after_merge)
+        a.mode = self.policy.end_lane_change(self, a, done)
 
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
         """Safe action after a failed solve: the previous plan shifted, else the strongest

@@ -1,0 +1,36 @@
+"""The passive baseline (paper Fig. 4a): the platoon changes lanes only as one block, when
+every CAV still in the OL can change lanes at the same step."""
+
+from __future__ import annotations
+
+from platoonlc.coordination.fsm import passive_transition
+from platoonlc.coordination.strategies.base import Strategy
+from platoonlc.planning.mpc import Mode
+
+
+class PassiveStrategy(Strategy):
+    """LK -> LC when every waiting CAV is LC-feasible at once; LC -> LK when done, or when
+    any CAV's lane change fails (then all abort)."""
+
+    name = "passive"
+    joint_abort = True
+
+    def modes(self, coord, snap, pred, complete, adopted) -> None:
+        for a in coord.agents:
+            coord.settle(a, complete)
+            if a.mode is Mode.LC and a.in_tl:
+                a.mode = passive_transition(a.mode, all_feasible=False, lc_complete=True,
+                                            any_infeasible=False, in_target_lane=True)
+        waiting = [a for a in coord.agents if not a.in_tl]
+        if waiting and all(a.mode is Mode.LK for a in waiting):
+            trials, _ = coord.group_trial(waiting, snap, pred, all_or_nothing=True)
+            go = all(trials.values())
+            for a in waiting:
+                a.mode = passive_transition(a.mode, all_feasible=go, lc_complete=False,
+                                            any_infeasible=False, in_target_lane=False)
+                if go:
+                    adopted[a.index] = trials[a.index]
+
+    def end_lane_change(self, coord, a, done) -> Mode:
+        return passive_transition(a.mode, all_feasible=False, lc_complete=done,
+                                  any_infeasible=not done, in_target_lane=done)
