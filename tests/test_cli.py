@@ -194,3 +194,30 @@ def test_a_scene_id_with_math_markup_is_plotted_as_text(tmp_path):
             "--out", str(out))
     assert r.returncode == 0, r.stderr
     assert (out / "states.png").stat().st_size > 0 and (out / "snapshots.png").stat().st_size > 0
+
+
+def test_every_strategy_from_the_cli_and_the_all_benchmark(tmp_path):
+    r = run("simulate", "--strategy", "facilitator:last", "--duration", "0.5", "--out",
+            str(tmp_path / "sim"))
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "sim" / "summary.json").read_text())[
+        "strategy"] == "facilitator:last"
+    r = run("simulate", "--strategy", "facilitator:7", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0, r.stderr
+    assert "only 3 CAVs" in r.stderr and not (tmp_path / "x").exists()
+    out = tmp_path / "bench"
+    r = run("benchmark", "--source", "synthetic", "--count", "2", "--side", "right",
+            "--strategies", "all", "--duration", "0.5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["strategies"]) == ["passive", "facilitator", "facilitator:last",
+                                           "leader-first", "last-first", "auto"]
+    assert set(summary["dominance"]["auto"]) == set(summary["strategies"]) - {"auto"}
+    assert "npc_delay_mean_s" in summary["strategies"]["auto"]["traffic"]
+    md = (out / "summary.md").read_text()
+    assert "| leader-first |" in md and "Dominance" in md and "NPC delay" in md
+    scenes = [json.loads(x) for x in (out / "scenes.jsonl").read_text().splitlines()]
+    assert {s["target_side"] for s in scenes} == {-1}
+    r = run("benchmark", "--source", "ngsim", "--data", "x.csv", "--side", "left",
+            "--count", "1", "--out", str(tmp_path / "n"))
+    assert r.returncode == 2 and "--side" in r.stderr

@@ -25,11 +25,12 @@ from platoonlc.config import (
     load_config,
     preset_config,
 )
-from platoonlc.coordination.strategies import STRATEGIES, strategy_name
+from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
 from platoonlc.errors import ConfigError, PlatoonLCError
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import Scene, load_scene
+from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
 from platoonlc.simulation.simulator import RunResult, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
 
@@ -77,6 +78,7 @@ def _load(preset: str, config: Path | None) -> Config:
 def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
                   show_progress: bool = True) -> RunResult:
     """Run one strategy and write trajectories.csv, summary.json, states.png, snapshots.png."""
+    make_strategy(strategy, len(scene.cavs))  # a bad facilitator:K stops here, not mid-run
     out.mkdir(parents=True, exist_ok=True)
     n_steps = int(round(cfg.simulation.duration / cfg.simulation.dt))
     with tqdm(total=n_steps, desc=f"{strategy:>11}", unit="step", disable=not show_progress,
@@ -89,7 +91,7 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     title = f"{scene.id}: {strategy}"
     plot_states(result.log, out / "states.png", title)
-    plot_snapshots(result.log, cfg.road, out / "snapshots.png",
+    plot_snapshots(result.log, scene.road(cfg.road), out / "snapshots.png",
                    result.summary.completion_time_s, title)
     return result
 
@@ -175,13 +177,12 @@ MIN_CAVS, MAX_CAVS = 2, 6
 
 
 def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,
-                max_gap: float, n_cavs: int) -> tuple[list[Scene], int, str]:
+                max_gap: float, n_cavs: int, side: str = "both") -> tuple[list[Scene], int, str]:
     """Scenes of a source: (scenes, draws made, a label of the source)."""
     import numpy as np
 
     from platoonlc.scenarios.extract import ExtractionRule, extract_scenes
     from platoonlc.scenarios.ngsim import read_ngsim
-    from platoonlc.scenarios.synthetic import synthetic_scenes
 
     if count < 1:
         raise ConfigError(f"--count must be >= 1, got {count}")
@@ -194,10 +195,13 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
     if source == "synthetic":
         if data is not None:
             raise ConfigError("--data is for --source ngsim")
-        scenes = synthetic_scenes(count, seed, n_cavs=n_cavs, max_gap=max_gap)
+        scenes = synthetic_scenes(count, seed, n_cavs=n_cavs, max_gap=max_gap, sides=side)
         return scenes, sum(sc.draws or 1 for sc in scenes), "synthetic (calibrated to I-80 cam 6)"
     if data is None:
         raise ConfigError("--source ngsim needs --data PATH")
+    if side != "both":
+        raise ConfigError("--side is for --source synthetic (an NGSIM scene's side is its "
+                          "lane pair's)")
     traj = read_ngsim(data, location)
     rule = ExtractionRule(n_cavs=n_cavs, max_gap=max_gap)
     scenes, draws = extract_scenes(traj, count, np.random.default_rng(seed), rule)
@@ -210,6 +214,9 @@ def _write_jsonl(path: Path, scenes: list[Scene]) -> None:
 
 
 def _source_options(fn):
+    fn = click.option("--side", type=click.Choice(SIDES), default="both", show_default=True,
+                      help="Synthetic scenes: the Target Lane left or right of the OL, or "
+                           "both (drawn per scene).")(fn)
     fn = click.option("--n-cavs", type=int, default=3, show_default=True,
                       help="Platoon size.")(fn)
     fn = click.option("--max-gap", type=float, default=9.0, show_default=True,
@@ -229,9 +236,9 @@ def _source_options(fn):
 @_source_options
 @click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Scenes file to write (JSON lines).")
-def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, out) -> None:
+def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, side, out) -> None:
     """Draw scenes by the paper's rule (NGSIM) or from the calibrated generator."""
-    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     _write_jsonl(out, scenes)
     click.echo(f"wrote {len(scenes)} scenes to {out} ({label}; {draws} draws)")
 
@@ -267,7 +274,7 @@ def _strategy_list(spec: str) -> list[str]:
 @_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_solver_option
-def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategies, workers,
+def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, strategies, workers,
                   backend, ray_address, out, resume, preset, config, duration, solver) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
@@ -276,9 +283,11 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
     from platoonlc.experiment.runner import run_benchmark
 
     names = _strategy_list(strategies)
+    for name in names:
+        make_strategy(name, n_cavs)
     cfg = _with_options(_load(preset, config), duration, solver)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
-    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     t0 = time.perf_counter()
     store = run_benchmark(scenes, names, cfg, out, workers=workers, backend=backend,
                           resume=resume, ray_address=ray_address)
@@ -308,7 +317,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, strategi
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, variants, strategies,
+def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, variants, strategies,
                  workers, out, resume, duration) -> None:
     """Every deviation from the paper undone one at a time, and the presets, on the same
     scenes: one benchmark per variant and OUT/ablation.md with a row per variant."""
@@ -320,7 +329,7 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, variants,
     if duration is not None:
         _check_duration(duration)
         base["simulation"] = {"duration": duration}
-    scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs)
+    scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     table = run_ablation(scenes, names, chosen, out, workers, base, resume)
     _write_jsonl(out / "scenes.jsonl", scenes)
     click.echo(f"# Ablation: {label}, seed {seed}, {len(scenes)} scenes\n")

@@ -57,6 +57,7 @@ def test_rule_on_a_fixture():
     for sc in scenes:
         check_rule(sc, traj, 9.0)
         assert sc.lanes == {"original": 2, "target": 3}
+        assert sc.target_side == -1  # NGSIM lanes count from the left: lane 3 is right of 2
         assert [c.id for c in sc.cavs] == [103, 102, 101]
 
 

@@ -44,6 +44,18 @@ def test_bad_scenes(tmp_path, mutate, needle):
         load_scene(str(p))
 
 
+def test_target_side_round_trips_and_is_checked(tmp_path):
+    import dataclasses
+
+    right = dataclasses.replace(builtin_scene(), target_side=-1)
+    assert Scene.from_dict(right.to_dict()) == right
+    old = builtin_scene().to_dict()
+    del old["target_side"]  # a scene file written before the side was a field: left
+    assert Scene.from_dict(old).target_side == 1
+    with pytest.raises(SceneError, match="target_side"):
+        Scene.from_dict({**old, "target_side": 0})
+
+
 def test_index_out_of_range(tmp_path):
     p = tmp_path / "s.jsonl"
     p.write_text(json.dumps(builtin_scene().to_dict()) + "\n")

@@ -88,3 +88,15 @@ def test_synthetic_scenes_match_scenes_drawn_from_the_data():
     data, synth = lane_quartiles(ngsim), lane_quartiles(synthetic_scenes(150, seed=5))
     for key in data:
         np.testing.assert_allclose(synth[key], data[key], rtol=0.3, atol=0.5, err_msg=key)
+
+
+def test_sides_mirror_the_same_traffic():
+    from platoonlc.scenarios.synthetic import synthetic_scenes
+
+    both = synthetic_scenes(12, 5)
+    left = synthetic_scenes(12, 5, sides="left")
+    right = synthetic_scenes(12, 5, sides="right")
+    assert {s.target_side for s in both} == {1, -1}
+    assert {s.target_side for s in left} == {1} and {s.target_side for s in right} == {-1}
+    for a, b in zip(both, left, strict=True):
+        assert a.vehicles == b.vehicles  # only the side differs

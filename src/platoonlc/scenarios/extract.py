@@ -138,6 +138,7 @@ def _make_scene(rows, ol: int, tl: int, j: int, rule: ExtractionRule, frame: int
     try:
         return Scene(id=f"f{frame}-l{ol}-l{tl}", source=source, v_des=round(v_des, 3),
                      vehicles=tuple(vehicles), frame=frame,
-                     lanes={"original": ol, "target": tl}, draws=draws)
+                     lanes={"original": ol, "target": tl}, draws=draws,
+                     target_side=1 if tl < ol else -1)
     except SceneError:
         return None

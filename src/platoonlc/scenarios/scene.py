@@ -3,7 +3,7 @@
 Format (SI units, ``s`` is the vehicle centre along the OL centre line)::
 
     {"id": "builtin-dense", "source": "builtin", "frame": null,
-     "lanes": {"original": 2, "target": 1}, "v_des": 17.0,
+     "lanes": {"original": 2, "target": 1}, "v_des": 17.0, "target_side": 1,
      "vehicles": [{"id": 12, "role": "cav", "cav_index": 1, "lane": "OL",
                    "s": 100.0, "v": 14.0, "length": 4.47, "width": 2.0}, ...]}
 
@@ -11,6 +11,9 @@ A vehicle may also give ``l_f`` and ``l_r``, the distances from its centre to th
 rear axle [m]; without them both are half its length (the paper's car: l_f = l_r = 2.235 m,
 4.47 m long). :meth:`VehicleSpec.axles` is the one place that reads them: the simulator
 moves every vehicle, and each CAV's planner plans it, with these axle distances.
+
+``target_side`` says where the Target Lane is: +1 left of the OL (e_y > 0, the default),
+-1 right. A scene's run uses the configured road with this side (:meth:`Scene.road`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from platoonlc.errors import SceneError
+from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
 
 #: (length, width) [m] of the paper's car (Table 2: l_f = l_r = 2.235 m, w = 2 m): the body
@@ -81,6 +85,7 @@ class Scene:
         frame: data-set frame the scene was taken from (None if not from data).
         lanes: data-set lane ids {"original": .., "target": ..} (None if not from data).
         draws: draws the scene rule took to find this scene (None if not drawn).
+        target_side: +1 if the Target Lane is left of the OL, -1 if right.
     """
 
     id: str
@@ -90,9 +95,15 @@ class Scene:
     frame: int | None = None
     lanes: dict | None = field(default=None, hash=False)
     draws: int | None = None
+    target_side: int = 1
 
     def __post_init__(self) -> None:
         validate_scene(self)
+
+    def road(self, base: Road) -> Road:
+        """The road of this scene's run: ``base`` with the scene's target side."""
+        return base if base.target_side == self.target_side else replace(
+            base, target_side=self.target_side)
 
     @property
     def cavs(self) -> list[VehicleSpec]:
@@ -102,6 +113,7 @@ class Scene:
     def to_dict(self) -> dict:
         return {"id": self.id, "source": self.source, "frame": self.frame,
                 "lanes": self.lanes, "v_des": self.v_des, "draws": self.draws,
+                "target_side": self.target_side,
                 "vehicles": [v.to_dict() for v in self.vehicles]}
 
     @classmethod
@@ -120,7 +132,8 @@ class Scene:
                        v_des=float(d["v_des"]), vehicles=vehicles,
                        frame=None if d.get("frame") is None else int(d["frame"]),
                        lanes=d.get("lanes"),
-                       draws=None if d.get("draws") is None else int(d["draws"]))
+                       draws=None if d.get("draws") is None else int(d["draws"]),
+                       target_side=_integer(d.get("target_side", 1), "target_side"))
         except KeyError as exc:
             raise SceneError(f"{where}: missing field {exc.args[0]!r}") from None
         except (TypeError, ValueError) as exc:
@@ -147,6 +160,9 @@ def validate_scene(scene: Scene) -> None:
     """Raise :class:`SceneError` unless the scene is usable."""
     if not (math.isfinite(scene.v_des) and scene.v_des > 0):
         raise SceneError(f"scene {scene.id}: v_des must be > 0, got {scene.v_des!r}")
+    if scene.target_side not in (-1, 1):
+        raise SceneError(f"scene {scene.id}: target_side must be 1 (left) or -1 (right), "
+                         f"got {scene.target_side!r}")
     ids = [v.id for v in scene.vehicles]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})

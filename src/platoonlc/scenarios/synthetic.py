@@ -26,16 +26,22 @@ of everyone set to the largest speed of all vehicles of the scene, as in the pap
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import asdict, dataclass
 from statistics import NormalDist
 
 import numpy as np
 
-from platoonlc.errors import DataError, SceneError
+from platoonlc.errors import ConfigError, DataError, SceneError
 from platoonlc.scenarios.extract import I80_MAIN_LANES
 from platoonlc.scenarios.ngsim import Trajectories
 from platoonlc.scenarios.scene import CAV_BODY, Scene, VehicleSpec
+
+#: where the Target Lane of a synthetic scene is (``synthetic_scenes(sides=...)``)
+SIDES = ("both", "left", "right")
+#: the second seed word of the generator that draws each scene's side
+SIDE_STREAM = 1
 
 #: Probability levels of every quantile table.
 LEVELS = tuple(np.round(np.linspace(0.0, 1.0, 21), 2))
@@ -278,7 +284,20 @@ def _queue(rng, vehicles: list[dict], lane: str, mean: float, model: TrafficMode
 
 def synthetic_scenes(count: int, seed: int, model: TrafficModel = I80_CAM6,
                      n_cavs: int = 3, max_gap: float = 9.0,
-                     cav_body: tuple[float, float] | None = CAV_BODY) -> list[Scene]:
-    """``count`` scenes from one seeded generator: the same seed gives the same scenes."""
+                     cav_body: tuple[float, float] | None = CAV_BODY,
+                     sides: str = "both") -> list[Scene]:
+    """``count`` scenes from one seeded generator: the same seed gives the same scenes.
+
+    ``sides``: where the Target Lane is, ``left``, ``right`` or ``both`` (each scene's side
+    drawn at random, from a stream of its own: the traffic of scene i is the same whatever
+    ``sides`` is, only mirrored)."""
+    if sides not in SIDES:
+        raise ConfigError(f"sides must be one of {', '.join(SIDES)}, got {sides!r}")
     rng = np.random.default_rng(seed)
-    return [synthetic_scene(rng, i, model, n_cavs, max_gap, cav_body) for i in range(count)]
+    side_rng = np.random.default_rng([seed, SIDE_STREAM])
+    out = []
+    for i in range(count):
+        sc = synthetic_scene(rng, i, model, n_cavs, max_gap, cav_body)
+        side = {"left": 1, "right": -1}.get(sides) or int(side_rng.choice((1, -1)))
+        out.append(dataclasses.replace(sc, target_side=side))
+    return out

@@ -55,6 +55,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             (``bench-solver`` replays them).
     """
     cfg = cfg or Config()
+    cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
     sim = cfg.simulation
     rng = np.random.default_rng(sim.seed)
     road = cfg.road
