@@ -221,3 +221,107 @@ def test_every_strategy_from_the_cli_and_the_all_benchmark(tmp_path):
     r = run("benchmark", "--source", "ngsim", "--data", "x.csv", "--side", "left",
             "--count", "1", "--out", str(tmp_path / "n"))
     assert r.returncode == 2 and "--side" in r.stderr
+
+
+def _ngsim_cases(tmp_path):
+    """Malformed NGSIM files written here (the fixtures of tests/scenarios/test_ngsim.py)."""
+    import gzip
+
+    from tests.scenarios.test_ngsim import ROWS, write_site_csv
+
+    good = write_site_csv(tmp_path / "good.csv")
+    text = good.read_text().splitlines()
+    cases = {}
+    (tmp_path / "header.csv").write_text(text[0] + "\n")
+    cases["header.csv"] = "no data rows"
+    (tmp_path / "extra.csv").write_text("\n".join(text[:2] + [text[2] + ",9,9"] + text[3:]))
+    cases["extra.csv"] = "Expected 18 fields"
+    (tmp_path / "plain.csv.gz").write_text(good.read_text())
+    cases["plain.csv.gz"] = "named .gz but not gzip-compressed"
+    write_site_csv(tmp_path / "inf.csv", [ROWS[0], (2, 10, float("inf"), 15.0, 6.0, 30.0, 2)])
+    cases["inf.csv"] = "Local_Y"
+    metres = [(v, f, y * FT_M, ln * FT_M, w * FT_M, sp * FT_M, lane)
+              for v, f, y, ln, w, sp, lane in ROWS]
+    write_site_csv(tmp_path / "metres.csv", metres)
+    cases["metres.csv"] = "looks like it is in metres"
+    with gzip.open(tmp_path / "real.csv.gz", "wt") as fh:
+        fh.write(good.read_text())
+    return cases
+
+
+FT_M = 0.3048
+
+
+def test_bad_ngsim_files_get_one_line_and_exit_2(tmp_path):
+    for name, says in _ngsim_cases(tmp_path).items():
+        r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / name), "--count", "1",
+                "--out", str(tmp_path / "s.jsonl"))
+        assert r.returncode == 2 and says in r.stderr, (name, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / "good.csv"), "--location",
+            "i-80", "--count", "1", "--out", str(tmp_path / "s.jsonl"))
+    assert r.returncode == 2 and "--location" in r.stderr
+    # A real gzip file reads like the plain one (then fails on the rule: 2 vehicles only).
+    r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / "real.csv.gz"), "--count",
+            "1", "--out", str(tmp_path / "s.jsonl"))
+    assert r.returncode == 2 and "qualified" in r.stderr, r.stderr
+
+
+def test_no_subcommand_prints_the_help_and_python_m_works():
+    r = run()
+    assert r.returncode == 0 and r.stdout.startswith("Usage: platoonlc")
+    assert "\n  simulate" in r.stdout and r.stderr == ""  # the help as --help shows it
+    m = subprocess.run([sys.executable, "-m", "platoonlc", "--version"], capture_output=True,
+                       text=True, timeout=60)
+    assert m.returncode == 0 and "platoonlc, version" in m.stdout
+    assert (Path(__file__).parents[1] / "LICENSE").read_text().startswith("MIT License")
+
+
+def test_progress_bars_only_on_a_terminal(tmp_path):
+    # stderr is a pipe here: no bar, whatever the command (and none with --quiet either).
+    r = run("simulate", "--strategy", "passive", "--duration", "0.2", "--out",
+            str(tmp_path / "a"))
+    assert r.returncode == 0 and "step/s" not in r.stderr and "%|" not in r.stderr
+    from platoonlc import progress
+
+    progress.set_quiet(False)
+    assert progress.shown() is sys.stderr.isatty()
+    progress.set_quiet(True)
+    assert not progress.shown()
+    progress.set_quiet(False)
+
+
+def _stderr_on_a_terminal(*args) -> str:
+    """Run the CLI with its standard error on a pseudo-terminal; what it drew there."""
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    import fcntl
+    import struct
+    import termios
+
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # 100 columns
+    proc = subprocess.Popen([EXE, *args], stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(master)
+    return b"".join(chunks).decode(errors="replace")
+
+
+def test_progress_bars_are_drawn_on_a_terminal_unless_quiet(tmp_path):
+    drawn = _stderr_on_a_terminal("simulate", "--strategy", "passive", "--duration", "0.2",
+                                  "--out", str(tmp_path / "a"))
+    assert "step" in drawn and "100%" in drawn, drawn
+    quiet = _stderr_on_a_terminal("--quiet", "simulate", "--strategy", "passive",
+                                  "--duration", "0.2", "--out", str(tmp_path / "b"))
+    assert "step" not in quiet, quiet

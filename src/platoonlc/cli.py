@@ -13,9 +13,8 @@ import sys
 from pathlib import Path
 
 import click
-from tqdm import tqdm
 
-from platoonlc import __version__
+from platoonlc import __version__, progress
 from platoonlc.config import (
     MAX_DURATION_S,
     PRESETS,
@@ -81,8 +80,8 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
     make_strategy(strategy, len(scene.cavs))  # a bad facilitator:K stops here, not mid-run
     out.mkdir(parents=True, exist_ok=True)
     n_steps = int(round(cfg.simulation.duration / cfg.simulation.dt))
-    with tqdm(total=n_steps, desc=f"{strategy:>11}", unit="step", disable=not show_progress,
-              leave=True, file=sys.stderr) as bar:
+    with progress.bar(total=n_steps, desc=f"{strategy:>11}", unit="step", show=show_progress,
+                      leave=True) as bar:
         result = simulate(scene, strategy, cfg,
                           progress=lambda k, n: bar.update(k - bar.n))
     result.log.to_csv(out / "trajectories.csv", index=False, float_format="%.6g")
@@ -115,8 +114,11 @@ def comparison_table(results: dict[str, RunResult]) -> str:
 
 @click.group()
 @click.version_option(__version__, prog_name="platoonlc")
-def cli() -> None:
+@click.option("--quiet", is_flag=True,
+              help="No progress bars (they are drawn only on a terminal anyway).")
+def cli(quiet: bool) -> None:
     """Cooperative lane changes of CAV platoons with a facilitator (Kim & Borrelli)."""
+    progress.set_quiet(quiet)
 
 
 def _strategy_option(ctx, param, value):
@@ -425,12 +427,19 @@ def config_cmd(preset: str, config: Path | None) -> None:
     click.echo(config_toml(_load(preset, config)), nl=False)
 
 
+#: what click (>= 8.2) raises for a group called without a command
+NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``platoonlc`` console script."""
     try:
         status = cli.main(args=argv, prog_name="platoonlc", standalone_mode=False)
     except click.exceptions.Exit as exc:
         return exc.exit_code
+    except NO_ARGS_IS_HELP as exc:  # plain `platoonlc`: the help, as --help shows it
+        click.echo(exc.ctx.get_help() if exc.ctx else exc.format_message())
+        return 0
     except click.ClickException as exc:
         click.echo(f"platoonlc: error: {' '.join(exc.format_message().split())}", err=True)
         return EXIT_USAGE

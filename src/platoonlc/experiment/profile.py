@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import cProfile
 import pstats
-import sys
 import time
 
 import numpy as np
-from tqdm import tqdm
 
+from platoonlc import progress
 from platoonlc.config import Config
 from platoonlc.planning.backends import make_backend
 from platoonlc.scenarios.synthetic import synthetic_scenes
@@ -86,8 +85,7 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
     prof = cProfile.Profile()
     solves = 0
     wall0 = time.perf_counter()
-    for sc in tqdm(scenes, desc="profile", unit="run", disable=not show_progress,
-                   file=sys.stderr):
+    for sc in progress.bar(scenes, desc="profile", unit="run", show=show_progress):
         prof.enable()
         res = simulate(sc, strategy, cfg)
         prof.disable()

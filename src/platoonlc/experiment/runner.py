@@ -21,8 +21,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-from tqdm import tqdm
-
+from platoonlc import progress
 from platoonlc.config import Config
 from platoonlc.errors import ConfigError
 from platoonlc.experiment.store import ResultStore, pack_inputs
@@ -203,8 +202,8 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     if done:
         print(f"resuming: {total - len(jobs)} of {total} runs already stored, "
               f"{len(jobs)} to run", file=sys.stderr)
-    bar = tqdm(total=total, initial=total - len(jobs), unit="run", desc="benchmark",
-               disable=not show_progress, file=sys.stderr, smoothing=0.05)
+    bar = progress.bar(total=total, initial=total - len(jobs), unit="run", desc="benchmark",
+                       show=show_progress, smoothing=0.05)
 
     def on_done(job: Job, result: tuple[dict, bytes]) -> None:
         summary, inputs = result

@@ -16,12 +16,11 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections import defaultdict
 
 import numpy as np
-from tqdm import tqdm
 
+from platoonlc import progress
 from platoonlc.config import Config
 from platoonlc.experiment.report import COMFORT_FIGURES
 from platoonlc.planning.backends import make_backend
@@ -51,8 +50,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     records = []
     pairs = [(sc, st) for sc in scenes for st in STRATEGY_PAIR]
     outcomes = []
-    bar = tqdm(total=2 * len(pairs), desc="closed loops", unit="run",
-               disable=not show_progress, file=sys.stderr)
+    bar = progress.bar(total=2 * len(pairs), desc="closed loops", unit="run",
+                       show=show_progress)
     for sc, st in pairs:
         ref_run = simulate(sc, st, ipopt_cfg,
                            recorder=lambda mode, data: records.append((mode.value, data)))
@@ -77,8 +76,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     fails = {b: defaultdict(int) for b in backends}
     du, gap = defaultdict(list), defaultdict(list)
     order = (("ipopt", "fast"), ("fast", "ipopt"))
-    for i, (mode, data) in enumerate(tqdm(records, desc="replay", unit="problem",
-                                          disable=not show_progress, file=sys.stderr)):
+    for i, (mode, data) in enumerate(progress.bar(records, desc="replay", unit="problem",
+                                                  show=show_progress)):
         out = {}
         for name in order[i % 2]:
             be = backends[name]

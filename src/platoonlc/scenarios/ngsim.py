@@ -19,6 +19,7 @@ or column, and the problem.
 
 from __future__ import annotations
 
+import gzip
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,8 +35,15 @@ FT = 0.3048  #: metres per foot
 DEFAULT_LENGTH = 4.5
 #: Width of a vehicle whose recorded width is 0 [m] (about 6 ft).
 DEFAULT_WIDTH = 1.9
-#: Rows per chunk while reading (bounds the memory of the raw text being parsed).
-CHUNK_ROWS = 1_000_000
+#: Rows per chunk while reading (bounds the memory of the raw text being parsed; every
+#: column of a row is parsed, so that a row with extra or missing fields is an error).
+CHUNK_ROWS = 250_000
+#: The first bytes of a gzip file.
+GZIP_MAGIC = b"\x1f\x8b"
+#: Below this median vehicle length [m] (after the feet-to-metres conversion) the file is
+#: taken to be in metres already: the shortest cars are about 3.5 m (11.5 ft); a file in
+#: metres converted as feet gives about 1.4 m for a 4.5-m car.
+MIN_MEDIAN_LENGTH = 2.5
 
 #: The 18 columns of the per-site layouts, in file order.
 SITE_COLUMNS = ("Vehicle_ID", "Frame_ID", "Total_Frames", "Global_Time", "Local_X", "Local_Y",
@@ -78,14 +86,29 @@ class Trajectories:
         return sorted(int(x) for x in self.table["lane"].unique())
 
 
+def _compression(path: Path) -> str | None:
+    """``gzip`` if ``path`` is gzip-compressed (a ``.gz`` name must be), else None."""
+    try:
+        with path.open("rb") as fh:
+            magic = fh.read(2)
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read ({exc.strerror})") from None
+    if magic == GZIP_MAGIC:
+        return "gzip"
+    if path.suffix.lower() == ".gz":
+        raise DataError(f"{path}: named .gz but not gzip-compressed")
+    return None
+
+
 def _first_line(path: Path) -> str:
     try:
-        with path.open("r", encoding="utf-8", errors="replace") as fh:
+        opener = gzip.open if _compression(path) == "gzip" else open
+        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
             for line in fh:
                 if line.strip():
                     return line
     except OSError as exc:
-        raise DataError(f"{path}: cannot read ({exc.strerror})") from None
+        raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
     raise DataError(f"{path}: empty file")
 
 
@@ -140,25 +163,36 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
     """
     path = Path(path)
     layout, header = detect_layout(path)
+    if location is not None and layout != "combined_csv":
+        raise DataError(f"{path}: --location picks a site of the combined CSV layout; this "
+                        f"is a one-site file ({layout})")
+    compression = _compression(path)
+    # Every column is parsed (no usecols): pandas then rejects a row with more or fewer
+    # fields than the header, which usecols would let through silently.
     if layout == "text":
         names = list(SITE_COLUMNS)
-        usecols = [names.index(c) for c in NEEDED]
-        reader = pd.read_csv(path, sep=r"\s+", header=None, usecols=usecols,
-                             names=names, chunksize=CHUNK_ROWS, engine="c")
+        wanted = list(NEEDED)
+        reader = pd.read_csv(path, sep=r"\s+", header=None, names=names,
+                             chunksize=CHUNK_ROWS, engine="c", compression=compression)
         header_lines = 0
     else:
         canon = {c.lower(): c for c in NEEDED}
         canon["location"] = "Location"
         names = [canon.get(c.lower(), c) for c in header]
         wanted = list(NEEDED) + (["Location"] if layout == "combined_csv" else [])
-        reader = pd.read_csv(path, header=0, names=names, usecols=wanted,
-                             chunksize=CHUNK_ROWS, engine="c", skipinitialspace=True)
+        reader = pd.read_csv(path, header=0, names=names, chunksize=CHUNK_ROWS, engine="c",
+                             skipinitialspace=True, compression=compression,
+                             dtype={"Location": str} if layout == "combined_csv" else None,
+                             low_memory=False)
         header_lines = 1
     parts = []
     locations: set[str] = set()
     line0 = header_lines + 1
     try:
         for chunk in reader:
+            if chunk.empty:
+                continue
+            chunk = chunk[wanted]
             _check_numeric(chunk, path, line0)
             lines = np.arange(line0, line0 + len(chunk), dtype=np.int64)
             line0 += len(chunk)
@@ -173,6 +207,8 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
         raise DataError(f"{path}: cannot parse ({' '.join(str(exc).split())})") from None
     except UnicodeDecodeError:
         raise DataError(f"{path}: not a text file") from None
+    except (OSError, EOFError) as exc:  # e.g. a truncated gzip file
+        raise DataError(f"{path}: cannot read ({exc})") from None
     raw = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
     if raw.empty and layout != "combined_csv":
         raise DataError(f"{path}: no data rows")
@@ -224,6 +260,12 @@ def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
         i = int(bad[0])
         raise DataError(f"{path}:{raw['line'].iat[i]}: column Lane_ID: lane {lane[i]!r} does "
                         f"not exist (lane ids are integers from 1)")
+    y = raw["y_front"].to_numpy()
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(f"{path}:{raw['line'].iat[i]}: column Local_Y: {y[i] / FT!r} is not "
+                        f"a finite position")
     for col, name in (("v", "v_Vel"), ("length", "v_Length"), ("width", "v_Width")):
         x = raw[col].to_numpy()
         bad = np.flatnonzero(~np.isfinite(x) | (x < 0))
@@ -238,6 +280,11 @@ def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
     })
     length = raw["length"].to_numpy()
     width = raw["width"].to_numpy()
+    recorded = length[length > 0]
+    if recorded.size and float(np.median(recorded)) < MIN_MEDIAN_LENGTH:
+        raise DataError(f"{path}: the median vehicle length is {np.median(recorded):.2f} m "
+                        f"once read as feet; the file looks like it is in metres (NGSIM "
+                        f"files are in feet)")
     length = np.where(length > 0, length, DEFAULT_LENGTH).astype(np.float32)
     width = np.where(width > 0, width, DEFAULT_WIDTH).astype(np.float32)
     table["s"] = raw["y_front"].to_numpy() - 0.5 * length
