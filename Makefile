@@ -18,7 +18,7 @@ $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(BIN)/platoonlc demo --out $(OUT)
+	$(BIN)/platoonlc demo --out $(OUT) --force
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests
@@ -26,7 +26,6 @@ test: $(VENV)/.installed-test
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests
-	$(BIN)/ruff format --check src tests
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

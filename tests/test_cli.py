@@ -325,3 +325,30 @@ def test_progress_bars_are_drawn_on_a_terminal_unless_quiet(tmp_path):
     quiet = _stderr_on_a_terminal("--quiet", "simulate", "--strategy", "passive",
                                   "--duration", "0.2", "--out", str(tmp_path / "b"))
     assert "step" not in quiet, quiet
+
+
+def test_a_run_folder_is_not_overwritten_without_force(tmp_path):
+    out = tmp_path / "run"
+    args = ["simulate", "--strategy", "passive", "--duration", "0.2", "--out", str(out)]
+    assert run(*args).returncode == 0
+    before = (out / "summary.json").read_text()
+    r = run(*args)
+    assert r.returncode == 2 and "--force" in r.stderr and len(r.stderr.splitlines()) == 1
+    assert (out / "summary.json").read_text() == before
+    assert run(*args, "--force").returncode == 0
+    # no temporary files are left beside the results
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_atomic_writes_leave_the_old_file_or_the_new_one(tmp_path):
+    from platoonlc.fileio import atomic_path, write_text_atomic
+
+    target = tmp_path / "trajectories.csv"
+    write_text_atomic(target, "old\n")
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half a fi")
+        raise RuntimeError("killed mid-write")
+    assert target.read_text() == "old\n"  # the interrupted write changed nothing
+    assert [p.name for p in tmp_path.iterdir()] == ["trajectories.csv"]  # nor left debris
+    write_text_atomic(target, "new\n")
+    assert target.read_text() == "new\n"

@@ -26,7 +26,7 @@ from platoonlc.config import (
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
 from platoonlc.errors import ConfigError, PlatoonLCError
-from platoonlc.fileio import write_text_atomic
+from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import Scene, load_scene
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
@@ -84,7 +84,8 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
                       leave=True) as bar:
         result = simulate(scene, strategy, cfg,
                           progress=lambda k, n: bar.update(k - bar.n))
-    result.log.to_csv(out / "trajectories.csv", index=False, float_format="%.6g")
+    with atomic_path(out / "trajectories.csv") as tmp:
+        result.log.to_csv(tmp, index=False, float_format="%.6g")
     summary = result.summary.to_dict()
     summary["config"] = cfg.to_dict()
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
@@ -121,6 +122,19 @@ def cli(quiet: bool) -> None:
     progress.set_quiet(quiet)
 
 
+def _force_option(fn):
+    return click.option("--force", is_flag=True,
+                        help="Overwrite the results of an earlier run in --out.")(fn)
+
+
+def _claim(out: Path, force: bool, run_files: list[str]) -> None:
+    """Refuse an --out that holds an earlier run's results, unless --force."""
+    found = [name for name in run_files if (out / name).exists()]
+    if found and not force:
+        raise ConfigError(f"{out} holds the results of an earlier run ({found[0]}); pass "
+                          f"--force to overwrite them or choose another --out")
+
+
 def _strategy_option(ctx, param, value):
     """--strategy: one name of the library (checked here, K against the platoon later)."""
     if value is None:
@@ -141,16 +155,19 @@ STRATEGY_HELP = (f"{', '.join(STRATEGIES)}, or facilitator:K (CAV K as the facil
 @_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_solver_option
+@_force_option
 def demo(out: Path, preset: str, config: Path | None, duration: float | None,
-         solver: str | None) -> None:
+         solver: str | None, force: bool) -> None:
     """Run the built-in dense scene with both strategies and compare them."""
+    _claim(out, force, ["comparison.md", *(f"{s}/summary.json" for s in ("facilitator",
+                                                                        "passive"))])
     cfg = _with_options(_load(preset, config), duration, solver)
     scene = builtin_scene(cfg.coordination.n_cavs)
     results = {}
     for strategy in ("facilitator", "passive"):
         results[strategy] = run_and_write(scene, strategy, cfg, out / strategy)
     table = comparison_table(results)
-    (out / "comparison.md").write_text(table + "\n", encoding="utf-8")
+    write_text_atomic(out / "comparison.md", table + "\n")
     click.echo(table)
     click.echo(f"\nwrote {out}/<strategy>/{{trajectories.csv,summary.json,states.png,"
                f"snapshots.png}} and {out}/comparison.md")
@@ -164,9 +181,12 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 @click.option("--scene", "scene_spec", default=None,
               help="Scene FILE.jsonl:INDEX or FILE.json (default: the built-in scene).")
 @_solver_option
+@_force_option
 def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
-                 config: Path | None, scene_spec: str | None, solver: str | None) -> None:
+                 config: Path | None, scene_spec: str | None, solver: str | None,
+                 force: bool) -> None:
     """Run one strategy on one scene and write its results."""
+    _claim(out, force, ["summary.json", "trajectories.csv"])
     cfg = _with_options(_load(preset, config), duration, solver)
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
     res = run_and_write(scene, strategy, cfg, out)

@@ -1,12 +1,54 @@
-"""Result files written atomically: a reader never sees a half-written file."""
+"""Result files written atomically and durably: a reader never sees a half-written file,
+and a run killed mid-write leaves the previous file (or none), never a truncated one.
+
+Every output goes through :func:`atomic_path`: the content is written to a unique temporary
+file in the target's folder, flushed to disk (``fsync``), renamed over the target, and the
+folder's entry is flushed too; on any error the temporary file is removed.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 
+def _fsync_path(path: Path, directory: bool = False) -> None:
+    fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary path to write ``path``'s content to; on leaving the block it becomes
+    ``path`` (atomically, durably), or is removed if the block raised."""
+    path = Path(path)
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        _fsync_path(tmp)
+        tmp.replace(path)
+        _fsync_path(path.parent, directory=True)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder, then rename."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    """Write ``text`` (UTF-8) to ``path`` through :func:`atomic_path`."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def savefig_atomic(fig, path: Path, **kwargs) -> None:
+    """``fig.savefig`` to ``path`` through :func:`atomic_path` (the format from ``path``)."""
+    kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **kwargs)

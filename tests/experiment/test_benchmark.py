@@ -96,7 +96,7 @@ def test_resume_with_other_scenes_is_refused(uninterrupted, tmp_path):
     out = tmp_path / "mix"
     assert run(*ARGS, "--out", str(out)).returncode == 0
     r = run(*ARGS[:-2], "--duration", "2", "--seed", "5", "--out", str(out), "--resume")
-    assert r.returncode == 2 and "other scenes or another config" in r.stderr
+    assert r.returncode == 2 and "holds results of other scenes, another config" in r.stderr
 
 
 @pytest.mark.parametrize("extra, needle", [
@@ -224,3 +224,57 @@ def test_a_worker_killed_by_the_os_is_an_error_row_not_a_stop(uninterrupted, tmp
     assert r.returncode == 0, r.stderr
     assert json.loads((out / "summary.json").read_text())["errors"] == []
     pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
+
+
+def test_store_bad_states_are_one_line_and_exit_2(uninterrupted, tmp_path):
+    # A corrupt store, resumed.
+    bad = tmp_path / "corrupt"
+    bad.mkdir()
+    (bad / "results.sqlite").write_bytes(b"this is not SQLite" * 200)
+    r = run(*ARGS, "--out", str(bad), "--resume")
+    assert r.returncode == 2 and "not a benchmark store" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    # A start that failed before any run (Ray missing, or a fake Ray address) leaves no
+    # store that refuses the next run.
+    failed = tmp_path / "failed"
+    r = run(*ARGS, "--backend", "ray", "--ray-address", "127.0.0.1:1", "--out", str(failed))
+    assert r.returncode == 2
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    from platoonlc.experiment.store import ResultStore
+
+    ResultStore.open(empty, "an earlier, failed start", resume=False).close()
+    r = run(*ARGS, "--count", "1", "--duration", "0.5", "--out", str(empty))
+    assert r.returncode == 0, r.stderr
+    # compare with no run in common
+    other = tmp_path / "other"
+    assert run(*ARGS, "--count", "1", "--seed", "9", "--duration", "0.5", "--out",
+               str(other)).returncode == 0
+    r = run("compare", str(empty), str(other))
+    assert r.returncode == 2 and "no run in common" in r.stderr, r.stderr
+
+
+def test_the_fingerprint_holds_the_version_and_a_second_benchmark_is_locked_out(tmp_path):
+    from platoonlc.config import Config
+    from platoonlc.experiment import runner
+    from platoonlc.experiment.store import ResultStore, StoreError
+    from platoonlc.scenarios.builtin import builtin_scene
+
+    scenes, cfg = [builtin_scene()], Config()
+    a = runner.fingerprint(scenes, cfg)
+    old = runner.__version__
+    try:
+        runner.__version__ = "0.0.0-other"
+        assert runner.fingerprint(scenes, cfg) != a
+    finally:
+        runner.__version__ = old
+    first = ResultStore.open(tmp_path, a, resume=False)
+    try:
+        with pytest.raises(StoreError, match=f"pid {os.getpid()}"):
+            ResultStore.open(tmp_path, a, resume=True)
+        # and from another process, through the real CLI
+        r = run(*ARGS, "--out", str(tmp_path), "--resume")
+        assert r.returncode == 2 and "another benchmark" in r.stderr, r.stderr
+    finally:
+        first.close()
+    ResultStore.open(tmp_path, a, resume=True).close()  # free again once closed

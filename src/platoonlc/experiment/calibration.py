@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from platoonlc.fileio import write_text_atomic  # noqa: E402
+from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 from platoonlc.scenarios.extract import extract_scenes  # noqa: E402
 from platoonlc.scenarios.ngsim import read_ngsim  # noqa: E402
 from platoonlc.scenarios.scene import Scene  # noqa: E402
@@ -64,7 +64,7 @@ def comparison_plot(data: dict, synth: dict, path: Path) -> None:
     axes[0, 0].legend()
     fig.suptitle("Scenes from I-80 camera 6 (4:00-4:15 pm) vs synthetic scenes")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
 
 

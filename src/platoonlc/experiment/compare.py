@@ -10,6 +10,8 @@ runs are read from ``results.sqlite``, and only the pairs present on both sides 
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -33,12 +35,32 @@ def _store(out: Path) -> Path:
     return path
 
 
+def _scene_digests(out: Path) -> dict[str, str]:
+    """{scene id: digest of the scene} from ``out/scenes.jsonl`` (empty while a benchmark
+    is still running: the file is written at its end)."""
+    path = out / "scenes.jsonl"
+    if not path.is_file():
+        return {}
+    digests = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            d = json.loads(line)
+            digests[str(d["id"])] = hashlib.sha256(
+                json.dumps(d, sort_keys=True).encode()).hexdigest()
+    return digests
+
+
 def load_runs(out: Path) -> pd.DataFrame:
-    """The stored runs of the benchmark folder ``out`` (one row per scene and strategy)."""
+    """The stored runs of the benchmark folder ``out`` (one row per scene and strategy),
+    with the digest of each run's scene where the folder has its scenes file."""
     df = results_frame(ResultStore.read_rows(_store(out)))
     if df.empty:
         raise DataError(f"{out}: the benchmark has no finished run yet")
-    return df[KEYS + FIELDS + [c for c in COMFORT_COLUMNS if c in df]]
+    digests = _scene_digests(out)
+    df = df[KEYS + FIELDS + [c for c in COMFORT_COLUMNS if c in df]].copy()
+    if digests:
+        df["scene_digest"] = df["scene_id"].map(digests)
+    return df
 
 
 def load_inputs(out: Path) -> dict:
@@ -61,6 +83,12 @@ def compare_runs(ref: pd.DataFrame, other: pd.DataFrame, ref_inputs: dict | None
     over the pairs) and the median comfort figures of each side.
     """
     m = ref.merge(other, on=KEYS, suffixes=("_ref", "_other"))
+    if "scene_digest_ref" in m and "scene_digest_other" in m:
+        # The same id is not the same scene (synthetic ids count from 0 for every seed).
+        m = m[m.scene_digest_ref == m.scene_digest_other]
+    if m.empty:
+        raise DataError("the two benchmarks have no run in common (same scene id and "
+                        "strategy); compare benchmarks of the same scenes")
     m["same"] = m.completed_ref == m.completed_other
     coll_ref, coll_other = m.collisions_ref > 0, m.collisions_other > 0
     groups: dict[str, dict] = {}

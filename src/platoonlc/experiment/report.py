@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from platoonlc.fileio import write_text_atomic  # noqa: E402
+from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 
 #: Comfort figures of a run (results.csv columns ``comfort_<name>``) with their units, as
 #: the report shows their distribution over the runs of each strategy.
@@ -244,7 +244,7 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     ax1.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-from platoonlc import progress
+from platoonlc import __version__, progress
 from platoonlc.config import Config
 from platoonlc.errors import ConfigError
 from platoonlc.experiment.store import ResultStore, pack_inputs
@@ -66,8 +66,9 @@ def run_job(scene_dict: dict, strategy: str, cfg: Config) -> tuple[dict, bytes]:
 
 
 def fingerprint(scenes: list[Scene], cfg: Config) -> str:
-    """Hash of everything the results depend on."""
-    h = hashlib.sha256()
+    """Hash of everything the results depend on: the package version, the scenes, the
+    config."""
+    h = hashlib.sha256(f"platoonlc {__version__}".encode())
     for s in scenes:
         h.update(json.dumps(s.to_dict(), sort_keys=True).encode())
     h.update(json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode())
@@ -128,13 +129,19 @@ def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
     return broken
 
 
-def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None],
-         on_error: Callable[[Job, str], None]) -> None:
+def require_ray():
+    """The ``ray`` module, or a ConfigError naming the extra to install."""
     try:
         import ray
     except ImportError:
         raise ConfigError("--backend ray needs Ray: pip install 'platoonlc[ray]'") from None
+    return ray
+
+
+def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
+         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None],
+         on_error: Callable[[Job, str], None]) -> None:
+    ray = require_ray()
     started = False
     if not ray.is_initialized():
         if address:
@@ -194,6 +201,8 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
         if backend != "ray":
             raise ConfigError("--ray-address needs --backend ray")
         check_ray_address(ray_address)
+    if backend == "ray":
+        require_ray()  # before the store is opened: a missing extra writes nothing
     strategies = list(strategies)
     store = ResultStore.open(out, fingerprint(scenes, cfg), resume)
     done = store.done()

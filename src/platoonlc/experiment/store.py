@@ -6,14 +6,18 @@ keys that are there and runs only the rest. Only the parent process writes (work
 their summaries), so there is no write contention. Parquet parts would need one file per
 run plus a compaction step for the same guarantee.
 
-The store also keeps a fingerprint of what the runs depend on (the scenes and the config):
-resuming with other scenes or another config is refused instead of mixing results.
+The store also keeps a fingerprint of what the runs depend on (the scenes, the config and
+the package version): resuming with other scenes, another config or another release is
+refused instead of mixing results. A lock file (``DIR/.lock``, an advisory ``flock`` held
+while the store is open) refuses a second benchmark on the same folder.
 """
 
 from __future__ import annotations
 
+import fcntl
 import io
 import json
+import os
 import sqlite3
 import zlib
 from pathlib import Path
@@ -43,6 +47,7 @@ CREATE TABLE IF NOT EXISTS errors (
 );
 """
 SELECT_INPUTS = "SELECT scene_id, strategy, inputs FROM runs WHERE inputs IS NOT NULL"
+LOCK_NAME = ".lock"  #: the lock file of a benchmark folder
 
 
 def pack_inputs(inputs: np.ndarray) -> bytes:
@@ -64,15 +69,46 @@ class StoreError(PlatoonLCError):
 class ResultStore:
     """Append-only store of run summaries in ``DIR/results.sqlite``."""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, lock: int | None = None):
         self.path = path
-        self._db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.executescript(SCHEMA)
-        columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
-        if "inputs" not in columns:  # a store written before input trajectories were kept
-            self._db.execute("ALTER TABLE runs ADD COLUMN inputs BLOB")
+        self._lock = lock
+        try:
+            self._db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.executescript(SCHEMA)
+            columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
+            if "inputs" not in columns:  # a store written before input trajectories were kept
+                self._db.execute("ALTER TABLE runs ADD COLUMN inputs BLOB")
+        except sqlite3.DatabaseError as exc:
+            self._unlock()
+            raise StoreError(f"{path}: not a benchmark store ({exc}); move it away or "
+                             f"choose another --out") from None
+
+    @staticmethod
+    def _take_lock(out: Path) -> int:
+        """An exclusive advisory lock on ``out/.lock`` (StoreError if another holds it)."""
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise StoreError(f"{out}: another benchmark (pid {holder}) is writing there; "
+                             f"wait for it or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        return fd
+
+    def _unlock(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)  # closing the descriptor releases the flock
+            self._lock = None
+
+    def _is_empty(self) -> bool:
+        runs = self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+        errors = self._db.execute("SELECT COUNT(*) FROM errors").fetchone()[0]
+        return runs == 0 and errors == 0
 
     @classmethod
     def open(cls, out: Path, fingerprint: str, resume: bool) -> ResultStore:
@@ -80,18 +116,21 @@ class ResultStore:
         different fingerprint)."""
         path = out / "results.sqlite"
         existed = path.exists()
-        if existed and not resume:
+        out.mkdir(parents=True, exist_ok=True)
+        store = cls(path, cls._take_lock(out))
+        if existed and not resume and not store._is_empty():
+            store.close()
             raise StoreError(f"{out} already holds benchmark results; pass --resume to "
                              f"continue them or choose another --out")
-        out.mkdir(parents=True, exist_ok=True)
-        store = cls(path)
         old = store.meta("fingerprint")
-        if old is None:
+        if old is None or (store._is_empty() and old != fingerprint):
+            # new, or left empty by a start that failed: it is this benchmark's now
             store.set_meta("fingerprint", fingerprint)
         elif old != fingerprint:
             store.close()
-            raise StoreError(f"{out} holds results of other scenes or another config; "
-                             f"resume with the same options or choose another --out")
+            raise StoreError(f"{out} holds results of other scenes, another config or "
+                             f"another platoonlc version; resume with the same options and "
+                             f"version, or choose another --out")
         return store
 
     def meta(self, key: str) -> str | None:
@@ -168,3 +207,4 @@ class ResultStore:
 
     def close(self) -> None:
         self._db.close()
+        self._unlock()

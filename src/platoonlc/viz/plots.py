@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from platoonlc.fileio import savefig_atomic  # noqa: E402
 from platoonlc.models.road import Road  # noqa: E402
 
 MODE_LEVEL = {"LK": 0, "LC": 1, "GR": 2}
@@ -47,7 +48,7 @@ def plot_states(log: pd.DataFrame, path: Path, title: str = "") -> None:
     if title:
         axes[0].set_title(_plain(title))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -99,5 +100,5 @@ def plot_snapshots(log: pd.DataFrame, road: Road, path: Path,
     if title:
         fig.suptitle(_plain(title))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, dpi=110)
     plt.close(fig)
