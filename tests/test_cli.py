@@ -352,3 +352,27 @@ def test_atomic_writes_leave_the_old_file_or_the_new_one(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["trajectories.csv"]  # nor left debris
     write_text_atomic(target, "new\n")
     assert target.read_text() == "new\n"
+
+
+def test_fault_campaign_from_a_fault_file(tmp_path):
+    rows = tmp_path / "faults.toml"
+    rows.write_text("[nominal]\n\n[late-and-lossy.faults]\nv2v_latency_steps = 4\n"
+                    "v2v_loss = 0.2\n")
+    out = tmp_path / "fc"
+    r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "1",
+            "--faults", str(rows), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    table = json.loads((out / "faults.json").read_text())
+    assert [row["row"] for row in table] == ["nominal", "late-and-lossy"]
+    assert table[0]["strategies"]["facilitator"]["v2v_lost"] == 0
+    assert table[1]["strategies"]["facilitator"]["v2v_lost"] > 0
+    assert "| late-and-lossy | facilitator |" in (out / "faults.md").read_text()
+    assert (out / "late-and-lossy" / "summary.md").exists()
+    for text, says in (("[bad.faults]\nv2v_loss = 2.0\n", "v2v_loss"),
+                       ("[bad.faults]\nwarp = 1\n", "unknown config field"),
+                       ("not toml [", "fault file")):
+        rows.write_text(text)
+        r = run("benchmark", "--source", "synthetic", "--count", "1", "--faults", str(rows),
+                "--out", str(tmp_path / "bad"))
+        assert r.returncode == 2 and says in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1

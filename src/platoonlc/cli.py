@@ -296,8 +296,12 @@ def _strategy_list(spec: str) -> list[str]:
 @_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_solver_option
+@click.option("--faults", default=None, metavar="FILE",
+              help="Run the fault campaign of FILE (TOML, one table per row; 'default': "
+                   "the shipped rows) instead of one benchmark.")
 def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, strategies, workers,
-                  backend, ray_address, out, resume, preset, config, duration, solver) -> None:
+                  backend, ray_address, out, resume, preset, config, duration, solver,
+                  faults) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -309,6 +313,20 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
         make_strategy(name, n_cavs)
     cfg = _with_options(_load(preset, config), duration, solver)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
+    if faults is not None:
+        from platoonlc.experiment.faults import load_fault_rows, run_fault_campaign
+
+        rows = load_fault_rows(faults, cfg)  # checked before any scene is drawn
+        scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs,
+                                       side)
+        t0 = time.perf_counter()
+        run_fault_campaign(scenes, names, rows, out, workers, resume=resume)
+        _write_jsonl(out / "scenes.jsonl", scenes)
+        click.echo((out / "faults.md").read_text(encoding="utf-8"))
+        click.echo(f"{len(scenes)} scenes x {len(names)} strategies x {len(rows)} fault rows "
+                   f"in {time.perf_counter() - t0:.0f} s wall; wrote {out}/faults.md, "
+                   f"faults.json and one benchmark folder per row")
+        return
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     t0 = time.perf_counter()
     store = run_benchmark(scenes, names, cfg, out, workers=workers, backend=backend,

@@ -296,6 +296,60 @@ class SimulationParams:
 
 
 @dataclass(frozen=True)
+class FaultParams:
+    """Faults injected into a run (all off by default; docs/faults.md).
+
+    Attributes:
+        v2v_latency_steps: a plan broadcast at step k reaches the other CAVs at step
+            k + 1 + this (0: the next step, the ideal channel) [steps of dt].
+        v2v_loss: probability that a broadcast plan is lost [-]; a receiver then keeps the
+            last plan it received, shifted by its age (as for any plan).
+        sense_pos_sigma: standard deviation of the Gaussian error on every NPC position the
+            CAVs perceive, drawn anew each step [m].
+        sense_speed_sigma: the same on every perceived NPC speed [m/s] (speeds stay >= 0).
+        hard_brake_events: number of hard-braking events in a run [-]: at a random time an
+            NPC ahead of or beside the platoon brakes at ``hard_brake_decel`` for
+            ``hard_brake_duration`` (or until it stops), whatever the EIDM says.
+        hard_brake_decel: deceleration of such an event [m/s^2] (at most
+            simulation.npc_max_brake).
+        hard_brake_duration: length of such an event [s].
+    """
+
+    v2v_latency_steps: int = 0
+    v2v_loss: float = 0.0
+    sense_pos_sigma: float = 0.0
+    sense_speed_sigma: float = 0.0
+    hard_brake_events: int = 0
+    hard_brake_decel: float = 9.0
+    hard_brake_duration: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.v2v_latency_steps < 0:
+            raise ConfigError(f"faults.v2v_latency_steps must be >= 0, "
+                              f"got {self.v2v_latency_steps!r}")
+        if not 0.0 <= self.v2v_loss < 1.0:
+            raise ConfigError(f"faults.v2v_loss must be in [0, 1), got {self.v2v_loss!r}")
+        for name in ("sense_pos_sigma", "sense_speed_sigma"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"faults.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.hard_brake_events < 0:
+            raise ConfigError(f"faults.hard_brake_events must be >= 0, "
+                              f"got {self.hard_brake_events!r}")
+        if not self.hard_brake_decel > 0:
+            raise ConfigError(f"faults.hard_brake_decel must be > 0, "
+                              f"got {self.hard_brake_decel!r}")
+        if not self.hard_brake_duration > 0:
+            raise ConfigError(f"faults.hard_brake_duration must be > 0, "
+                              f"got {self.hard_brake_duration!r}")
+
+    @property
+    def active(self) -> bool:
+        """Whether any fault is on."""
+        return bool(self.v2v_latency_steps or self.v2v_loss or self.sense_pos_sigma
+                    or self.sense_speed_sigma or self.hard_brake_events)
+
+
+@dataclass(frozen=True)
 class Config:
     """Every parameter of a run."""
 
@@ -305,12 +359,17 @@ class Config:
     planner: PlannerParams = field(default_factory=PlannerParams)
     coordination: CoordinationParams = field(default_factory=CoordinationParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
+    faults: FaultParams = field(default_factory=FaultParams)
 
     def __post_init__(self) -> None:
         if abs(self.planner.dt - self.simulation.dt) > 1e-12:
             raise ConfigError(
                 f"planner.dt ({self.planner.dt}) must equal simulation.dt ({self.simulation.dt})"
             )
+        if self.faults.hard_brake_decel > self.simulation.npc_max_brake:
+            raise ConfigError(f"faults.hard_brake_decel ({self.faults.hard_brake_decel}) must "
+                              f"not exceed simulation.npc_max_brake "
+                              f"({self.simulation.npc_max_brake})")
 
     def replace(self, **sections) -> Config:
         """A copy with whole sections replaced (``cfg.replace(planner=...)``)."""

@@ -96,10 +96,12 @@ class Coordinator:
         v_des: desired speed [m/s].
         bodies: (l_f, l_r, width, length) of each CAV [m], in the order of ``cav_rows``
             (default: the paper's car, ``cfg.vehicle``).
+        fault_rng: random generator of the V2V losses (``cfg.faults.v2v_loss``).
     """
 
     def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float,
-                 bodies: list[tuple[float, float, float, float]] | None = None):
+                 bodies: list[tuple[float, float, float, float]] | None = None,
+                 fault_rng: np.random.Generator | None = None):
         self.policy = make_strategy(strategy, len(cav_rows))
         self.strategy = self.policy.name
         self.cfg = cfg
@@ -109,7 +111,9 @@ class Coordinator:
             bodies = [(veh.l_f, veh.l_r, veh.width, veh.length)] * len(cav_rows)
         self.agents = [CAVAgent(i + 1, r, cfg, veh.with_body(*body[:3]), body[3])
                        for i, (r, body) in enumerate(zip(cav_rows, bodies, strict=True))]
-        self.bus = V2VBus()
+        # The channel: ideal unless cfg.faults delays or drops plans (fault_rng draws the
+        # losses).
+        self.bus = V2VBus(cfg.faults.v2v_latency_steps, cfg.faults.v2v_loss, fault_rng)
         self.n = cfg.planner.horizon
         road = cfg.road
         self.ol_band = road.lane_bounds(0.0)

@@ -49,6 +49,10 @@ def _flatten(summary: dict) -> dict:
         elif k == "cav_completion_s":
             for i, t in enumerate(v, start=1):
                 row[f"cav{i}_completion_s"] = t
+        elif k == "faults":
+            row["faults_v2v_sent"] = v.get("v2v_sent", 0)
+            row["faults_v2v_lost"] = v.get("v2v_lost", 0)
+            row["faults_hard_brakes"] = json.dumps(v.get("hard_brakes", []))
         elif k in ("solver", "comfort", "traffic"):
             for sk, sv in v.items():
                 row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, list) else sv

@@ -72,6 +72,7 @@ class RunSummary:
         completion_time_s: time from the start until the last CAV completed [s] (None if not).
         cav_completion_s: completion time of each CAV [s] (None where not completed).
         collisions: number of distinct colliding vehicle pairs [-].
+        collisions_cav_at_fault: of those, the pairs where a CAV was the rear vehicle [-].
         collision_pairs: [id_a, id_b, first time s] of each.
         min_gap_m: smallest bumper gap to the vehicle ahead in the same lane, all vehicles [m].
         min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
@@ -79,6 +80,8 @@ class RunSummary:
         mode_time_s: time each CAV spent in each mode [s].
         comfort: ride comfort of the CAVs (:mod:`platoonlc.simulation.comfort`).
         traffic: what the run cost the NPCs (:class:`TrafficStats`).
+        faults: what the injected faults did (plans sent and lost over V2V, the hard-braking
+            events as [start s, NPC id]); empty lists and zeros without faults.
         solver: solver statistics.
         duration_s: simulated time [s]; steps: steps simulated [-]; wall_s: wall time [s].
     """
@@ -89,6 +92,7 @@ class RunSummary:
     completion_time_s: float | None
     cav_completion_s: list
     collisions: int
+    collisions_cav_at_fault: int
     collision_pairs: list
     min_gap_m: float
     min_ttc_s: float
@@ -97,6 +101,7 @@ class RunSummary:
     mode_time_s: dict
     comfort: ComfortStats
     traffic: TrafficStats
+    faults: dict
     solver: SolverStats
     duration_s: float
     steps: int
@@ -116,7 +121,8 @@ def _percentile(x, q) -> float:
 
 
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
-              comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float):
+              comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
+              cav_at_fault: int = 0, fault_log: dict | None = None):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -156,7 +162,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         strategy=strategy, scene_id=scene.id, completed=completed,
         completion_time_s=round(max(times), 6) if completed else None,
         cav_completion_s=[None if t is None else round(t, 6) for t in times],
-        collisions=len(collided),
+        collisions=len(collided), collisions_cav_at_fault=int(cav_at_fault),
         collision_pairs=[[a, b, t] for (a, b), t in sorted(collided.items())],
         min_gap_m=float(min_gap), min_ttc_s=float(min_ttc),
         min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
@@ -166,6 +172,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         traffic=TrafficStats(npc_delay_s=round(float(npc_delay_s), 4),
                              npc_max_brake=round(float(npc_max_brake), 4),
                              min_ttc_cav_npc_s=float(min_ttc_cn)),
+        faults=fault_log or {},
         solver=solver, duration_s=round(steps * dt, 6), steps=steps,
         wall_s=round(wall_s, 3),
     )

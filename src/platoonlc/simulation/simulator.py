@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from platoonlc.config import Config
+from platoonlc.config import Config, FaultParams
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
 from platoonlc.models import geometry
@@ -77,8 +78,11 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     z[3] = [v.v for v in veh]
     u = np.zeros((2, nv))
     cav_rows = [int(np.nonzero(cav_index == i)[0][0]) for i in range(1, cav_index.max() + 1)]
+    faults = cfg.faults
+    fault_rng, events = fault_generators(sim.seed, scene.id, strategy, faults, sim.duration)
     coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
-                        bodies=[(l_f[r], l_r[r], width[r], length[r]) for r in cav_rows])
+                        bodies=[(l_f[r], l_r[r], width[r], length[r]) for r in cav_rows],
+                        fault_rng=fault_rng)
     if recorder is not None:
         for agent in coord.agents:
             agent.planner.recorder = recorder
@@ -91,6 +95,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     gaps = []
     cav_u, cav_v = [], []
     collided: dict[tuple[int, int], float] = {}
+    cav_at_fault: set[tuple[int, int]] = set()
     mode_names = np.array([""] * nv, dtype=object)
     npc_delay, npc_brake = 0.0, 0.0
     wall0 = time.perf_counter()
@@ -100,9 +105,10 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
                         a=u[0].copy(), delta=u[1].copy(), length=length, width=width,
                         is_cav=is_cav, cav_index=cav_index)
-        # Phase 1: every vehicle decides on the same snapshot.
+        # Phase 1: every vehicle decides on the same snapshot (the CAVs on what they
+        # perceive of it).
         u_new = np.zeros((2, nv))
-        u_new[:, cav_rows] = coord.step(snap, step, t).T
+        u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
         lead, gap = geometry.leaders(z[0], z[1], width, length, band_lo, band_hi)
         has = lead >= 0
         v_lead = np.where(has, z[3][lead], z[3])
@@ -111,6 +117,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         if sim.npc_accel_noise > 0:
             a_npc = a_npc + rng.normal(0.0, sim.npc_accel_noise, nv)
         a_npc = np.maximum(a_npc, -sim.npc_max_brake)
+        for ev in events:
+            ev.apply(t, z, npc, is_cav, a_npc)
         kap = road.kappa(z[0])
         steer = (np.arctan((l_f + l_r) * kap / (1 - kap * z[1]))
                  - sim.npc_lateral_gain * (z[1] - home) - sim.npc_heading_gain * z[2])
@@ -137,7 +145,12 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         z = euler_step(z, u, kap, dt, l_f, l_r)
         z[3] = np.maximum(z[3], 0.0)
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
-            collided.setdefault((int(ids[i]), int(ids[j])), round(t + dt, 6))
+            key = (int(ids[i]), int(ids[j]))
+            if key not in collided:
+                collided[key] = round(t + dt, 6)
+                rear = i if z[0][i] < z[0][j] else j
+                if is_cav[rear]:  # the CAV ran into the vehicle ahead of it: at fault
+                    cav_at_fault.add(key)
         if progress:
             progress(step + 1, n_steps)
         done = [a.completed_at for a in coord.agents]
@@ -154,8 +167,79 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                             sim.steer_reversal_threshold, sim.chatter_window)
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
-                        comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake)
+                        comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
+                        cav_at_fault=len(cav_at_fault),
+                        fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
+                                   "hard_brakes": [ev.record(ids) for ev in events
+                                                   if ev.row is not None]})
     return RunResult(summary=summary, log=frame, cav_inputs=inputs)
+
+
+#: Hard-braking events start no earlier than this [s] (the platoon has settled) ...
+EVENT_EARLIEST = 1.0
+#: ... and pick an NPC from this far behind the rear CAV to this far ahead of the front
+#: CAV [m], in either lane: ahead of or beside the platoon.
+EVENT_BEHIND, EVENT_AHEAD = 5.0, 40.0
+
+
+def fault_generators(seed: int, scene_id: str, strategy: str, faults: FaultParams,
+                     duration: float) -> tuple[np.random.Generator, list[HardBrake]]:
+    """The random generator of a run's channel losses and perception noise, one
+    ``SeedSequence`` child per (seed, scene, strategy); and its hard-braking events, drawn
+    per (seed, scene) so that every strategy meets the same events on a scene."""
+    scene_key = zlib.crc32(scene_id.encode())
+    run_rng = np.random.default_rng(np.random.SeedSequence(
+        [seed, scene_key, zlib.crc32(strategy.encode())]))
+    events: list[HardBrake] = []
+    if faults.hard_brake_events:
+        ev_rng = np.random.default_rng(np.random.SeedSequence([seed, scene_key]))
+        latest = max(duration - faults.hard_brake_duration, EVENT_EARLIEST)
+        for start in np.sort(ev_rng.uniform(EVENT_EARLIEST, latest, faults.hard_brake_events)):
+            events.append(HardBrake(float(start), float(start) + faults.hard_brake_duration,
+                                    faults.hard_brake_decel, ev_rng))
+    return run_rng, events
+
+
+@dataclass
+class HardBrake:
+    """One hard-braking event: from ``start`` to ``end`` [s] an NPC ahead of or beside the
+    platoon (chosen when the event starts) brakes at ``decel`` [m/s^2]."""
+
+    start: float
+    end: float
+    decel: float
+    rng: np.random.Generator
+    row: int | None = None  #: the NPC braking (None until the event starts, -1: nobody)
+    vehicle_id: int | None = None
+
+    def apply(self, t: float, z: np.ndarray, npc: np.ndarray, is_cav: np.ndarray,
+              a_npc: np.ndarray) -> None:
+        if not self.start <= t < self.end:
+            return
+        if self.row is None:
+            cav_s = z[0][is_cav]
+            near = np.nonzero(npc & (z[0] >= cav_s.min() - EVENT_BEHIND)
+                              & (z[0] <= cav_s.max() + EVENT_AHEAD))[0]
+            self.row = int(self.rng.choice(near)) if near.size else -1
+        if self.row >= 0:
+            a_npc[self.row] = -self.decel
+
+    def record(self, ids: np.ndarray) -> list:
+        """[start s, id of the NPC that braked] (id None if none was near)."""
+        return [round(self.start, 3), int(ids[self.row]) if self.row >= 0 else None]
+
+
+def perceived(snap: Snapshot, npc: np.ndarray, faults: FaultParams,
+              rng: np.random.Generator) -> Snapshot:
+    """What the CAVs perceive of ``snap``: NPC positions and speeds with the Gaussian errors
+    of ``faults`` (one draw per step, shared by all CAVs), or ``snap`` itself."""
+    if not (faults.sense_pos_sigma or faults.sense_speed_sigma) or not npc.any():
+        return snap
+    s, v = snap.s.copy(), snap.v.copy()
+    m = int(npc.sum())
+    s[npc] += rng.normal(0.0, faults.sense_pos_sigma, m)
+    v[npc] = np.maximum(v[npc] + rng.normal(0.0, faults.sense_speed_sigma, m), 0.0)
+    return dataclasses.replace(snap, s=s, v=v)
 
 
 def _log_step(log, t, z, u, modes) -> None:

@@ -1,0 +1,122 @@
+"""The fault campaign: the same scenes and strategies under each row of a fault file.
+
+A fault file is TOML, one table per row, each holding config sections over the preset
+(``[latency-100ms.faults] v2v_latency_steps = 2``); ``default`` names the shipped file
+(``platoonlc/presets/faults.toml``: nominal, 100 and 200 ms latency, 20 % loss, both,
+perception noise, hard braking). Every row runs through :func:`run_benchmark` into its own
+resumable store (``OUT/<row>/``); ``OUT/faults.md`` and ``faults.json`` hold one line per row
+and strategy: completions, runs with a collision, runs where a CAV was the rear vehicle of
+a collision (at fault), the smallest CAV-NPC time-to-collision, solver failures, and what the
+channel lost.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import json
+import tomllib
+from pathlib import Path
+
+import pandas as pd
+
+from platoonlc.config import Config, apply_overrides
+from platoonlc.errors import ConfigError
+from platoonlc.experiment.report import _fmt, results_frame, write_report
+from platoonlc.experiment.runner import run_benchmark
+from platoonlc.fileio import write_text_atomic
+from platoonlc.scenarios.scene import Scene
+
+#: the name of the shipped fault file
+SHIPPED = "default"
+
+
+def load_fault_rows(spec: str | Path, base: Config) -> dict[str, Config]:
+    """{row name: its config} from the fault file ``spec`` (or the shipped one)."""
+    if str(spec) == SHIPPED:
+        text = importlib.resources.files("platoonlc.presets").joinpath(
+            "faults.toml").read_text(encoding="utf-8")
+        where = "the shipped fault file"
+    else:
+        try:
+            text = Path(spec).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot read fault file {spec}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"fault file {spec}: not UTF-8 text") from None
+        where = f"fault file {spec}"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    if not data:
+        raise ConfigError(f"{where}: no rows (one TOML table per row)")
+    rows = {}
+    for name, overrides in data.items():
+        if not isinstance(overrides, dict):
+            raise ConfigError(f"{where}: row {name!r} must be a table")
+        if not name.replace("-", "").replace("_", "").replace(".", "").isalnum():
+            raise ConfigError(f"{where}: row name {name!r} must be letters, digits, - _ .")
+        try:
+            rows[name] = apply_overrides(base, overrides)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}, row {name!r}: {exc}") from None
+    return rows
+
+
+def fault_row(name: str, rows, strategies: list[str]) -> dict:
+    """The table line of one fault row from its stored runs."""
+    df = results_frame(rows)
+    out = {"row": name, "strategies": {}}
+    for s in strategies:
+        d = df[df.strategy == s] if not df.empty else df
+        ttc = pd.to_numeric(d.get("traffic_min_ttc_cav_npc_s"), errors="coerce").dropna() \
+            if len(d) else pd.Series(dtype=float)
+        lost = d["faults_v2v_lost"] if "faults_v2v_lost" in d else pd.Series(dtype=float)
+        out["strategies"][s] = {
+            "runs": int(len(d)),
+            "completions": int(d["completed"].astype(bool).sum()) if len(d) else 0,
+            "runs_with_collisions": int((d["collisions"] > 0).sum()) if len(d) else 0,
+            "runs_with_cav_at_fault": int((d["collisions_cav_at_fault"] > 0).sum())
+            if len(d) else 0,
+            "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None,
+            "solver_failures": int(d["solver_failures"].sum()) if len(d) else 0,
+            "v2v_lost": int(lost.sum()) if len(lost) else 0,
+        }
+    return out
+
+
+def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[str, Config],
+                       out: Path, workers: int, resume: bool = False) -> list[dict]:
+    """Run every row on ``scenes`` and write ``out/faults.{json,md}``."""
+    out.mkdir(parents=True, exist_ok=True)
+    table = []
+    for name, cfg in rows.items():
+        store = run_benchmark(scenes, strategies, cfg, out / name, workers=workers,
+                              resume=resume)
+        try:
+            rows_ = store.rows()
+            write_report(rows_, strategies, out / name, f"Fault row {name}",
+                         f"{len(scenes)} scenes, faults {name}", store.errors())
+            row = fault_row(name, rows_, strategies)
+            row["errors"] = len(store.errors())
+            table.append(row)
+        finally:
+            store.close()
+        write_text_atomic(out / "faults.json", json.dumps(table, indent=2) + "\n")
+        write_text_atomic(out / "faults.md", faults_markdown(table, strategies))
+    return table
+
+
+def faults_markdown(table: list[dict], strategies: list[str]) -> str:
+    """One line per fault row and strategy."""
+    lines = ["| faults | strategy | completions | runs with a collision | of them a CAV at "
+             "fault | min TTC CAV-NPC [s] | solver failures | plans lost |",
+             "|---|---|---|---|---|---|---|---|"]
+    for row in table:
+        for s in strategies:
+            r = row["strategies"][s]
+            lines.append(f"| {row['row']} | {s} | {r['completions']} / {r['runs']} | "
+                         f"{r['runs_with_collisions']} | {r['runs_with_cav_at_fault']} | "
+                         f"{_fmt(r['min_ttc_cav_npc_s'])} | {r['solver_failures']} | "
+                         f"{r['v2v_lost']} |")
+    return "\n".join(lines) + "\n"

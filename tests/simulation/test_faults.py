@@ -1,0 +1,96 @@
+"""Faults: a late or lossy V2V channel, perception noise, hard-braking NPCs; seeded per
+scene and strategy."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from platoonlc.config import Config, FaultParams
+from platoonlc.coordination.v2v import V2VBus
+from platoonlc.errors import ConfigError
+from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.simulation.simulator import fault_generators, perceived, simulate
+from tests.coordination.test_strategies import snapshot
+
+N, DT = 40, 0.05
+
+
+def _plan(s0: float, v: float) -> np.ndarray:
+    k = np.arange(N + 1)
+    return np.column_stack([s0 + DT * v * k, np.zeros(N + 1), np.zeros(N + 1),
+                            np.full(N + 1, v)])
+
+
+def test_latency_delays_each_plan_by_its_steps():
+    bus = V2VBus(latency_steps=2)
+    bus.publish(2, 5, _plan(0.0, 20.0))  # a plan at 20 m/s, made at step 5
+    for step in (6, 7):  # not there yet: constant speed at the measured 10 m/s
+        _, _, v = bus.prediction(2, step, N, DT, 1.0, 0.0, 10.0)
+        assert np.all(v == 10.0)
+    _, _, v = bus.prediction(2, 8, N, DT, 1.0, 0.0, 10.0)  # step 5 + 1 + 2
+    assert np.all(v == 20.0)
+    ideal = V2VBus()
+    ideal.publish(2, 5, _plan(0.0, 20.0))
+    assert np.all(ideal.prediction(2, 6, N, DT, 1.0, 0.0, 10.0)[2] == 20.0)
+
+
+def test_a_lossy_channel_keeps_the_last_plan_received_shifted():
+    bus = V2VBus(loss=0.5, rng=np.random.default_rng(3))
+    for step in range(400):
+        bus.publish(1, step, _plan(10.0 * DT * step, 10.0))
+    assert bus.sent == 400 and 150 < bus.lost < 250
+    # A plan far older than its horizon still predicts (its last state, at constant speed).
+    old = V2VBus()
+    old.publish(1, 0, _plan(0.0, 5.0))
+    s, _, v = old.prediction(1, 100, N, DT, 50.0, 0.0, 5.0)
+    assert s[0] == 50.0 and np.allclose(np.diff(s), DT * 5.0) and np.all(v == 5.0)
+    with pytest.raises(ValueError):
+        V2VBus(loss=0.1)  # a lossy channel needs a generator
+
+
+def test_perception_noise_touches_the_npcs_only():
+    snap = snapshot([(100.0, 0.0, 10.0), (93.0, 0.0, 10.0)], [(120.0, 0.0, 9.0)] * 50)
+    npc = ~snap.is_cav
+    faults = FaultParams(sense_pos_sigma=0.5, sense_speed_sigma=0.3)
+    seen = perceived(snap, npc, faults, np.random.default_rng(0))
+    assert np.all(seen.s[~npc] == snap.s[~npc]) and np.all(seen.v[~npc] == snap.v[~npc])
+    err = seen.s[npc] - snap.s[npc]
+    assert 0.3 < err.std() < 0.7 and np.all(seen.v >= 0)
+    assert perceived(snap, npc, FaultParams(), None) is snap
+
+
+def test_events_are_the_same_for_every_strategy_the_channel_is_not():
+    faults = FaultParams(hard_brake_events=2, v2v_loss=0.2)
+    rng_a, ev_a = fault_generators(0, "scene-7", "passive", faults, 25.0)
+    rng_b, ev_b = fault_generators(0, "scene-7", "facilitator", faults, 25.0)
+    assert [e.start for e in ev_a] == [e.start for e in ev_b]  # paired over strategies
+    assert rng_a.random() != rng_b.random()  # own streams for the losses and noise
+    _, ev_c = fault_generators(0, "scene-8", "passive", faults, 25.0)
+    assert [e.start for e in ev_a] != [e.start for e in ev_c]  # one child per scene
+
+
+def test_a_hard_braking_npc_brakes_and_the_cavs_do_not_hit_it():
+    cfg = Config().replace(faults=FaultParams(hard_brake_events=1),
+                           simulation=dataclasses.replace(Config().simulation, duration=10.0))
+    s = simulate(builtin_scene(), "facilitator", cfg).summary
+    (start, vid), = s.faults["hard_brakes"]
+    assert 1.0 <= start <= 8.0 and vid is not None
+    assert s.traffic.npc_max_brake == pytest.approx(9.0)
+    assert s.collisions_cav_at_fault == 0
+
+
+@pytest.mark.parametrize("fields, says", [
+    ({"v2v_loss": 1.0}, "v2v_loss"),
+    ({"v2v_latency_steps": -1}, "v2v_latency_steps"),
+    ({"sense_pos_sigma": -0.1}, "sense_pos_sigma"),
+    ({"hard_brake_duration": 0.0}, "hard_brake_duration"),
+])
+def test_bad_fault_fields(fields, says):
+    with pytest.raises(ConfigError, match=says):
+        FaultParams(**fields)
+
+
+def test_hard_braking_beyond_the_physical_limit_is_refused():
+    with pytest.raises(ConfigError, match="npc_max_brake"):
+        Config().replace(faults=FaultParams(hard_brake_decel=12.0))
