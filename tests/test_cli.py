@@ -24,7 +24,8 @@ def test_simulate_writes_every_result_file(tmp_path):
         assert (out / name).stat().st_size > 0
     log = pd.read_csv(out / "trajectories.csv")
     assert list(log.columns) == ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y",
-                                 "e_psi", "v", "a", "delta", "length", "width", "mode"]
+                                 "e_psi", "v", "a", "delta", "length", "width", "mode",
+                                 "x", "y", "heading"]
     summary = json.loads((out / "summary.json").read_text())
     for key in ("strategy", "completed", "completion_time_s", "collisions", "min_gap_m",
                 "min_ttc_s", "solver"):

@@ -79,3 +79,8 @@ class Road:
         x = (r - e_y) * np.sin(theta)
         y = r - (r - e_y) * np.cos(theta)
         return x, y
+
+    def heading(self, s, e_psi):
+        """Heading in the Cartesian frame of :meth:`to_cartesian` [rad]: the direction of the
+        OL centre line at ``s`` (kappa s) plus the heading error ``e_psi``."""
+        return self.curvature * np.asarray(s, dtype=float) + np.asarray(e_psi, dtype=float)

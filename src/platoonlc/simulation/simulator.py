@@ -23,7 +23,7 @@ from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.traffic.eidm import eidm_acceleration
 
 LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
-               "delta", "length", "width", "mode"]
+               "delta", "length", "width", "mode", "x", "y", "heading"]
 
 
 @dataclass(frozen=True)
@@ -257,6 +257,7 @@ def _log_frame(log, veh, ids, is_cav, cav_index, length, width, road) -> pd.Data
     nv = len(veh)
     e_y = cols["e_y"]
     lane = np.where(np.abs(e_y - road.tl_offset) < np.abs(e_y), "TL", "OL")
+    xy = road.to_cartesian(cols["s"], e_y)
     ci = np.tile(cav_index, steps).astype(object)
     ci[ci == 0] = None
     return pd.DataFrame({
@@ -269,4 +270,6 @@ def _log_frame(log, veh, ids, is_cav, cav_index, length, width, road) -> pd.Data
         "a": cols["a"], "delta": cols["delta"],
         "length": np.tile(length, steps), "width": np.tile(width, steps),
         "mode": cols["mode"],
+        # Cartesian pose (Road.to_cartesian: the OL centre line starts at the origin along +x)
+        "x": xy[0], "y": xy[1], "heading": road.heading(cols["s"], cols["e_psi"]),
     }, columns=LOG_COLUMNS).reset_index(drop=True) if nv else pd.DataFrame(columns=LOG_COLUMNS)
