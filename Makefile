@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint clean
+.PHONY: demo test lint clean browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -13,14 +13,24 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/pip install --quiet -e .
 	touch $@
 
+# commonroad-io pins protobuf below what Ray asks for (both work with it): it is installed
+# in a second step so that the resolver does not refuse the pair.
 $(VENV)/.installed-test: $(BIN)/python pyproject.toml
-	$(BIN)/pip install --quiet -e '.[test,ray]'
+	$(BIN)/pip install --quiet -e '.[test,ray,video]'
+	$(BIN)/pip install --quiet 'commonroad-io>=2024.1' 2>&1 | grep -v "dependency" || true
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
 	$(BIN)/platoonlc demo --out $(OUT) --force
 
-test: $(VENV)/.installed-test
+# The browser test drives Debian's chromium (nothing is downloaded at run time); where it
+# cannot be installed the test skips and says why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
+	  echo "chromium could not be installed: the browser test will skip"
+
+test: $(VENV)/.installed-test browser
 	$(BIN)/ruff check src tests
 	$(BIN)/pytest -q
 

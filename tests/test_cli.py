@@ -338,7 +338,7 @@ def test_a_run_folder_is_not_overwritten_without_force(tmp_path):
     assert (out / "summary.json").read_text() == before
     assert run(*args, "--force").returncode == 0
     # no temporary files are left beside the results
-    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
+    assert not [p.name for p in out.iterdir() if ".tmp" in p.name]
 
 
 def test_atomic_writes_leave_the_old_file_or_the_new_one(tmp_path):

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import click
+import numpy as np
 
 from platoonlc import __version__, progress
 from platoonlc.config import (
@@ -25,13 +26,14 @@ from platoonlc.config import (
     preset_config,
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
-from platoonlc.errors import ConfigError, PlatoonLCError
+from platoonlc.errors import ConfigError, DataError, PlatoonLCError
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import Scene, load_scene
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
 from platoonlc.simulation.simulator import RunResult, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
+from platoonlc.viz.replay import replay_data, write_replay
 
 EXIT_USAGE = 2
 #: Exit status of a benchmark in which some runs failed (the others are stored).
@@ -75,24 +77,33 @@ def _load(preset: str, config: Path | None) -> Config:
 
 
 def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
-                  show_progress: bool = True) -> RunResult:
-    """Run one strategy and write trajectories.csv, summary.json, states.png, snapshots.png."""
+                  show_progress: bool = True, record_plans: bool = True) -> RunResult:
+    """Run one strategy and write trajectories.csv, summary.json, states.png,
+    snapshots.png, replay.html (and plans.npz, the plans the CAVs executed)."""
     make_strategy(strategy, len(scene.cavs))  # a bad facilitator:K stops here, not mid-run
     out.mkdir(parents=True, exist_ok=True)
     n_steps = int(round(cfg.simulation.duration / cfg.simulation.dt))
     with progress.bar(total=n_steps, desc=f"{strategy:>11}", unit="step", show=show_progress,
                       leave=True) as bar:
-        result = simulate(scene, strategy, cfg,
+        result = simulate(scene, strategy, cfg, record_plans=record_plans,
                           progress=lambda k, n: bar.update(k - bar.n))
     with atomic_path(out / "trajectories.csv") as tmp:
         result.log.to_csv(tmp, index=False, float_format="%.6g")
+    road = scene.road(cfg.road)
     summary = result.summary.to_dict()
-    summary["config"] = cfg.to_dict()
+    summary["config"] = cfg.replace(road=road).to_dict()  # the run's road: the scene's side
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if result.plans is not None:
+        with atomic_path(out / "plans.npz") as tmp, tmp.open("wb") as fh:
+            np.savez_compressed(fh, **{f"cav_{k}": v.astype(np.float32)
+                                       for k, v in result.plans.items()})
     title = f"{scene.id}: {strategy}"
     plot_states(result.log, out / "states.png", title)
-    plot_snapshots(result.log, scene.road(cfg.road), out / "snapshots.png",
+    plot_snapshots(result.log, road, out / "snapshots.png",
                    result.summary.completion_time_s, title)
+    write_replay(out / "replay.html", replay_data(
+        result.log, road, title, result.summary.facilitator,
+        result.summary.completion_time_s, result.plans))
     return result
 
 
@@ -170,7 +181,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
     write_text_atomic(out / "comparison.md", table + "\n")
     click.echo(table)
     click.echo(f"\nwrote {out}/<strategy>/{{trajectories.csv,summary.json,states.png,"
-               f"snapshots.png}} and {out}/comparison.md")
+               f"snapshots.png,replay.html,plans.npz}} and {out}/comparison.md")
 
 
 @cli.command("simulate")
@@ -299,9 +310,12 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--faults", default=None, metavar="FILE",
               help="Run the fault campaign of FILE (TOML, one table per row; 'default': "
                    "the shipped rows) instead of one benchmark.")
+@click.option("--save-trajectories", is_flag=True,
+              help="Keep every run's trajectories as OUT/trajectories/SCENE__STRATEGY.parquet "
+                   "(for replay --run and animate --run).")
 def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, strategies, workers,
                   backend, ray_address, out, resume, preset, config, duration, solver,
-                  faults) -> None:
+                  faults, save_trajectories) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -330,7 +344,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     t0 = time.perf_counter()
     store = run_benchmark(scenes, names, cfg, out, workers=workers, backend=backend,
-                          resume=resume, ray_address=ray_address)
+                          resume=resume, ray_address=ray_address,
+                          save_trajectories=save_trajectories)
     try:
         _write_jsonl(out / "scenes.jsonl", scenes)
         summary = write_report(store.rows(), names, out, f"Table 3: {label}",
@@ -453,6 +468,101 @@ def profile_cmd(k: int, strategy: str, as_json: bool, duration: float | None, pr
         raise ConfigError(f"--scenes must be >= 1, got {k}")
     report = profile_runs(k, strategy, _with_options(_load(preset, config), duration, solver))
     click.echo(json.dumps(report, indent=2) if as_json else profile_markdown(report), nl=False)
+
+
+def _load_run(run_dir: Path, run: str | None):
+    """(log, road, title, facilitator, completion, plans) of a run folder (simulate/demo),
+    or with ``run`` = SCENE_ID:STRATEGY of a benchmark run saved with --save-trajectories."""
+    from platoonlc.simulation.tracks import read_parquet, road_of, run_file_name
+    from platoonlc.viz.replay import load_plans
+
+    if run is not None:
+        scene_id, sep, strategy = run.rpartition(":")
+        if not sep or not scene_id:
+            raise ConfigError(f"--run must be SCENE_ID:STRATEGY, got {run!r}")
+        path = run_dir / "trajectories" / run_file_name(scene_id, strategy_name(strategy))
+        if not path.is_file():
+            raise DataError(f"{run_dir}: no saved trajectories of {run} (run the benchmark "
+                            f"with --save-trajectories)")
+        log, meta = read_parquet(path)
+        return (log, road_of(meta), meta["title"], meta["facilitator"], meta["completion_s"],
+                None)
+    csv, summary_file = run_dir / "trajectories.csv", run_dir / "summary.json"
+    if not csv.is_file() or not summary_file.is_file():
+        hint = (" (a benchmark folder: name a run with --run SCENE_ID:STRATEGY)"
+                if (run_dir / "results.sqlite").exists() else "")
+        raise DataError(f"{run_dir}: not a run folder (no trajectories.csv and summary.json)"
+                        f"{hint}")
+    import pandas as pd
+
+    from platoonlc.models.road import Road
+
+    try:
+        summary = json.loads(summary_file.read_text(encoding="utf-8"))
+        road_cfg = summary["config"]["road"]
+        road = Road(lane_width=road_cfg["lane_width"], curvature=road_cfg["curvature"],
+                    target_side=road_cfg["target_side"])
+        log = pd.read_csv(csv)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{run_dir}: unreadable run files ({exc})") from None
+    return (log, road, f"{summary['scene_id']}: {summary['strategy']}",
+            summary.get("facilitator"), summary.get("completion_time_s"),
+            load_plans(run_dir / "plans.npz"))
+
+
+@cli.command("replay")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
+              help="A run of a benchmark folder saved with --save-trajectories.")
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The page to write (default: RUN_DIR/replay.html, or "
+                   "RUN_DIR/replay-SCENE__STRATEGY.html for --run).")
+def replay_cmd(run_dir: Path, run: str | None, out: Path | None) -> None:
+    """Write a self-contained HTML replay of a run, to watch in any browser."""
+    log, road, title, fac, done, plans = _load_run(run_dir, run)
+    if out is None:
+        out = run_dir / ("replay.html" if run is None else
+                         "replay-" + run.replace(":", "__").replace("/", "_") + ".html")
+    write_replay(out, replay_data(log, road, title, fac, done, plans))
+    click.echo(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+
+
+@cli.command("animate")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
+              help="A run of a benchmark folder saved with --save-trajectories.")
+@click.option("--format", "fmt", type=click.Choice(("gif", "mp4")), default="gif",
+              show_default=True)
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The file to write (default: RUN_DIR/animation.FORMAT).")
+@click.option("--fps", type=int, default=10, show_default=True,
+              help="Frames per second of the file (the run is sampled at this rate).")
+def animate_cmd(run_dir: Path, run: str | None, fmt: str, out: Path | None, fps: int) -> None:
+    """The bird's-eye animation of a run as a GIF or an MP4, for slides."""
+    from platoonlc.viz.animate import animate
+
+    if not 1 <= fps <= 50:
+        raise ConfigError(f"--fps must be in 1..50, got {fps}")
+    log, road, title, fac, done, _ = _load_run(run_dir, run)
+    out = out or run_dir / f"animation.{fmt}"
+    n = animate(log, road, title, fac, out, fmt, fps)
+    click.echo(f"wrote {out} ({n} frames, {out.stat().st_size / 1e6:.2f} MB)")
+
+
+@cli.command("export")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
+              help="A run of a benchmark folder saved with --save-trajectories.")
+@click.option("--format", "fmt", type=click.Choice(("commonroad",)), default="commonroad",
+              show_default=True)
+@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path) -> None:
+    """Export a run: the scene and every vehicle's trajectory as a CommonRoad scenario."""
+    from platoonlc.viz.commonroad import export_commonroad
+
+    log, road, title, _, _, _ = _load_run(run_dir, run)
+    n = export_commonroad(log, road, title, out)
+    click.echo(f"wrote {out} ({n} vehicles)")
 
 
 @cli.command("config")

@@ -14,6 +14,15 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+#: the mode of a result file before the umask (as ``open`` would create it)
+FILE_MODE = 0o666
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 def _fsync_path(path: Path, directory: bool = False) -> None:
     fd = os.open(path, os.O_RDONLY | (os.O_DIRECTORY if directory else 0))
@@ -28,9 +37,12 @@ def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary path to write ``path``'s content to; on leaving the block it becomes
     ``path`` (atomically, durably), or is removed if the block raised."""
     path = Path(path)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # The temporary name keeps the target's extension (writers that pick a format from it).
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+                                dir=path.parent)
     os.close(fd)
     tmp = Path(name)
+    os.chmod(tmp, FILE_MODE & ~_umask())  # mkstemp makes 0600; results are for reading
     try:
         yield tmp
         _fsync_path(tmp)

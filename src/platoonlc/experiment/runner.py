@@ -26,6 +26,7 @@ from platoonlc.config import Config
 from platoonlc.errors import ConfigError
 from platoonlc.experiment.store import ResultStore, pack_inputs
 from platoonlc.scenarios.scene import Scene
+from platoonlc.simulation.tracks import run_file_name, write_parquet
 
 BACKENDS = ("local", "ray")
 #: How long ``check_ray_address`` waits for a cluster to answer [s].
@@ -56,13 +57,24 @@ class Job:
     strategy: str
 
 
-def run_job(scene_dict: dict, strategy: str, cfg: Config) -> tuple[dict, bytes]:
-    """Simulate one (scene, strategy) pair (a worker's task): its summary and its packed
-    CAV input trajectory (:func:`platoonlc.experiment.store.pack_inputs`)."""
+def run_job(scene_dict: dict, strategy: str, cfg: Config,
+            save_trajectories: bool = False) -> tuple[dict, bytes, bytes | None]:
+    """Simulate one (scene, strategy) pair (a worker's task): its summary, its packed CAV
+    input trajectory (:func:`platoonlc.experiment.store.pack_inputs`) and, if asked, its
+    trajectories as Parquet bytes (:mod:`platoonlc.simulation.tracks`; the parent writes
+    them)."""
     from platoonlc.simulation.simulator import simulate
+    from platoonlc.simulation.tracks import parquet_bytes, run_meta
 
-    result = simulate(Scene.from_dict(scene_dict), strategy, cfg)
-    return result.summary.to_dict(), pack_inputs(result.cav_inputs)
+    scene = Scene.from_dict(scene_dict)
+    result = simulate(scene, strategy, cfg)
+    tracks = None
+    if save_trajectories:
+        s = result.summary
+        tracks = parquet_bytes(result.log, run_meta(scene.road(cfg.road),
+                                                    f"{scene.id}: {strategy}", s.facilitator,
+                                                    s.completion_time_s))
+    return result.summary.to_dict(), pack_inputs(result.cav_inputs), tracks
 
 
 def fingerprint(scenes: list[Scene], cfg: Config) -> str:
@@ -75,6 +87,9 @@ def fingerprint(scenes: list[Scene], cfg: Config) -> str:
     return h.hexdigest()
 
 
+#: The folder of a benchmark's per-run Parquet files (--save-trajectories).
+TRAJECTORIES = "trajectories"
+
 #: Error message of the runs in flight when a worker process died.
 WORKER_DIED = "its worker process died (killed by the operating system, e.g. out of memory)"
 
@@ -84,18 +99,18 @@ def _error_text(exc: BaseException) -> str:
 
 
 def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-           on_done: Callable[[Job, tuple[dict, bytes]], None],
-           on_error: Callable[[Job, str], None]) -> None:
+           on_done: Callable[[Job, tuple], None],
+           on_error: Callable[[Job, str], None], save: bool = False) -> None:
     """Run ``jobs`` on worker processes. A run that raises is an error row; a worker that
     dies breaks the pool, so the runs in flight become error rows and a fresh pool takes
     the rest."""
     todo = iter(jobs)
-    while _pool_round(todo, scenes, cfg, workers, on_done, on_error):
+    while _pool_round(todo, scenes, cfg, workers, on_done, on_error, save):
         pass
 
 
 def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
-                on_error) -> bool:
+                on_error, save: bool = False) -> bool:
     """Run the jobs of the iterator ``todo`` on one pool; True if a worker died (the jobs
     left in ``todo`` want a fresh pool)."""
     broken = False
@@ -106,7 +121,7 @@ def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
             job = next(todo, None)
             if job is not None:
                 running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
-                                    cfg)] = job
+                                    cfg, save)] = job
 
         for _ in range(2 * workers):
             submit()
@@ -139,8 +154,8 @@ def require_ray():
 
 
 def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
-         address: str | None, on_done: Callable[[Job, tuple[dict, bytes]], None],
-         on_error: Callable[[Job, str], None]) -> None:
+         address: str | None, on_done: Callable[[Job, tuple], None],
+         on_error: Callable[[Job, str], None], save: bool = False) -> None:
     ray = require_ray()
     started = False
     if not ray.is_initialized():
@@ -165,7 +180,7 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
             job = next(todo, None)
             if job is None:
                 return False
-            ref = remote.remote(scenes[job.index].to_dict(), job.strategy, cfg_ref)
+            ref = remote.remote(scenes[job.index].to_dict(), job.strategy, cfg_ref, save)
             pending[ref] = job
             return True
 
@@ -190,8 +205,11 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
 
 def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, out: Path,
                   workers: int = 1, backend: str = "local", resume: bool = False,
-                  ray_address: str | None = None, show_progress: bool = True) -> ResultStore:
-    """Run every missing (scene, strategy) pair and store it; returns the open store."""
+                  ray_address: str | None = None, show_progress: bool = True,
+                  save_trajectories: bool = False) -> ResultStore:
+    """Run every missing (scene, strategy) pair and store it; returns the open store. With
+    ``save_trajectories`` every run's trajectories go to ``out/trajectories/`` as Parquet
+    (:func:`platoonlc.simulation.tracks.run_file_name`)."""
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if workers < 1:
@@ -214,8 +232,14 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     bar = progress.bar(total=total, initial=total - len(jobs), unit="run", desc="benchmark",
                        show=show_progress, smoothing=0.05)
 
-    def on_done(job: Job, result: tuple[dict, bytes]) -> None:
-        summary, inputs = result
+    if save_trajectories:
+        (out / TRAJECTORIES).mkdir(exist_ok=True)
+
+    def on_done(job: Job, result: tuple) -> None:
+        summary, inputs, tracks = result
+        if tracks is not None:  # before the row: a stored run always has its file
+            write_parquet(out / TRAJECTORIES / run_file_name(scenes[job.index].id,
+                                                             job.strategy), tracks)
         store.add(job.index, scenes[job.index].id, job.strategy, summary, inputs)
         bar.update(1)
 
@@ -226,9 +250,10 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     try:
         if jobs:
             if backend == "local":
-                _local(jobs, scenes, cfg, workers, on_done, on_error)
+                _local(jobs, scenes, cfg, workers, on_done, on_error, save_trajectories)
             else:
-                _ray(jobs, scenes, cfg, workers, ray_address, on_done, on_error)
+                _ray(jobs, scenes, cfg, workers, ray_address, on_done, on_error,
+                     save_trajectories)
     finally:
         bar.close()
     return store

@@ -68,6 +68,8 @@ class RunSummary:
 
     Attributes:
         strategy, scene_id: what ran.
+        facilitator: cav_index of the facilitator at the end of the run (None if the
+            strategy has none; ``auto`` chooses it during the run).
         completed: every CAV settled in the TL (LC_complete^i for all i).
         completion_time_s: time from the start until the last CAV completed [s] (None if not).
         cav_completion_s: completion time of each CAV [s] (None where not completed).
@@ -88,6 +90,7 @@ class RunSummary:
 
     strategy: str
     scene_id: str
+    facilitator: int | None
     completed: bool
     completion_time_s: float | None
     cav_completion_s: list
@@ -159,7 +162,8 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         aborts=sum(a.stats.aborts for a in agents),
     )
     return RunSummary(
-        strategy=strategy, scene_id=scene.id, completed=completed,
+        strategy=strategy, scene_id=scene.id,
+        facilitator=coord.fac.index if coord.fac is not None else None, completed=completed,
         completion_time_s=round(max(times), 6) if completed else None,
         cav_completion_s=[None if t is None else round(t, 6) for t in times],
         collisions=len(collided), collisions_cav_at_fault=int(cav_at_fault),

@@ -35,16 +35,19 @@ class RunResult:
         log: one row per vehicle and step (columns :data:`LOG_COLUMNS`, SI units).
         cav_inputs: the inputs the CAVs applied, shape (steps, n_cav, 2): a [m/s^2] and
             delta [rad] of CAV 1, 2, ... at each step.
+        plans: {cav_index: (steps, N+1, 2)} the planned (s, e_y) [m] each CAV executed at
+            each step (NaN where it had none), if the run recorded them, else None.
     """
 
     summary: RunSummary
     log: pd.DataFrame
     cav_inputs: np.ndarray
+    plans: dict | None = None
 
 
 def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
              progress: Callable[[int, int], None] | None = None,
-             recorder: Callable | None = None) -> RunResult:
+             recorder: Callable | None = None, record_plans: bool = False) -> RunResult:
     """Run ``strategy`` on ``scene`` in closed loop.
 
     Args:
@@ -54,6 +57,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         progress: called as ``progress(step, n_steps)`` after every step.
         recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
             (``bench-solver`` replays them).
+        record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
     cfg = cfg or Config()
     cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
@@ -96,6 +100,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     cav_u, cav_v = [], []
     collided: dict[tuple[int, int], float] = {}
     cav_at_fault: set[tuple[int, int]] = set()
+    plans: dict[int, list] = {a.index: [] for a in coord.agents}
     mode_names = np.array([""] * nv, dtype=object)
     npc_delay, npc_brake = 0.0, 0.0
     wall0 = time.perf_counter()
@@ -109,6 +114,9 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         # perceive of it).
         u_new = np.zeros((2, nv))
         u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
+        if record_plans:
+            for a in coord.agents:
+                plans[a.index].append(_executed_plan(a, coord.n))
         lead, gap = geometry.leaders(z[0], z[1], width, length, band_lo, band_hi)
         has = lead >= 0
         v_lead = np.where(has, z[3][lead], z[3])
@@ -172,7 +180,17 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                         fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
                                    "hard_brakes": [ev.record(ids) for ev in events
                                                    if ev.row is not None]})
-    return RunResult(summary=summary, log=frame, cav_inputs=inputs)
+    return RunResult(summary=summary, log=frame, cav_inputs=inputs,
+                     plans={k: np.array(v) for k, v in plans.items()} if record_plans else None)
+
+
+def _executed_plan(agent, n: int) -> np.ndarray:
+    """The (s, e_y) of the plan ``agent`` executes this step, (n+1, 2): its last plan
+    shifted by its age (a fallback step drives on an older plan); NaN if it has none."""
+    if agent.last_plan is None or not agent.last_plan.success:
+        return np.full((n + 1, 2), np.nan)
+    st = agent.last_plan.states[agent.plan_age:, :2]
+    return np.vstack([st, np.repeat(st[-1:], n + 1 - st.shape[0], axis=0)])
 
 
 #: Hard-braking events start no earlier than this [s] (the platoon has settled) ...

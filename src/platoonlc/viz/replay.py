@@ -1,0 +1,105 @@
+"""``replay.html``: one self-contained page to watch a run in any browser, from disk.
+
+All data and script are inline (nothing is fetched): the road with its lane markings, every
+vehicle to scale and coloured by role (CAVs numbered, the facilitator ringed, a CAV changing
+lanes with its virtual vehicle dashed in the TL, each CAV's executed plan where the run
+recorded plans), play / pause / step / speed, a time slider, a camera that follows the
+platoon, and linked time-series panels (v, a, e_y and mode of each CAV) with a cursor at the
+current time. The road is drawn straightened (s along the page, e_y across it).
+
+The data are packed: positions in centimetres and angles in milliradians as integers, one
+array per vehicle, so that a 25-s run of 80 vehicles at 20 Hz stays well under a megabyte
+or two. The page exposes its state as ``window.replay`` (time, frame, playing, and the
+positions on screen), which the browser test reads.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from platoonlc.fileio import write_text_atomic
+from platoonlc.models.road import Road
+
+#: Every how many plan points one is kept in the page (a plan has N + 1 = 41).
+PLAN_STRIDE = 4
+#: Colours of the CAVs by index (1-based, cycled), of the NPCs, and the facilitator ring.
+CAV_COLOURS = ("#ff7f0e", "#d62728", "#9467bd", "#2ca02c", "#8c564b", "#e377c2")
+NPC_COLOUR = "#4682b4"
+
+
+def _ints(x, scale: float) -> list[int]:
+    return np.round(np.asarray(x, float) * scale).astype(np.int64).tolist()
+
+
+def replay_data(log: pd.DataFrame, road: Road, title: str, facilitator: int | None,
+                completion_s: float | None, plans: dict | None = None) -> dict:
+    """The packed data of the page from a run's log (``trajectories.csv``).
+
+    Args:
+        log: one row per vehicle and step (the columns of ``trajectories.csv``).
+        road: the run's road (lane width, the side of the TL).
+        title: the page title.
+        facilitator: cav_index of the facilitator (None if the strategy has none).
+        completion_s: when the platoon completed (None if not).
+        plans: {cav_index: array (steps, N+1, 2) of the planned (s, e_y)}, if recorded.
+    """
+    log = log.sort_values(["t", "vehicle_id"], kind="stable")
+    times = np.unique(log["t"].to_numpy())
+    ids = list(pd.unique(log["vehicle_id"]))
+    first = log[log["t"] == times[0]].set_index("vehicle_id")
+    vehicles, tracks = [], []
+    for vid in ids:
+        d = log[log["vehicle_id"] == vid].set_index("t").reindex(times)
+        row = first.loc[vid]
+        cav = None if pd.isna(row["cav_index"]) else int(row["cav_index"])
+        vehicles.append({"id": int(vid), "cav": cav, "length": float(row["length"]),
+                         "width": float(row["width"])})
+        tracks.append({"s": _ints(d["s"].ffill(), 100), "y": _ints(d["e_y"].ffill(), 100),
+                       "psi": _ints(d["e_psi"].ffill(), 1000)})
+    cavs = sorted(v["cav"] for v in vehicles if v["cav"] is not None)
+    series = {}
+    for k in cavs:
+        d = log[log["cav_index"] == k].set_index("t").reindex(times)
+        series[str(k)] = {"v": _ints(d["v"].ffill(), 100), "a": _ints(d["a"].ffill(), 100),
+                          "y": _ints(d["e_y"].ffill(), 100),
+                          "mode": d["mode"].fillna("").astype(str).tolist()}
+    lo, hi = road.road_bounds()
+    out = {"title": title, "dt": float(times[1] - times[0]) if len(times) > 1 else 0.05,
+           "t0": float(times[0]), "frames": len(times), "lane_width": road.lane_width,
+           "tl": road.tl_offset, "road": [lo, hi], "facilitator": facilitator,
+           "completion": completion_s, "vehicles": vehicles, "tracks": tracks,
+           "series": series, "colours": list(CAV_COLOURS), "npc_colour": NPC_COLOUR,
+           "plans": None}
+    if plans:
+        out["plans"] = {str(k): [[_ints(p[::PLAN_STRIDE, 0], 100), _ints(p[::PLAN_STRIDE, 1], 100)]
+                                 for p in arr] for k, arr in plans.items()}
+    return out
+
+
+def write_replay(path: Path, data: dict) -> None:
+    """Write the page with ``data`` (:func:`replay_data`) inline."""
+    blob = json.dumps(data, separators=(",", ":"))
+    # The data sit in a script element: "</" must not end it early.
+    blob = blob.replace("</", "<\\/")
+    title = (data["title"].replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;"))
+    write_text_atomic(path, _page().replace("__TITLE__", title).replace("__DATA__", blob))
+
+
+def load_plans(path: Path) -> dict | None:
+    """The plans a run recorded (``plans.npz``: one array per CAV), or None."""
+    if not path.is_file():
+        return None
+    with np.load(path) as z:
+        return {int(k.split("_")[1]): z[k] for k in z.files}
+
+
+def _page() -> str:
+    """The page template (``replay.html`` beside this module; ``__TITLE__`` and
+    ``__DATA__`` are filled in)."""
+    return importlib.resources.files("platoonlc.viz").joinpath("replay.html").read_text(
+        encoding="utf-8")
