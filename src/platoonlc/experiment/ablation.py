@@ -117,24 +117,40 @@ def variant_row(variant: Variant, rows, strategies: list[str]) -> dict:
     return row
 
 
-def run_ablation(scenes: list[Scene], strategies: list[str], variants: list[Variant],
-                 out: Path, workers: int, base_overrides: dict | None = None,
-                 resume: bool = False) -> list[dict]:
-    """Run every variant on ``scenes`` and write ``out/ablation.{json,md}``."""
+def run_configs(scenes: list[Scene], strategies: list[str], configs: dict[str, Config],
+                out: Path, workers: int, resume: bool, row_of, write) -> list[dict]:
+    """Run the same scenes and strategies under each named config, each into its own
+    resumable store ``out/<name>/``; ``row_of(name, store)`` makes the table line of one,
+    ``write(table)`` is called after each (the table so far). Returns the table."""
     out.mkdir(parents=True, exist_ok=True)
     table = []
-    for v in variants:
-        store = run_benchmark(scenes, strategies, v.config(base_overrides), out / v.name,
-                              workers=workers, resume=resume)
+    for name, cfg in configs.items():
+        store = run_benchmark(scenes, strategies, cfg, out / name, workers=workers,
+                              resume=resume)
         try:
-            row = variant_row(v, store.rows(), strategies)
+            row = row_of(name, store)
             row["errors"] = len(store.errors())
             table.append(row)
         finally:
             store.close()
+        write(table)
+    return table
+
+
+def run_ablation(scenes: list[Scene], strategies: list[str], variants: list[Variant],
+                 out: Path, workers: int, base_overrides: dict | None = None,
+                 resume: bool = False) -> list[dict]:
+    """Run every variant on ``scenes`` and write ``out/ablation.{json,md}``."""
+    by_name = {v.name: v for v in variants}
+
+    def write(table):
         write_text_atomic(out / "ablation.json", json.dumps(table, indent=2) + "\n")
         write_text_atomic(out / "ablation.md", ablation_markdown(table, strategies))
-    return table
+
+    return run_configs(scenes, strategies, {v.name: v.config(base_overrides) for v in variants},
+                       out, workers, resume,
+                       lambda name, store: variant_row(by_name[name], store.rows(), strategies),
+                       write)
 
 
 def ablation_markdown(table: list[dict], strategies: list[str]) -> str:

@@ -21,8 +21,8 @@ import pandas as pd
 
 from platoonlc.config import Config, apply_overrides
 from platoonlc.errors import ConfigError
+from platoonlc.experiment.ablation import run_configs
 from platoonlc.experiment.report import _fmt, results_frame, write_report
-from platoonlc.experiment.runner import run_benchmark
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.scene import Scene
 
@@ -87,24 +87,20 @@ def fault_row(name: str, rows, strategies: list[str]) -> dict:
 
 def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[str, Config],
                        out: Path, workers: int, resume: bool = False) -> list[dict]:
-    """Run every row on ``scenes`` and write ``out/faults.{json,md}``."""
-    out.mkdir(parents=True, exist_ok=True)
-    table = []
-    for name, cfg in rows.items():
-        store = run_benchmark(scenes, strategies, cfg, out / name, workers=workers,
-                              resume=resume)
-        try:
-            rows_ = store.rows()
-            write_report(rows_, strategies, out / name, f"Fault row {name}",
-                         f"{len(scenes)} scenes, faults {name}", store.errors())
-            row = fault_row(name, rows_, strategies)
-            row["errors"] = len(store.errors())
-            table.append(row)
-        finally:
-            store.close()
+    """Run every row on ``scenes`` and write ``out/faults.{json,md}`` (and each row's own
+    report in ``out/<row>/``)."""
+
+    def row_of(name, store):
+        runs = store.rows()
+        write_report(runs, strategies, out / name, f"Fault row {name}",
+                     f"{len(scenes)} scenes, faults {name}", store.errors())
+        return fault_row(name, runs, strategies)
+
+    def write(table):
         write_text_atomic(out / "faults.json", json.dumps(table, indent=2) + "\n")
         write_text_atomic(out / "faults.md", faults_markdown(table, strategies))
-    return table
+
+    return run_configs(scenes, strategies, rows, out, workers, resume, row_of, write)
 
 
 def faults_markdown(table: list[dict], strategies: list[str]) -> str:

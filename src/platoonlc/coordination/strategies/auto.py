@@ -20,12 +20,9 @@ class AutoStrategy(FacilitatorStrategy):
         super().__init__("auto", 1)
 
     def start(self, coord, snap, pred, adopted) -> bool:
-        fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
-        trials, solved = {}, set()
-        if len(fresh) == len(coord.agents) > 1:
-            switched, trials, solved = coord.go_together(fresh, snap, pred, adopted)
-            if switched:
-                return True
+        switched, trials, solved, fresh = self.platoon_trial(coord, snap, pred, adopted)
+        if switched:
+            return True
         if len(fresh) < len(coord.agents):
             # Someone is in the TL or changing lanes: the role is taken (not reached here
             # while the facilitator is in LC or GR; kept for abort paths of the others).

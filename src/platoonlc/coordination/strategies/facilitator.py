@@ -27,16 +27,22 @@ class FacilitatorStrategy(Strategy):
     def setup(self, coord) -> None:
         coord.set_facilitator(coord.agents[-1] if self.k is None else coord.agents[self.k - 1])
 
+    @staticmethod
+    def platoon_trial(coord, snap, pred, adopted):
+        """The whole platoon at once, while nobody has left the OL: (switched, trials,
+        solved, fresh), ``fresh`` the CAVs in LK in the OL."""
+        fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
+        if len(fresh) == len(coord.agents) > 1:
+            return (*coord.go_together(fresh, snap, pred, adopted), fresh)
+        return False, {}, set(), fresh
+
     def start(self, coord, snap, pred, adopted) -> bool:
         """LK -> LC of the facilitator, or of the whole platoon at once if that is feasible
         (True then: the step's modes are decided)."""
         f = coord.fac
-        fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
-        trials, solved = {}, set()
-        if len(fresh) == len(coord.agents) > 1:
-            switched, trials, solved = coord.go_together(fresh, snap, pred, adopted)
-            if switched:
-                return True
+        switched, trials, solved, _ = self.platoon_trial(coord, snap, pred, adopted)
+        if switched:
+            return True
         # At most one trial solve per CAV and step: if the platoon trial already solved
         # the facilitator's problem, its answer stands for this step.
         if f.index in solved:
