@@ -377,3 +377,71 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
                 "--out", str(tmp_path / "bad"))
         assert r.returncode == 2 and says in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
+
+
+_BAD_CONFIGS = [
+    (b"[simulation]\nduration = 1.0 # \xff\xfe\n", "not UTF-8"),
+    (b"[simulation]\nduration = inf\n", "simulation.duration"),
+    (b"[simulation]\nduration = 1e9\n", "simulation.duration"),
+    (b"[simulation]\nseed = -1\n", "simulation.seed"),
+    (b"[road]\ncurvature = nan\n", "road.curvature"),
+    (b"[planner]\nc_s = nan\n", "planner.c_s"),
+    (b"[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
+    (b"[planner]\nmax_iter = 0\n", "planner.max_iter"),
+    (b"[planner]\ntol = -1\n", "planner.tol"),
+    (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
+]
+
+
+@pytest.mark.parametrize("text, says", _BAD_CONFIGS)
+def test_bad_config_files_through_the_real_cli(tmp_path, text, says):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_bytes(text)
+    r = run("simulate", "--strategy", "passive", "--config", str(cfg), "--out",
+            str(tmp_path / "o"))
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def _scene_files(tmp_path):
+    from platoonlc.scenarios.builtin import builtin_scene
+
+    good = builtin_scene().to_dict()
+    cases = []
+    raw = tmp_path / "utf.json"
+    raw.write_bytes(b'{"id": "\xff\xfe"}')
+    cases.append((str(raw), "not UTF-8"))
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    cases.append((str(deep), "nested too deeply"))
+    lines = tmp_path / "s.jsonl"
+    lines.write_text(json.dumps(good) + "\n")
+    cases.append((f"{lines}:²", "cannot read scene file"))  # not an index: a file name
+    rep = json.loads(json.dumps(good))
+    rep["vehicles"][1]["id"] = rep["vehicles"][0]["id"]
+    (tmp_path / "rep.json").write_text(json.dumps(rep))
+    cases.append((str(tmp_path / "rep.json"), "repeat"))
+    frac = json.loads(json.dumps(good))
+    frac["vehicles"][0]["id"] = 7.9
+    (tmp_path / "frac.json").write_text(json.dumps(frac))
+    cases.append((str(tmp_path / "frac.json"), "vehicle id"))
+    return cases
+
+
+def test_bad_scene_files_through_the_real_cli(tmp_path):
+    for spec, says in _scene_files(tmp_path):
+        r = run("simulate", "--strategy", "passive", "--scene", spec, "--out",
+                str(tmp_path / "o"))
+        assert r.returncode == 2 and says in r.stderr, (spec, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_more_bad_cli_values(tmp_path):
+    for args, says in ((["scenes", "--count", "2", "--n-cavs", "50"], "--n-cavs must be in"),
+                       (["scenes", "--count", "1", "--out", "/proc/x/s.jsonl"], "cannot write"),
+                       (["benchmark", "--count", "1", "--out", "/proc/x"], "cannot write")):
+        if "--out" not in args:
+            args = [*args, "--out", str(tmp_path / "s.jsonl")]
+        r = run(*args)
+        assert r.returncode == 2 and says in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1
