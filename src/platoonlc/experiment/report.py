@@ -32,6 +32,10 @@ COMFORT_FIGURES = {"max_jerk": "largest jerk [m/s³]", "rms_jerk": "RMS jerk [m/
 #: Quantiles of the comfort distribution in summary.json and summary.md.
 COMFORT_QUANTILES = {"median": 50, "p90": 90, "max": 100}
 
+#: Colours of the strategies in the figures: the paper's two fixed, the others in turn.
+STRATEGY_COLOURS = ("tab:blue", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                    "tab:olive", "tab:cyan", "tab:gray", "tab:orange")
+
 #: NPC braking harder than this counts as hard braking in the report [m/s^2] (the EIDM's
 #: comfortable deceleration is 1.5-2; 4 is an emergency stop's beginning).
 HARD_BRAKE = 4.0
@@ -226,8 +230,7 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     """Completions per strategy and the distribution of completion times."""
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
     fixed = {"passive": "tab:gray", "facilitator": "tab:orange"}
-    cycle = iter(c for c in plt.rcParams["axes.prop_cycle"].by_key()["color"]
-                 if c not in ("#7f7f7f", "#ff7f0e"))
+    cycle = iter(c for c in STRATEGY_COLOURS if c not in fixed.values())
     colours = {s: fixed.get(s) or next(cycle, None) for s in strategies}
     for s in strategies:
         d = df[(df["strategy"] == s) & df["completed"].astype(bool)]
