@@ -17,7 +17,7 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 # in a second step so that the resolver does not refuse the pair.
 $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 	$(BIN)/pip install --quiet -e '.[test,ray,video]'
-	$(BIN)/pip install --quiet 'commonroad-io>=2024.1' 2>&1 | grep -v "dependency" || true
+	$(BIN)/pip install --quiet 'commonroad-io>=2024.1'
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
