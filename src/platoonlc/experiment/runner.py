@@ -14,6 +14,7 @@ import json
 import os
 import socket
 import sys
+from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -104,27 +105,36 @@ def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
     """Run ``jobs`` on worker processes. A run that raises is an error row; a worker that
     dies breaks the pool, so the runs in flight become error rows and a fresh pool takes
     the rest."""
-    todo = iter(jobs)
+    todo = deque(jobs)
     while _pool_round(todo, scenes, cfg, workers, on_done, on_error, save):
         pass
 
 
-def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
+def _pool_round(todo: deque, scenes: list[Scene], cfg: Config, workers: int, on_done,
                 on_error, save: bool = False) -> bool:
-    """Run the jobs of the iterator ``todo`` on one pool; True if a worker died (the jobs
+    """Run the jobs of the queue ``todo`` on one pool; True if a worker died (the jobs
     left in ``todo`` want a fresh pool)."""
     broken = False
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         running = {}
 
-        def submit() -> None:
-            job = next(todo, None)
-            if job is not None:
+        def submit() -> bool:
+            """Hand the next job to the pool; False if the pool broke (the job goes back)."""
+            if not todo:
+                return True
+            job = todo.popleft()
+            try:
                 running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
                                     cfg, save)] = job
+            except BrokenProcessPool:  # a worker died since the last result came in
+                todo.appendleft(job)
+                return False
+            return True
 
         for _ in range(2 * workers):
-            submit()
+            if not submit():
+                broken = True
+                break
         while running:
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -139,8 +149,8 @@ def _pool_round(todo, scenes: list[Scene], cfg: Config, workers: int, on_done,
                     on_error(job, _error_text(exc))
                 else:
                     on_done(job, result)
-                if not broken:
-                    submit()
+                if not broken and not submit():
+                    broken = True
     return broken
 
 
