@@ -292,8 +292,6 @@ def _strategy_list(spec: str) -> list[str]:
     return out
 
 
-
-
 @cli.command("benchmark")
 @_source_options
 @click.option("--strategies", default="passive,facilitator", show_default=True,
@@ -331,9 +329,9 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
         from platoonlc.experiment.faults import load_fault_rows, run_fault_campaign
 
         rows = load_fault_rows(faults, cfg)  # checked before any scene is drawn
-        scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs,
-                                       side)
-        t0 = time.perf_counter()
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
+    t0 = time.perf_counter()
+    if faults is not None:
         run_fault_campaign(scenes, names, rows, out, workers, resume=resume)
         _write_jsonl(out / "scenes.jsonl", scenes)
         click.echo((out / "faults.md").read_text(encoding="utf-8"))
@@ -341,8 +339,6 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
                    f"in {time.perf_counter() - t0:.0f} s wall; wrote {out}/faults.md, "
                    f"faults.json and one benchmark folder per row")
         return
-    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
-    t0 = time.perf_counter()
     store = run_benchmark(scenes, names, cfg, out, workers=workers, backend=backend,
                           resume=resume, ray_address=ray_address,
                           save_trajectories=save_trajectories)
@@ -485,8 +481,8 @@ def _load_run(run_dir: Path, run: str | None):
             raise DataError(f"{run_dir}: no saved trajectories of {run} (run the benchmark "
                             f"with --save-trajectories)")
         log, meta = read_parquet(path)
-        return (log, road_of(meta), meta["title"], meta["facilitator"], meta["completion_s"],
-                None)
+        return (log, road_of(meta["road"]), meta["title"], meta["facilitator"],
+                meta["completion_s"], None)
     csv, summary_file = run_dir / "trajectories.csv", run_dir / "summary.json"
     if not csv.is_file() or not summary_file.is_file():
         hint = (" (a benchmark folder: name a run with --run SCENE_ID:STRATEGY)"
@@ -495,13 +491,9 @@ def _load_run(run_dir: Path, run: str | None):
                         f"{hint}")
     import pandas as pd
 
-    from platoonlc.models.road import Road
-
     try:
         summary = json.loads(summary_file.read_text(encoding="utf-8"))
-        road_cfg = summary["config"]["road"]
-        road = Road(lane_width=road_cfg["lane_width"], curvature=road_cfg["curvature"],
-                    target_side=road_cfg["target_side"])
+        road = road_of(summary["config"]["road"])
         log = pd.read_csv(csv)
     except (ValueError, KeyError, TypeError) as exc:
         raise DataError(f"{run_dir}: unreadable run files ({exc})") from None

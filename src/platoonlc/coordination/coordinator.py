@@ -204,8 +204,9 @@ class Coordinator:
     # ---------------------------------------------------------------- requests
     def _occupying(self, snap: Snapshot, pred: Predictions, band) -> np.ndarray:
         """``occupies`` for every row and ``band``, computed once per step and band (the
-        requests of every CAV, mode and trial of a step share it; do not modify)."""
-        key = (id(pred), float(band[0]), float(band[1]))
+        requests of every CAV, mode and trial of a step share it, and its one ``pred``;
+        do not modify)."""
+        key = (float(band[0]), float(band[1]))
         mask = self._occ.get(key)
         if mask is None:
             mask = occupies(pred, np.arange(snap.s.size), snap.width, band)

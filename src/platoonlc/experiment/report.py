@@ -122,7 +122,7 @@ def traffic_figures(runs: pd.DataFrame) -> dict:
     return {"npc_delay_mean_s": round(float(delay.mean()), 3),
             "npc_brake_p90": round(float(np.percentile(brake, 90)), 3),
             "npc_brake_max": round(float(brake.max()), 3),
-            "runs_npc_brake_over_4": int((brake > HARD_BRAKE).sum()),
+            "runs_npc_hard_braking": int((brake > HARD_BRAKE).sum()),
             "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None}
 
 
@@ -193,7 +193,7 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                 lines.append(f"| {s} | {_fmt(t['npc_delay_mean_s'], 1)} | "
                              f"{_fmt(t.get('npc_delay_vs_passive_s'), 1)} | "
                              f"{_fmt(t['npc_brake_p90'])} / {_fmt(t['npc_brake_max'])} | "
-                             f"{t['runs_npc_brake_over_4']} | {_fmt(t['min_ttc_cav_npc_s'])} |")
+                             f"{t['runs_npc_hard_braking']} | {_fmt(t['min_ttc_cav_npc_s'])} |")
     dom = summary.get("dominance")
     if dom:
         names = list(dom)

@@ -118,15 +118,15 @@ class ResultStore:
         existed = path.exists()
         out.mkdir(parents=True, exist_ok=True)
         store = cls(path, cls._take_lock(out))
-        if existed and not resume and not store._is_empty():
+        empty = store._is_empty()
+        if existed and not resume and not empty:
             store.close()
             raise StoreError(f"{out} already holds benchmark results; pass --resume to "
                              f"continue them or choose another --out")
-        old = store.meta("fingerprint")
-        if old is None or (store._is_empty() and old != fingerprint):
-            # new, or left empty by a start that failed: it is this benchmark's now
-            store.set_meta("fingerprint", fingerprint)
-        elif old != fingerprint:
+        if store.meta("fingerprint") != fingerprint:
+            if empty:  # new, or left empty by a start that failed: this benchmark's now
+                store.set_meta("fingerprint", fingerprint)
+                return store
             store.close()
             raise StoreError(f"{out} holds results of other scenes, another config or "
                              f"another platoonlc version; resume with the same options and "

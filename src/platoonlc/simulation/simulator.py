@@ -228,7 +228,6 @@ class HardBrake:
     decel: float
     rng: np.random.Generator
     row: int | None = None  #: the NPC braking (None until the event starts, -1: nobody)
-    vehicle_id: int | None = None
 
     def apply(self, t: float, z: np.ndarray, npc: np.ndarray, is_cav: np.ndarray,
               a_npc: np.ndarray) -> None:

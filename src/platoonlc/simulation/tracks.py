@@ -59,9 +59,10 @@ def read_parquet(path: Path) -> tuple[pd.DataFrame, dict]:
     return table.to_pandas(), json.loads(raw)
 
 
-def road_of(meta: dict) -> Road:
-    """The road of a run from its meta."""
-    return Road(**meta["road"])
+def road_of(fields: dict) -> Road:
+    """The road of a run from its fields (``meta["road"]``, or a summary's
+    ``config["road"]``)."""
+    return Road(**fields)
 
 
 def run_file_name(scene_id: str, strategy: str) -> str:

@@ -90,15 +90,11 @@ def export_commonroad(log: pd.DataFrame, road: Road, title: str, out: Path) -> i
     s_lo = float(log["s"].min()) - ROAD_MARGIN
     s_hi = float(log["s"].max()) + ROAD_MARGIN
     s = np.arange(s_lo, s_hi + VERTEX_SPACING, VERTEX_SPACING)
-    left_tl = road.target_side > 0
-    ol = _lanelet(cr, road, s, 0.0, OL_ID, **({"adjacent_left": TL_ID} if left_tl else
-                                            {"adjacent_right": TL_ID}),
-                  **({"adjacent_left_same_direction": True} if left_tl else
-                     {"adjacent_right_same_direction": True}))
-    tl = _lanelet(cr, road, s, road.tl_offset, TL_ID,
-                  **({"adjacent_right": OL_ID, "adjacent_right_same_direction": True}
-                     if left_tl else {"adjacent_left": OL_ID,
-                                      "adjacent_left_same_direction": True}))
+    to_tl, to_ol = ("left", "right") if road.target_side > 0 else ("right", "left")
+    ol = _lanelet(cr, road, s, 0.0, OL_ID, **{f"adjacent_{to_tl}": TL_ID,
+                                              f"adjacent_{to_tl}_same_direction": True})
+    tl = _lanelet(cr, road, s, road.tl_offset, TL_ID, **{f"adjacent_{to_ol}": OL_ID,
+                                                         f"adjacent_{to_ol}_same_direction": True})
     scenario = cr["Scenario"](dt=dt, scenario_id=cr["ScenarioID"](map_name="platoonlc"))
     scenario.add_objects(cr["LaneletNetwork"].create_from_lanelet_list([ol, tl]))
     step_of = {t: k for k, t in enumerate(times)}

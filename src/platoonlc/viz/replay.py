@@ -50,24 +50,20 @@ def replay_data(log: pd.DataFrame, road: Road, title: str, facilitator: int | No
     """
     log = log.sort_values(["t", "vehicle_id"], kind="stable")
     times = np.unique(log["t"].to_numpy())
-    ids = list(pd.unique(log["vehicle_id"]))
-    first = log[log["t"] == times[0]].set_index("vehicle_id")
-    vehicles, tracks = [], []
-    for vid in ids:
-        d = log[log["vehicle_id"] == vid].set_index("t").reindex(times)
-        row = first.loc[vid]
+    vehicles, tracks, series = [], [], {}
+    for vid, g in log.groupby("vehicle_id", sort=False):  # in the order of the first step
+        row = g.iloc[0]
         cav = None if pd.isna(row["cav_index"]) else int(row["cav_index"])
         vehicles.append({"id": int(vid), "cav": cav, "length": float(row["length"]),
                          "width": float(row["width"])})
+        d = g.set_index("t").reindex(times)
         tracks.append({"s": _ints(d["s"].ffill(), 100), "y": _ints(d["e_y"].ffill(), 100),
                        "psi": _ints(d["e_psi"].ffill(), 1000)})
-    cavs = sorted(v["cav"] for v in vehicles if v["cav"] is not None)
-    series = {}
-    for k in cavs:
-        d = log[log["cav_index"] == k].set_index("t").reindex(times)
-        series[str(k)] = {"v": _ints(d["v"].ffill(), 100), "a": _ints(d["a"].ffill(), 100),
-                          "y": _ints(d["e_y"].ffill(), 100),
-                          "mode": d["mode"].fillna("").astype(str).tolist()}
+        if cav is not None:
+            series[str(cav)] = {"v": _ints(d["v"].ffill(), 100),
+                                "a": _ints(d["a"].ffill(), 100),
+                                "y": _ints(d["e_y"].ffill(), 100),
+                                "mode": d["mode"].fillna("").astype(str).tolist()}
     lo, hi = road.road_bounds()
     out = {"title": title, "dt": float(times[1] - times[0]) if len(times) > 1 else 0.05,
            "t0": float(times[0]), "frames": len(times), "lane_width": road.lane_width,
