@@ -65,6 +65,12 @@ def _flatten(summary: dict) -> dict:
     return row
 
 
+#: The columns of a results frame that the report reads even when there is no run.
+EMPTY_COLUMNS = ["scene_index", "scene_id", "strategy", "completed", "completion_time_s",
+                 "collisions", "collisions_cav_at_fault", "solver_failures", "solver_solves",
+                 "solver_median_ms"]
+
+
 def results_frame(rows: list[tuple[int, str, str, dict]]) -> pd.DataFrame:
     """One row per (scene, strategy): the scene index and id plus every summary metric."""
     recs = []
@@ -72,10 +78,10 @@ def results_frame(rows: list[tuple[int, str, str, dict]]) -> pd.DataFrame:
         rec = {"scene_index": index, "scene_id": scene_id}
         rec.update(_flatten({**summary, "strategy": strategy}))
         recs.append(rec)
+    if not recs:  # every run failed: the columns the report reads, no rows
+        return pd.DataFrame(columns=EMPTY_COLUMNS)
     df = pd.DataFrame(recs)
-    if not df.empty:
-        df = df.sort_values(["scene_index", "strategy"], kind="stable").reset_index(drop=True)
-    return df
+    return df.sort_values(["scene_index", "strategy"], kind="stable").reset_index(drop=True)
 
 
 def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
