@@ -63,24 +63,23 @@ def load_fault_rows(spec: str | Path, base: Config) -> dict[str, Config]:
     return rows
 
 
-def fault_row(name: str, rows, strategies: list[str]) -> dict:
-    """The table line of one fault row from its stored runs."""
+def fault_row(name: str, rows, strategies: list[str], summary: dict) -> dict:
+    """The table line of one fault row from its stored runs and their Table-3 summary
+    (:func:`write_report`): its figures, plus the collisions with a CAV at fault and the
+    plans the channel lost."""
     df = results_frame(rows)
     out = {"row": name, "strategies": {}}
     for s in strategies:
-        d = df[df.strategy == s] if not df.empty else df
-        ttc = pd.to_numeric(d.get("traffic_min_ttc_cav_npc_s"), errors="coerce").dropna() \
-            if len(d) else pd.Series(dtype=float)
+        r = summary["strategies"][s]
+        d = df[df.strategy == s]
         lost = d["faults_v2v_lost"] if "faults_v2v_lost" in d else pd.Series(dtype=float)
         out["strategies"][s] = {
-            "runs": int(len(d)),
-            "completions": int(d["completed"].astype(bool).sum()) if len(d) else 0,
-            "runs_with_collisions": int((d["collisions"] > 0).sum()) if len(d) else 0,
-            "runs_with_cav_at_fault": int((d["collisions_cav_at_fault"] > 0).sum())
-            if len(d) else 0,
-            "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None,
-            "solver_failures": int(d["solver_failures"].sum()) if len(d) else 0,
-            "v2v_lost": int(lost.sum()) if len(lost) else 0,
+            "runs": r["runs"], "completions": r["completions"],
+            "runs_with_collisions": r["runs_with_collisions"],
+            "runs_with_cav_at_fault": int((d["collisions_cav_at_fault"] > 0).sum()),
+            "min_ttc_cav_npc_s": r["traffic"].get("min_ttc_cav_npc_s"),
+            "solver_failures": r["solver_failures"],
+            "v2v_lost": int(lost.sum()),
         }
     return out
 
@@ -92,9 +91,9 @@ def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[st
 
     def row_of(name, store):
         runs = store.rows()
-        write_report(runs, strategies, out / name, f"Fault row {name}",
-                     f"{len(scenes)} scenes, faults {name}", store.errors())
-        return fault_row(name, runs, strategies)
+        summary = write_report(runs, strategies, out / name, f"Fault row {name}",
+                               f"{len(scenes)} scenes, faults {name}", store.errors())
+        return fault_row(name, runs, strategies, summary)
 
     def write(table):
         write_text_atomic(out / "faults.json", json.dumps(table, indent=2) + "\n")
