@@ -361,8 +361,10 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
                     "v2v_loss = 0.2\n")
     out = tmp_path / "fc"
     r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "1",
-            "--faults", str(rows), "--out", str(out))
+            "--faults", str(rows), "--save-trajectories", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    # the benchmark options reach every row's benchmark
+    assert len(list((out / "late-and-lossy" / "trajectories").glob("*.parquet"))) == 2
     table = json.loads((out / "faults.json").read_text())
     assert [row["row"] for row in table] == ["nominal", "late-and-lossy"]
     assert table[0]["strategies"]["facilitator"]["v2v_lost"] == 0

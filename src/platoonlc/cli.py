@@ -332,7 +332,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     t0 = time.perf_counter()
     if faults is not None:
-        run_fault_campaign(scenes, names, rows, out, workers, resume=resume)
+        run_fault_campaign(scenes, names, rows, out, workers, resume=resume, backend=backend,
+                           ray_address=ray_address, save_trajectories=save_trajectories)
         _write_jsonl(out / "scenes.jsonl", scenes)
         click.echo((out / "faults.md").read_text(encoding="utf-8"))
         click.echo(f"{len(scenes)} scenes x {len(names)} strategies x {len(rows)} fault rows "

@@ -118,15 +118,17 @@ def variant_row(variant: Variant, rows, strategies: list[str]) -> dict:
 
 
 def run_configs(scenes: list[Scene], strategies: list[str], configs: dict[str, Config],
-                out: Path, workers: int, resume: bool, row_of, write) -> list[dict]:
+                out: Path, workers: int, resume: bool, row_of, write,
+                **benchmark_options) -> list[dict]:
     """Run the same scenes and strategies under each named config, each into its own
-    resumable store ``out/<name>/``; ``row_of(name, store)`` makes the table line of one,
-    ``write(table)`` is called after each (the table so far). Returns the table."""
+    resumable store ``out/<name>/`` (``benchmark_options`` go to :func:`run_benchmark`:
+    backend, ray_address, save_trajectories); ``row_of(name, store)`` makes the table line
+    of one, ``write(table)`` is called after each (the table so far). Returns the table."""
     out.mkdir(parents=True, exist_ok=True)
     table = []
     for name, cfg in configs.items():
         store = run_benchmark(scenes, strategies, cfg, out / name, workers=workers,
-                              resume=resume)
+                              resume=resume, **benchmark_options)
         try:
             row = row_of(name, store)
             row["errors"] = len(store.errors())

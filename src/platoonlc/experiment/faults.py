@@ -85,7 +85,8 @@ def fault_row(name: str, rows, strategies: list[str], summary: dict) -> dict:
 
 
 def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[str, Config],
-                       out: Path, workers: int, resume: bool = False) -> list[dict]:
+                       out: Path, workers: int, resume: bool = False,
+                       **benchmark_options) -> list[dict]:
     """Run every row on ``scenes`` and write ``out/faults.{json,md}`` (and each row's own
     report in ``out/<row>/``)."""
 
@@ -99,7 +100,8 @@ def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[st
         write_text_atomic(out / "faults.json", json.dumps(table, indent=2) + "\n")
         write_text_atomic(out / "faults.md", faults_markdown(table, strategies))
 
-    return run_configs(scenes, strategies, rows, out, workers, resume, row_of, write)
+    return run_configs(scenes, strategies, rows, out, workers, resume, row_of, write,
+                       **benchmark_options)
 
 
 def faults_markdown(table: list[dict], strategies: list[str]) -> str:
