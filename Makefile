@@ -31,11 +31,11 @@ browser:
 	  echo "chromium could not be installed: the browser test will skip"
 
 test: $(VENV)/.installed-test browser
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests scripts
 	$(BIN)/pytest -q
 
 lint: $(VENV)/.installed-test
-	$(BIN)/ruff check src tests
+	$(BIN)/ruff check src tests scripts
 
 clean:
 	rm -rf $(VENV) out .pytest_cache
