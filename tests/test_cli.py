@@ -358,7 +358,7 @@ def test_atomic_writes_leave_the_old_file_or_the_new_one(tmp_path):
 def test_fault_campaign_from_a_fault_file(tmp_path):
     rows = tmp_path / "faults.toml"
     rows.write_text("[nominal]\n\n[late-and-lossy.faults]\nv2v_latency_steps = 4\n"
-                    "v2v_loss = 0.2\n")
+                    "v2v_loss = 0.2\n\n[with-aeb.aeb]\nenabled = true\n")
     out = tmp_path / "fc"
     r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "1",
             "--faults", str(rows), "--save-trajectories", "--out", str(out))
@@ -366,10 +366,12 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
     # the benchmark options reach every row's benchmark
     assert len(list((out / "late-and-lossy" / "trajectories").glob("*.parquet"))) == 2
     table = json.loads((out / "faults.json").read_text())
-    assert [row["row"] for row in table] == ["nominal", "late-and-lossy"]
+    assert [row["row"] for row in table] == ["nominal", "late-and-lossy", "with-aeb"]
+    assert table[2]["strategies"]["passive"]["runs_with_aeb"] == 0  # 1 s of calm traffic
     assert table[0]["strategies"]["facilitator"]["v2v_lost"] == 0
     assert table[1]["strategies"]["facilitator"]["v2v_lost"] > 0
-    assert "| late-and-lossy | facilitator |" in (out / "faults.md").read_text()
+    md = (out / "faults.md").read_text()
+    assert "| late-and-lossy | facilitator |" in md and "runs with AEB braking" in md
     assert (out / "late-and-lossy" / "summary.md").exists()
     for text, says in (("[bad.faults]\nv2v_loss = 2.0\n", "v2v_loss"),
                        ("[bad.faults]\nwarp = 1\n", "unknown config field"),

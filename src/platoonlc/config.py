@@ -350,6 +350,41 @@ class FaultParams:
 
 
 @dataclass(frozen=True)
+class EmergencyBrakeParams:
+    """Automatic emergency braking (AEB) of the CAVs: a safety layer under the planner,
+    off by default (the paper has none; docs/faults.md).
+
+    While on, a CAV whose time-to-collision with the vehicle ahead of it (any vehicle whose
+    footprint overlaps the CAV's own lateral extent) falls below ``ttc_s`` brakes at
+    ``decel`` whatever its planner commands (reached at ``jerk``), until it is no longer
+    closing in on that vehicle. The planner then resumes from the nearest input it may
+    command itself.
+
+    Attributes:
+        enabled: whether the layer acts [-].
+        ttc_s: time-to-collision that triggers it [s] (> 0).
+        decel: its braking [m/s^2] (> 0, at least the planner's -vehicle.a_min): the
+            car's physical limit, not the comfort bound the planner keeps.
+        jerk: how fast its braking builds up [m/s^3] (> 0): the brake actuator, not the
+            planner's rate bound (40: from the planner's -3 to -9 m/s^2 in 0.15 s, an
+            assumption of this package, not a measured figure).
+    """
+
+    enabled: bool = False
+    ttc_s: float = 1.5
+    decel: float = 9.0
+    jerk: float = 40.0
+
+    def __post_init__(self) -> None:
+        if not self.ttc_s > 0:
+            raise ConfigError(f"aeb.ttc_s must be > 0, got {self.ttc_s!r}")
+        if not self.decel > 0:
+            raise ConfigError(f"aeb.decel must be > 0, got {self.decel!r}")
+        if not self.jerk > 0:
+            raise ConfigError(f"aeb.jerk must be > 0, got {self.jerk!r}")
+
+
+@dataclass(frozen=True)
 class Config:
     """Every parameter of a run."""
 
@@ -360,6 +395,7 @@ class Config:
     coordination: CoordinationParams = field(default_factory=CoordinationParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
     faults: FaultParams = field(default_factory=FaultParams)
+    aeb: EmergencyBrakeParams = field(default_factory=EmergencyBrakeParams)
 
     def __post_init__(self) -> None:
         if abs(self.planner.dt - self.simulation.dt) > 1e-12:
@@ -370,6 +406,9 @@ class Config:
             raise ConfigError(f"faults.hard_brake_decel ({self.faults.hard_brake_decel}) must "
                               f"not exceed simulation.npc_max_brake "
                               f"({self.simulation.npc_max_brake})")
+        if self.aeb.decel < -self.vehicle.a_min:
+            raise ConfigError(f"aeb.decel ({self.aeb.decel}) must be at least the planner's "
+                              f"braking -vehicle.a_min ({-self.vehicle.a_min})")
 
     def replace(self, **sections) -> Config:
         """A copy with whole sections replaced (``cfg.replace(planner=...)``)."""

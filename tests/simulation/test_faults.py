@@ -6,10 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from platoonlc.config import Config, FaultParams
+from platoonlc.config import Config, EmergencyBrakeParams, FaultParams
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.errors import ConfigError
 from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.scenarios.synthetic import synthetic_scenes
+from platoonlc.simulation.safety import emergency_braking
 from platoonlc.simulation.simulator import fault_generators, perceived, simulate
 from tests.coordination.test_strategies import snapshot
 
@@ -94,3 +96,63 @@ def test_bad_fault_fields(fields, says):
 def test_hard_braking_beyond_the_physical_limit_is_refused():
     with pytest.raises(ConfigError, match="npc_max_brake"):
         Config().replace(faults=FaultParams(hard_brake_decel=12.0))
+
+
+# -- automatic emergency braking ([aeb]) ---------------------------------------------------
+
+def _braking(active, lead, gap, v, **fields):
+    params = EmergencyBrakeParams(enabled=True, **fields)
+    return emergency_braking(np.array(active), np.array([0, 1]), np.array(lead),
+                             np.array(gap, float), np.array(v, float), params)
+
+
+def test_emergency_braking_triggers_on_time_to_collision_and_holds_while_closing():
+    # CAV 0 closes at 5 m/s on 5 m (TTC 1 s < 1.5 s); CAV 1 at 1 m/s on 5 m (TTC 5 s).
+    lead, gap, v = [2, 3, -1, -1], [5.0, 5.0, np.inf, np.inf], [15.0, 11.0, 10.0, 10.0]
+    assert list(_braking([False, False], lead, gap, v)) == [True, False]
+    assert list(_braking([False, False], lead, gap, v, ttc_s=0.5)) == [False, False]
+    # Once braking it holds while closing in, even with the TTC above the threshold ...
+    assert list(_braking([False, True], lead, gap, v)) == [True, True]
+    # ... and lets go when no longer closing, or with nobody ahead.
+    assert list(_braking([True, True], [2, -1, -1, -1], gap, [10.0, 15.0, 10.0, 10.0])) \
+        == [False, False]
+    # An overlap (a collision already) brakes; the layer switched off never does.
+    assert list(_braking([False, False], lead, [0.0, -0.1, np.inf, np.inf], v)) == [True, True]
+    off = emergency_braking(np.array([True, True]), np.array([0, 1]), np.array(lead),
+                            np.array(gap), np.array(v), EmergencyBrakeParams())
+    assert not off.any()
+
+
+def test_emergency_braking_cannot_be_weaker_than_the_planner():
+    with pytest.raises(ConfigError, match="aeb.decel"):
+        Config().replace(aeb=EmergencyBrakeParams(decel=2.0))
+    with pytest.raises(ConfigError, match="aeb.ttc_s"):
+        EmergencyBrakeParams(ttc_s=0.0)
+    with pytest.raises(ConfigError, match="aeb.jerk"):
+        EmergencyBrakeParams(jerk=-1.0)
+
+
+def test_emergency_braking_that_never_triggers_changes_nothing():
+    cfg = Config().replace(simulation=dataclasses.replace(Config().simulation, duration=3.0))
+    off = simulate(builtin_scene(), "facilitator", cfg)
+    on = simulate(builtin_scene(), "facilitator",
+                  cfg.replace(aeb=EmergencyBrakeParams(enabled=True)))
+    assert on.summary.aeb_steps == 0
+    assert np.array_equal(on.cav_inputs, off.cav_inputs)
+
+
+def test_emergency_braking_avoids_the_rear_end_collision_with_a_9_ms2_driver():
+    # Synthetic scene 4 of seed 0: at 3.6 s the NPC ahead of a CAV brakes at 9 m/s^2, and
+    # the CAV, braking at the planner's 3 m/s^2, hits it at 4.85 s (docs/results.md).
+    scene = synthetic_scenes(5, 0)[4]
+    base = Config().replace(faults=FaultParams(hard_brake_events=1),
+                            simulation=dataclasses.replace(Config().simulation, duration=6.0))
+    without = simulate(scene, "passive", base).summary
+    assert without.collisions_cav_at_fault >= 1 and without.aeb_steps == 0
+    res = simulate(scene, "passive", base.replace(aeb=EmergencyBrakeParams(enabled=True)))
+    s = res.summary
+    assert s.collisions == 0 and s.aeb_steps > 0
+    a = res.cav_inputs[..., 0]
+    assert a.min() == pytest.approx(-9.0)  # the physical limit, not the planner's -3
+    # The brakes build up at the actuator's 40 m/s^3 (2 m/s^2 per step), never at once.
+    assert (-np.diff(a, axis=0)).max() <= 40.0 * 0.05 + 1e-9

@@ -3,11 +3,12 @@
 A fault file is TOML, one table per row, each holding config sections over the preset
 (``[latency-100ms.faults] v2v_latency_steps = 2``); ``default`` names the shipped file
 (``platoonlc/presets/faults.toml``: nominal, 100 and 200 ms latency, 20 % loss, both,
-perception noise, hard braking). Every row runs through :func:`run_benchmark` into its own
+perception noise, hard braking; then nominal, 100 ms latency and hard braking again with
+the CAVs' emergency braking on). Every row runs through :func:`run_benchmark` into its own
 resumable store (``OUT/<row>/``); ``OUT/faults.md`` and ``faults.json`` hold one line per row
 and strategy: completions, runs with a collision, runs where a CAV was the rear vehicle of
-a collision (at fault), the smallest CAV-NPC time-to-collision, solver failures, and what the
-channel lost.
+a collision (at fault), the smallest CAV-NPC time-to-collision, solver failures, what the
+channel lost, and how often emergency braking acted.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def fault_row(name: str, rows, strategies: list[str], summary: dict) -> dict:
         r = summary["strategies"][s]
         d = df[df.strategy == s]
         lost = d["faults_v2v_lost"] if "faults_v2v_lost" in d else pd.Series(dtype=float)
+        aeb = d["aeb_steps"] if "aeb_steps" in d else pd.Series(dtype=float)
         out["strategies"][s] = {
             "runs": r["runs"], "completions": r["completions"],
             "runs_with_collisions": r["runs_with_collisions"],
@@ -80,6 +82,8 @@ def fault_row(name: str, rows, strategies: list[str], summary: dict) -> dict:
             "min_ttc_cav_npc_s": r["traffic"].get("min_ttc_cav_npc_s"),
             "solver_failures": r["solver_failures"],
             "v2v_lost": int(lost.sum()),
+            "runs_with_aeb": int((aeb > 0).sum()),
+            "aeb_steps": int(aeb.sum()),
         }
     return out
 
@@ -107,13 +111,14 @@ def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[st
 def faults_markdown(table: list[dict], strategies: list[str]) -> str:
     """One line per fault row and strategy."""
     lines = ["| faults | strategy | completions | runs with a collision | of them a CAV at "
-             "fault | min TTC CAV-NPC [s] | solver failures | plans lost |",
-             "|---|---|---|---|---|---|---|---|"]
+             "fault | min TTC CAV-NPC [s] | solver failures | plans lost | runs with AEB braking "
+             "(CAV-steps) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in table:
         for s in strategies:
             r = row["strategies"][s]
             lines.append(f"| {row['row']} | {s} | {r['completions']} / {r['runs']} | "
                          f"{r['runs_with_collisions']} | {r['runs_with_cav_at_fault']} | "
                          f"{_fmt(r['min_ttc_cav_npc_s'])} | {r['solver_failures']} | "
-                         f"{r['v2v_lost']} |")
+                         f"{r['v2v_lost']} | {r['runs_with_aeb']} ({r['aeb_steps']}) |")
     return "\n".join(lines) + "\n"

@@ -84,6 +84,7 @@ class RunSummary:
         traffic: what the run cost the NPCs (:class:`TrafficStats`).
         faults: what the injected faults did (plans sent and lost over V2V, the hard-braking
             events as [start s, NPC id]); empty lists and zeros without faults.
+        aeb_steps: CAV-steps in which the emergency braking layer braked (``[aeb]``) [-].
         solver: solver statistics.
         duration_s: simulated time [s]; steps: steps simulated [-]; wall_s: wall time [s].
     """
@@ -105,6 +106,7 @@ class RunSummary:
     comfort: ComfortStats
     traffic: TrafficStats
     faults: dict
+    aeb_steps: int
     solver: SolverStats
     duration_s: float
     steps: int
@@ -125,7 +127,7 @@ def _percentile(x, q) -> float:
 
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
               comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
-              cav_at_fault: int = 0, fault_log: dict | None = None):
+              cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -176,7 +178,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         traffic=TrafficStats(npc_delay_s=round(float(npc_delay_s), 4),
                              npc_max_brake=round(float(npc_max_brake), 4),
                              min_ttc_cav_npc_s=float(min_ttc_cn)),
-        faults=fault_log or {},
+        faults=fault_log or {}, aeb_steps=int(aeb_steps),
         solver=solver, duration_s=round(steps * dt, 6), steps=steps,
         wall_s=round(wall_s, 3),
     )

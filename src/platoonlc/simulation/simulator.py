@@ -20,6 +20,7 @@ from platoonlc.models.vehicle import euler_step
 from platoonlc.scenarios.scene import Scene
 from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
+from platoonlc.simulation.safety import emergency_braking
 from platoonlc.traffic.eidm import eidm_acceleration
 
 LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
@@ -103,17 +104,38 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     plans: dict[int, list] = {a.index: [] for a in coord.agents}
     mode_names = np.array([""] * nv, dtype=object)
     npc_delay, npc_brake = 0.0, 0.0
+    rows = np.array(cav_rows)
+    veh_p = cfg.vehicle
+    aeb_on = np.zeros(rows.size, bool)  # per CAV: emergency braking in the last step
+    aeb_steps = 0
     wall0 = time.perf_counter()
     end_step = n_steps
     for step in range(n_steps):
         t = step * dt
+        a_prev = u[0].copy()
+        # A CAV braking harder than its planner may (emergency braking, or its release):
+        # the planner resumes from the nearest input it may command itself.
+        beyond = rows[a_prev[rows] < veh_p.a_min] if cfg.aeb.enabled else rows[:0]
+        a_prev[beyond] = veh_p.a_min
         snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
-                        a=u[0].copy(), delta=u[1].copy(), length=length, width=width,
+                        a=a_prev, delta=u[1].copy(), length=length, width=width,
                         is_cav=is_cav, cav_index=cav_index)
         # Phase 1: every vehicle decides on the same snapshot (the CAVs on what they
         # perceive of it).
         u_new = np.zeros((2, nv))
         u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
+        # Each vehicle's leader within its own lateral extent (the safety figures, AEB).
+        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
+                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
+        aeb_on = emergency_braking(aeb_on, rows, fol_lead, fol_gap, z[3], cfg.aeb)
+        if cfg.aeb.enabled:
+            # The brakes build up and release at the actuator's jerk.
+            braking = rows[aeb_on]
+            u_new[0, braking] = np.maximum(-cfg.aeb.decel, u[0, braking] - cfg.aeb.jerk * dt)
+            release = np.setdiff1d(beyond, braking)
+            u_new[0, release] = np.minimum(u_new[0, release],
+                                           u[0, release] + cfg.aeb.jerk * dt)
+            aeb_steps += int(aeb_on.sum())
         if record_plans:
             for a in coord.agents:
                 plans[a.index].append(_executed_plan(a, coord.n))
@@ -146,8 +168,6 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         _log_step(log, t, z, u, mode_names)
         cav_u.append(u[:, cav_rows].T.copy())
         cav_v.append(z[3, cav_rows].copy())
-        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
-                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
         gaps.append((fol_lead, fol_gap, z[3].copy()))
         # Phase 2: all integrate, then collisions are checked.
         z = euler_step(z, u, kap, dt, l_f, l_r)
@@ -176,7 +196,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
                         comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
-                        cav_at_fault=len(cav_at_fault),
+                        cav_at_fault=len(cav_at_fault), aeb_steps=aeb_steps,
                         fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
                                    "hard_brakes": [ev.record(ids) for ev in events
                                                    if ev.row is not None]})
