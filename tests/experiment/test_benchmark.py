@@ -278,3 +278,39 @@ def test_the_fingerprint_holds_the_version_and_a_second_benchmark_is_locked_out(
     finally:
         first.close()
     ResultStore.open(tmp_path, a, resume=True).close()  # free again once closed
+
+
+def test_the_kill_and_resume_check_sees_a_changed_or_missing_run(uninterrupted, tmp_path):
+    """scripts/kill_resume.py's run-by-run comparison (the 1000-scene check of
+    docs/results.md): equal to itself, and every kind of difference is caught."""
+    import importlib.util
+
+    path = Path(__file__).parents[2] / "scripts" / "kill_resume.py"
+    spec = importlib.util.spec_from_file_location("kill_resume", path)
+    kr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(kr)
+    ref = uninterrupted[0]
+    same = kr.compare(ref, ref)
+    assert same["runs_reference"] == same["runs_resumed"] == 6
+    assert not (same["missing"] or same["summary_differs"] or same["inputs_differ"])
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(ref / "results.sqlite", other / "results.sqlite")
+    with sqlite3.connect(other / "results.sqlite") as con:
+        (summary,), = con.execute("SELECT summary FROM runs WHERE scene_index = 0 AND "
+                                  "strategy = 'passive'")
+        d = json.loads(summary)
+        d["wall_s"] += 1.0  # the machine's figures may differ ...
+        con.execute("UPDATE runs SET summary = ? WHERE scene_index = 0 AND "
+                    "strategy = 'passive'", (json.dumps(d),))
+    assert not kr.compare(ref, other)["summary_differs"]
+    with sqlite3.connect(other / "results.sqlite") as con:
+        d["min_gap_m"] += 1e-9  # ... the run's may not
+        con.execute("UPDATE runs SET summary = ? WHERE scene_index = 0 AND "
+                    "strategy = 'passive'", (json.dumps(d),))
+        con.execute("UPDATE runs SET inputs = x'00' WHERE scene_index = 1")
+        con.execute("DELETE FROM runs WHERE scene_index = 2 AND strategy = 'facilitator'")
+    diff = kr.compare(ref, other)
+    assert diff["summary_differs"] == [[0, "passive"]]
+    assert sorted(diff["inputs_differ"]) == [[1, "facilitator"], [1, "passive"]]
+    assert diff["missing"] == [[2, "facilitator"]]
