@@ -355,10 +355,11 @@ class EmergencyBrakeParams:
     off by default (the paper has none; docs/faults.md).
 
     While on, a CAV whose time-to-collision with the vehicle ahead of it (any vehicle whose
-    footprint overlaps the CAV's own lateral extent) falls below ``ttc_s`` brakes at
+    footprint overlaps the CAV's own lateral extent) falls below ``ttc_s``, or whose leader
+    brakes so hard that stopping behind it needs more than ``-vehicle.a_min``, brakes at
     ``decel`` whatever its planner commands (reached at ``jerk``), until it is no longer
-    closing in on that vehicle. The planner then resumes from the nearest input it may
-    command itself.
+    closing in on that vehicle (:mod:`platoonlc.simulation.safety`). The planner then
+    resumes from the nearest input it may command itself.
 
     Attributes:
         enabled: whether the layer acts [-].

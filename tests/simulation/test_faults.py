@@ -100,10 +100,11 @@ def test_hard_braking_beyond_the_physical_limit_is_refused():
 
 # -- automatic emergency braking ([aeb]) ---------------------------------------------------
 
-def _braking(active, lead, gap, v, **fields):
+def _braking(active, lead, gap, v, a=(0.0, 0.0, 0.0, 0.0), **fields):
     params = EmergencyBrakeParams(enabled=True, **fields)
     return emergency_braking(np.array(active), np.array([0, 1]), np.array(lead),
-                             np.array(gap, float), np.array(v, float), params)
+                             np.array(gap, float), np.array(v, float), np.array(a, float),
+                             -3.0, params)
 
 
 def test_emergency_braking_triggers_on_time_to_collision_and_holds_while_closing():
@@ -119,8 +120,20 @@ def test_emergency_braking_triggers_on_time_to_collision_and_holds_while_closing
     # An overlap (a collision already) brakes; the layer switched off never does.
     assert list(_braking([False, False], lead, [0.0, -0.1, np.inf, np.inf], v)) == [True, True]
     off = emergency_braking(np.array([True, True]), np.array([0, 1]), np.array(lead),
-                            np.array(gap), np.array(v), EmergencyBrakeParams())
+                            np.array(gap), np.array(v), np.zeros(4), -3.0,
+                            EmergencyBrakeParams())
     assert not off.any()
+
+
+def test_emergency_braking_when_the_leader_brakes_harder_than_the_planner_can():
+    # Both CAVs at 15 m/s, 10 m behind a leader at 15 m/s (no closing, no TTC): a leader
+    # braking at 9 m/s^2 stops in 12.5 m, and stopping behind it takes 225 / 45 = 5 m/s^2
+    # > 3; one braking at 2 m/s^2 stops in 56 m, and 225 / 132.5 = 1.7 m/s^2 suffice.
+    lead, gap, v = [2, 3, -1, -1], [10.0, 10.0, np.inf, np.inf], [15.0, 15.0, 15.0, 15.0]
+    assert list(_braking([False, False], lead, gap, v, a=[0, 0, -9.0, -2.0])) == [True, False]
+    # A CAV braking at its emergency limit is such a leader for the CAV behind it.
+    assert list(_braking([False, False], [1, 2, -1, -1], [3.0, 20.0, np.inf, np.inf],
+                         v, a=[0, -9.0, 0, 0])) == [True, False]
 
 
 def test_emergency_braking_cannot_be_weaker_than_the_planner():

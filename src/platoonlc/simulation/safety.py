@@ -1,11 +1,11 @@
 """Automatic emergency braking (AEB): the CAVs' safety layer under the planner.
 
 The planner brakes at most at the comfort bound ``vehicle.a_min`` and assumes, in its
-brake-now row, that the vehicle ahead brakes no harder. A driver who brakes at 9 m/s², or a
-plan that arrives late over V2V, breaks that assumption (docs/results.md, the fault
-campaign). The layer here is what a production car adds under any planner: when the
-time-to-collision with the vehicle ahead falls below a threshold it brakes at the car's
-physical limit, and keeps braking while it is still closing in.
+brake-now row, that the vehicle ahead brakes no harder. A driver who brakes at 9 m/s², a
+CAV ahead that brakes at its emergency limit, or a plan that arrives late over V2V breaks
+that assumption (docs/results.md, the fault campaign). The layer here is what a production
+car adds under any planner: it brakes at the car's physical limit when the vehicle ahead
+is about to be hit, and keeps braking while it is still closing in.
 """
 
 from __future__ import annotations
@@ -16,9 +16,19 @@ from platoonlc.config import EmergencyBrakeParams
 
 
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
-                      gap: np.ndarray, v: np.ndarray,
+                      gap: np.ndarray, v: np.ndarray, a: np.ndarray, a_min: float,
                       params: EmergencyBrakeParams) -> np.ndarray:
     """Which CAVs brake at ``params.decel`` this step.
+
+    A CAV brakes when, towards the vehicle ahead of it, either
+
+    * the time-to-collision is below ``params.ttc_s`` (an overlap counts as 0), or
+    * the vehicle ahead brakes so hard that stopping behind it needs more than the planner's
+      ``-a_min``: with the leader stopping from v_l at its current deceleration b_l in
+      v_l²/(2 b_l), the CAV at v needs v²/(2 (gap + v_l²/(2 b_l))) (what the brake-now row
+      assumes away: it takes b_l <= -a_min),
+
+    or it braked in the previous step and is still closing in.
 
     Args:
         active: per CAV, whether it was braking in the previous step [-].
@@ -26,18 +36,22 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
         lead, gap: per vehicle, the vehicle ahead overlapping its own lateral extent (-1 if
             none) and the bumper gap to it [m] (:func:`platoonlc.models.geometry.leaders`).
         v: speed of every vehicle [m/s].
+        a: acceleration every vehicle applied in the previous step [m/s^2] (what the CAV's
+            sensors measure of its leader).
+        a_min: the planner's strongest braking [m/s^2] (negative).
         params: the layer's parameters.
-
-    Returns:
-        per CAV, whether it brakes: its time-to-collision is below ``params.ttc_s``
-        (an overlap counts as 0), or it braked in the previous step and is still closing in.
     """
     if not params.enabled:
         return np.zeros(rows.size, bool)
     ld = lead[rows]
     has = ld >= 0
-    closing = np.where(has, v[rows] - v[np.where(has, ld, rows)], 0.0)
-    g = gap[rows]
+    j = np.where(has, ld, rows)
+    v_f, v_l, g = v[rows], v[j], gap[rows]
+    closing = v_f - v_l
     ttc = np.where(g <= 0, 0.0, np.where(closing > 0, g / np.where(closing > 0, closing, 1.0),
                                          np.inf))
-    return has & ((ttc < params.ttc_s) | (active & (closing > 0)))
+    b_l = np.maximum(-a[j], 0.0)
+    leader_stops = np.where(b_l > 0, v_l ** 2 / (2.0 * np.where(b_l > 0, b_l, 1.0)), np.inf)
+    room = g + leader_stops
+    need = np.where(room > 0, v_f ** 2 / (2.0 * np.where(room > 0, room, 1.0)), np.inf)
+    return has & ((ttc < params.ttc_s) | (need > -a_min) | (active & (closing > 0)))
