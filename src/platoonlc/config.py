@@ -206,6 +206,10 @@ class CoordinationParams:
         keep_tl_after_crossing: a lane change that becomes infeasible once the CAV's centre
             is in the TL ends there, and the CAV keeps the TL (the paper: back to the OL,
             across the lane line again).
+        front_over_plan: in LK and GR the vehicles ahead that bound a CAV are those in its
+            lane and in the lateral band its previous plan sweeps, not only those its body
+            overlaps now (a CAV turning back after an aborted lane change swings into the
+            lane it left; the paper: the lane's).
     """
 
     n_cavs: int = 3
@@ -222,6 +226,7 @@ class CoordinationParams:
     lc_ol_front: bool = True
     simultaneous_followers: bool = True
     keep_tl_after_crossing: bool = True
+    front_over_plan: bool = True
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:

@@ -156,3 +156,37 @@ def test_a_lane_change_cut_off_past_the_lane_line_ends_in_the_tl(keep):
         assert c2.in_tl and c2.mode is Mode.GR and c2.stats.aborts == 0
     else:
         assert not c2.in_tl and c2.mode is Mode.LK and c2.stats.aborts == 1
+
+
+def test_the_front_set_covers_the_band_the_previous_plan_sweeps():
+    """A CAV turning back to the OL after an aborted lane change (its last plan still swings
+    towards the TL) is bounded by the car ahead in the TL; with
+    coordination.front_over_plan = false (the paper's lane only) it is not."""
+    import dataclasses
+
+    from platoonlc.planning.mpc import PlanResult
+
+    def front_of(cfg, sweeping=True):
+        coord = Coordinator("passive", cfg, [0, 1, 2], 15.0)
+        c2 = coord.agents[1]
+        # CAV 2 at e_y = 0.5 (body [-0.5, 1.5]); CAV 1 far ahead in the OL at 150 m, a car
+        # in the TL at 105 m.
+        snap = snapshot([(150.0, 0.0, 10.0), (93.0, 0.5, 10.0), (86.0, 0.0, 10.0)],
+                        [(105.0, TL, 10.0)])
+        k = np.arange(N + 1)
+        sweep = 0.5 + (2.0 if sweeping else 0.0) * np.sin(np.pi * k / N)  # to 2.5 m, back
+        c2.last_plan = PlanResult(
+            success=True, states=np.column_stack([93.0 + 10.0 * DT * k, sweep,
+                                                  np.zeros(N + 1), np.full(N + 1, 10.0)]),
+            inputs=np.zeros((N, 2)), slack=np.zeros(N), cost=0.0, solve_ms=0.0,
+            status="ok", iterations=1, w=None)
+        c2.plan_age = 0
+        return coord._request(c2, Mode.LK, snap, prediction(coord, snap)).front_ub[1]
+
+    own_lane_only = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
+                                                                 front_over_plan=False))
+    behind_cav1 = 150.0 + 10.0 * DT - float(d_safe(CFG.planner.d_gap, L_CAR, L_CAR))
+    behind_npc = 105.0 + 10.0 * DT - float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
+    assert front_of(own_lane_only) == pytest.approx(behind_cav1)
+    assert front_of(CFG) == pytest.approx(behind_npc)
+    assert front_of(CFG, sweeping=False) == pytest.approx(behind_cav1)  # a plan in lane

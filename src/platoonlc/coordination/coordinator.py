@@ -260,7 +260,12 @@ class Coordinator:
                                tl_ub=front_bound(r, occupants, snap, pred, d_gap),
                                ey_lb=lo + half, ey_ub=hi - half)
         lane = self.tl if a.in_tl else 0.0
-        own = (snap.e_y[r] - 0.5 * snap.width[r], snap.e_y[r] + 0.5 * snap.width[r])
+        ey_lo = ey_hi = snap.e_y[r]
+        if co.front_over_plan and a.last_plan is not None:
+            # The band the CAV's body is about to sweep: its previous plan, from now on.
+            sweep = a.last_plan.states[min(a.plan_age + 1, self.n):, 1]
+            ey_lo, ey_hi = min(ey_lo, float(sweep.min())), max(ey_hi, float(sweep.max()))
+        own = (ey_lo - 0.5 * snap.width[r], ey_hi + 0.5 * snap.width[r])
         bands = [cfg.road.lane_bounds(lane), own]
         front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
                             cfg.planner.terminal_brake)

@@ -75,6 +75,7 @@ VARIANTS = (
     _undo("v_min-1", "21", "vehicle", v_min=1.0),
     _undo("followers-at-slots-only", "29", "coordination", simultaneous_followers=False),
     _undo("abort-back-across", "31", "coordination", keep_tl_after_crossing=False),
+    _undo("front-in-lane-only", "37", "coordination", front_over_plan=False),
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
