@@ -43,6 +43,27 @@ def leaders(s, e_y, width, length, band_lo, band_hi):
     return idx, gap
 
 
+def turned_extent(psi, length, width):
+    """(along s, across) [m]: the sides of the axis-aligned box around each footprint
+    turned by its heading ``psi`` [rad]."""
+    c, si = np.abs(np.cos(psi)), np.abs(np.sin(psi))
+    return c * length + si * width, si * length + c * width
+
+
+def turned_leaders(s, e_y, psi, width, length):
+    """:func:`leaders` of the footprints turned by their headings: each vehicle's band is
+    its own turned lateral extent, and every gap is between the turned boxes."""
+    along, across = turned_extent(psi, length, width)
+    return leaders(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across)
+
+
+def time_to_collision(gap, closing):
+    """Time-to-collision [s] from bumper gaps [m] and closing speeds [m/s]: inf where not
+    closing in, 0 where the bodies already overlap (gap <= 0)."""
+    ttc = np.where(closing > 0, gap / np.where(closing > 0, closing, 1.0), np.inf)
+    return np.where(gap <= 0, 0.0, ttc)
+
+
 def _corners(s, e_y, psi, length, width):
     c, si = np.cos(psi), np.sin(psi)
     hl, hw = 0.5 * length, 0.5 * width
@@ -70,9 +91,8 @@ def collisions(s, e_y, psi, length, width) -> list[tuple[int, int]]:
     ds = np.abs(s[:, None] - s[None, :])
     dy = np.abs(e_y[:, None] - e_y[None, :])
     # Broad phase: the axis-aligned boxes around the rotated footprints must overlap.
-    c, si = np.abs(np.cos(psi)), np.abs(np.sin(psi))
-    hx = 0.5 * (c * length + si * width)
-    hy = 0.5 * (si * length + c * width)
+    along, across = turned_extent(psi, length, width)
+    hx, hy = 0.5 * along, 0.5 * across
     near = (ds < hx[:, None] + hx[None, :]) & (dy < hy[:, None] + hy[None, :])
     ii, jj = np.nonzero(np.triu(near, k=1))
     out = []

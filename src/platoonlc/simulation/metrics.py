@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from platoonlc.models.geometry import time_to_collision
 from platoonlc.planning.mpc import Mode
 from platoonlc.simulation.comfort import ComfortStats
 
@@ -138,8 +139,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         j = lead[i]
         g = gap[i]
         closing = v[i] - v[j]
-        ttc = np.where((closing > 0) & (g > 0), g / np.where(closing > 0, closing, 1), np.inf)
-        ttc = np.where(g <= 0, 0.0, ttc)
+        ttc = time_to_collision(g, closing)
         cav_pair = is_cav[i] | is_cav[j]
         min_gap = min(min_gap, g.min())
         min_ttc = min(min_ttc, ttc.min())

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
+from platoonlc.models.geometry import time_to_collision
 
 
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
@@ -34,7 +35,8 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
         active: per CAV, whether it was braking in the previous step [-].
         rows: the CAVs' rows in the vehicle arrays.
         lead, gap: per vehicle, the vehicle ahead overlapping its own lateral extent (-1 if
-            none) and the bumper gap to it [m] (:func:`platoonlc.models.geometry.leaders`).
+            none) and the bumper gap to it [m]
+            (:func:`platoonlc.models.geometry.turned_leaders`).
         v: speed of every vehicle [m/s].
         a: acceleration every vehicle applied in the previous step [m/s^2] (what the CAV's
             sensors measure of its leader).
@@ -48,8 +50,7 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
     j = np.where(has, ld, rows)
     v_f, v_l, g = v[rows], v[j], gap[rows]
     closing = v_f - v_l
-    ttc = np.where(g <= 0, 0.0, np.where(closing > 0, g / np.where(closing > 0, closing, 1.0),
-                                         np.inf))
+    ttc = time_to_collision(g, closing)
     b_l = np.maximum(-a[j], 0.0)
     leader_stops = np.where(b_l > 0, v_l ** 2 / (2.0 * np.where(b_l > 0, b_l, 1.0)), np.inf)
     room = g + leader_stops

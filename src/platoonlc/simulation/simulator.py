@@ -124,16 +124,10 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         # perceive of it).
         u_new = np.zeros((2, nv))
         u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
-        # Each vehicle's leader within its own lateral extent (the safety figures).
-        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
-                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
         if cfg.aeb.enabled:
-            # The emergency layer sees each body's extent as turned by its heading (a car
-            # stopped at an angle mid lane change reaches into the next lane).
-            cos, sin = np.abs(np.cos(z[2])), np.abs(np.sin(z[2]))
-            reach, along = width * cos + length * sin, length * cos + width * sin
-            aeb_lead, aeb_gap = geometry.leaders(z[0], z[1], reach, along,
-                                                 z[1] - 0.5 * reach, z[1] + 0.5 * reach)
+            # The emergency layer sees each body turned by its heading (a car stopped at an
+            # angle mid lane change reaches into the next lane).
+            aeb_lead, aeb_gap = geometry.turned_leaders(z[0], z[1], z[2], width, length)
             aeb_on = emergency_braking(aeb_on, rows, aeb_lead, aeb_gap, z[3], u[0],
                                        veh_p.a_min, cfg.aeb)
             # The brakes build up and release at the actuator's jerk.
@@ -175,6 +169,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         _log_step(log, t, z, u, mode_names)
         cav_u.append(u[:, cav_rows].T.copy())
         cav_v.append(z[3, cav_rows].copy())
+        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
+                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
         gaps.append((fol_lead, fol_gap, z[3].copy()))
         # Phase 2: all integrate, then collisions are checked.
         z = euler_step(z, u, kap, dt, l_f, l_r)
