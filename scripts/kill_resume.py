@@ -19,13 +19,14 @@ import argparse
 import json
 import os
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from platoonlc.experiment.store import ResultStore
 
 #: Summary fields that measure the machine, not the run (they differ between any two runs).
 WALL_CLOCK_FIELDS = ("wall_s",)
@@ -45,13 +46,7 @@ def benchmark_cmd(args: argparse.Namespace, out: Path, resume: bool) -> list[str
 
 def stored_runs(out: Path) -> int:
     path = out / "results.sqlite"
-    if not path.is_file():
-        return 0
-    try:
-        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as con:
-            return con.execute("SELECT count(*) FROM runs").fetchone()[0]
-    except sqlite3.Error:
-        return 0
+    return len(ResultStore.read_rows(path)) if path.is_file() else 0
 
 
 def run_to_end(cmd: list[str], log) -> tuple[int, float]:
@@ -75,22 +70,19 @@ def run_killed(cmd: list[str], after_s: float, log) -> dict:
 
 
 def load(out: Path) -> tuple[dict, dict, list]:
-    """({(scene_index, strategy): summary without wall-clock fields}, {key: inputs blob},
-    errors) of a benchmark folder."""
-    with sqlite3.connect(f"file:{out / 'results.sqlite'}?mode=ro", uri=True) as con:
-        rows = con.execute(
-            "SELECT scene_index, strategy, summary, inputs FROM runs").fetchall()
-        errors = con.execute("SELECT scene_index, strategy, message FROM errors").fetchall()
-    summaries, inputs = {}, {}
-    for index, strategy, summary, blob in rows:
-        d = json.loads(summary)
+    """({(scene_index, strategy): summary without wall-clock fields}, {key: CAV inputs},
+    error rows) of a benchmark folder."""
+    path = out / "results.sqlite"
+    summaries, index = {}, {}
+    for i, scene_id, strategy, d in ResultStore.read_rows(path):
         for key in WALL_CLOCK_FIELDS:
             d.pop(key, None)
         for key in WALL_CLOCK_SOLVER_FIELDS:
             d.get("solver", {}).pop(key, None)
-        summaries[(index, strategy)] = d
-        inputs[(index, strategy)] = blob
-    return summaries, inputs, errors
+        summaries[(i, strategy)] = d
+        index[scene_id] = i
+    inputs = {(index[sid], s): u for (sid, s), u in ResultStore.read_inputs(path).items()}
+    return summaries, inputs, ResultStore.read_errors(path)
 
 
 def compare(ref: Path, other: Path) -> dict:
@@ -99,7 +91,8 @@ def compare(ref: Path, other: Path) -> dict:
     keys = sorted(set(ref_s) | set(oth_s))
     missing = [k for k in keys if k not in ref_s or k not in oth_s]
     summary_diff = [k for k in keys if k in ref_s and k in oth_s and ref_s[k] != oth_s[k]]
-    input_diff = [k for k in keys if k in ref_u and k in oth_u and ref_u[k] != oth_u[k]]
+    input_diff = [k for k in keys if k in ref_u and k in oth_u
+                  and not np.array_equal(ref_u[k], oth_u[k])]
     return {"runs_reference": len(ref_s), "runs_resumed": len(oth_s),
             "errors_reference": len(ref_err), "errors_resumed": len(oth_err),
             "missing": [list(k) for k in missing],

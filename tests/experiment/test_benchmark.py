@@ -285,6 +285,10 @@ def test_the_kill_and_resume_check_sees_a_changed_or_missing_run(uninterrupted, 
     docs/results.md): equal to itself, and every kind of difference is caught."""
     import importlib.util
 
+    import numpy as np
+
+    from platoonlc.experiment.store import pack_inputs
+
     path = Path(__file__).parents[2] / "scripts" / "kill_resume.py"
     spec = importlib.util.spec_from_file_location("kill_resume", path)
     kr = importlib.util.module_from_spec(spec)
@@ -308,7 +312,8 @@ def test_the_kill_and_resume_check_sees_a_changed_or_missing_run(uninterrupted, 
         d["min_gap_m"] += 1e-9  # ... the run's may not
         con.execute("UPDATE runs SET summary = ? WHERE scene_index = 0 AND "
                     "strategy = 'passive'", (json.dumps(d),))
-        con.execute("UPDATE runs SET inputs = x'00' WHERE scene_index = 1")
+        con.execute("UPDATE runs SET inputs = ? WHERE scene_index = 1",
+                    (pack_inputs(np.zeros((1, 3, 2))),))
         con.execute("DELETE FROM runs WHERE scene_index = 2 AND strategy = 'facilitator'")
     diff = kr.compare(ref, other)
     assert diff["summary_differs"] == [[0, "passive"]]

@@ -47,6 +47,8 @@ CREATE TABLE IF NOT EXISTS errors (
 );
 """
 SELECT_INPUTS = "SELECT scene_id, strategy, inputs FROM runs WHERE inputs IS NOT NULL"
+SELECT_ERRORS = ("SELECT scene_index, scene_id, strategy, message FROM errors "
+                 "ORDER BY scene_index, strategy")
 LOCK_NAME = ".lock"  #: the lock file of a benchmark folder
 
 
@@ -164,12 +166,19 @@ class ResultStore:
                 "INSERT OR REPLACE INTO errors (scene_index, scene_id, strategy, message) "
                 "VALUES (?, ?, ?, ?)", (scene_index, scene_id, strategy, message))
 
+    @staticmethod
+    def _error_rows(rows) -> list[dict]:
+        return [{"scene_index": i, "scene_id": sid, "strategy": s, "message": m}
+                for i, sid, s, m in rows]
+
     def errors(self) -> list[dict]:
         """The runs that failed with an error and have not run since, in scene order."""
-        return [{"scene_index": i, "scene_id": sid, "strategy": s, "message": m}
-                for i, sid, s, m in self._db.execute(
-                    "SELECT scene_index, scene_id, strategy, message FROM errors "
-                    "ORDER BY scene_index, strategy")]
+        return self._error_rows(self._db.execute(SELECT_ERRORS))
+
+    @staticmethod
+    def read_errors(path: Path) -> list[dict]:
+        """:meth:`errors` of the store ``path``, read-only."""
+        return ResultStore._error_rows(ResultStore._read_only(path, SELECT_ERRORS))
 
     @staticmethod
     def _read_only(path: Path, query: str) -> list[tuple]:
