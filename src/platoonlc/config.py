@@ -210,6 +210,10 @@ class CoordinationParams:
             lane and in the lateral band its previous plan sweeps, not only those its body
             overlaps now (a CAV turning back after an aborted lane change swings into the
             lane it left; the paper: the lane's).
+        rear_safe_decel: a lane change may start only if no NPC behind the CAV in the TL
+            would have to brake harder than this to stay d_safe behind the trial plan's
+            last state, the safety criterion of MOBIL (Kesting, Treiber and Helbing 2007,
+            b_safe = 4 m/s^2) [m/s^2]; 0 turns the check off (the paper: none).
     """
 
     n_cavs: int = 3
@@ -227,6 +231,7 @@ class CoordinationParams:
     simultaneous_followers: bool = True
     keep_tl_after_crossing: bool = True
     front_over_plan: bool = True
+    rear_safe_decel: float = 4.0
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:
@@ -241,6 +246,10 @@ class CoordinationParams:
         if self.facilitator_margin < 0:
             raise ConfigError(
                 f"coordination.facilitator_margin must be >= 0, got {self.facilitator_margin!r}"
+            )
+        if not self.rear_safe_decel >= 0:
+            raise ConfigError(
+                f"coordination.rear_safe_decel must be >= 0, got {self.rear_safe_decel!r}"
             )
 
 

@@ -25,6 +25,7 @@ from platoonlc.coordination.perception import (
     occupies,
     predict_all,
     rear_bound,
+    rear_required_decel,
 )
 from platoonlc.coordination.strategies import make_strategy
 from platoonlc.coordination.v2v import V2VBus
@@ -43,6 +44,8 @@ class AgentStats:
         lc_trials: trial LC solves made to evaluate LC_feasible [-].
         lc_trials_feasible: trials that found a feasible LC plan [-].
         prechecks_rejected: LC_feasible answered False by the corridor pre-check alone [-].
+        rear_unsafe: feasible trials refused because an NPC behind in the TL would have to
+            brake harder than coordination.rear_safe_decel [-].
         fallback_steps: steps driven on the fallback action [-].
         aborts: LC -> LK aborts [-].
         solve_ms: wall time of every solver call [ms].
@@ -53,6 +56,7 @@ class AgentStats:
     lc_trials: int = 0
     lc_trials_feasible: int = 0
     prechecks_rejected: int = 0
+    rear_unsafe: int = 0
     fallback_steps: int = 0
     aborts: int = 0
     solve_ms: list = field(default_factory=list)
@@ -345,6 +349,20 @@ class Coordinator:
         s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
         return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
 
+    def _rear_safe(self, a: CAVAgent, res: PlanResult, snap, pred, lc_group) -> bool:
+        """MOBIL's safety criterion for starting a lane change: no NPC behind ``a`` in the
+        TL has to brake harder than coordination.rear_safe_decel to stay d_safe behind the
+        trial plan's last state (CAVs behind are coordinated, not cut off)."""
+        b_safe = self.cfg.coordination.rear_safe_decel
+        if b_safe <= 0:
+            return True
+        rows = self._tl_occupants(a, snap, pred, lc_group)
+        rows = rows[~snap.is_cav[rows]]
+        s_end, v_end = res.states[-1, 0], res.states[-1, 3]
+        need = rear_required_decel(a.row, rows, snap, pred, self.cfg.planner.d_gap,
+                                   float(s_end), float(v_end))
+        return need <= b_safe
+
     def group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
         """LC_feasible of each CAV of a group changing together, as its trial LC plan (None
         if infeasible); each sees the others' virtual vehicles, a group of one is a solo
@@ -371,6 +389,9 @@ class Coordinator:
             out[a.index] = res if res.success else None
             if res.success:
                 a.stats.lc_trials_feasible += 1
+                if not self._rear_safe(a, res, snap, pred, idx):
+                    a.stats.rear_unsafe += 1
+                    out[a.index] = None
             elif all_or_nothing:
                 for b in group:
                     out.setdefault(b.index, None)

@@ -102,6 +102,23 @@ def rear_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     return np.max(pred.s[behind] + ds[:, None], axis=0)
 
 
+def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
+                        d_gap: float, s_end: float, v_end: float) -> float:
+    """Largest constant deceleration [m/s^2] that a vehicle of ``rows`` behind ``me`` needs
+    to stay d_safe behind ``me`` once ``me`` has reached ``(s_end, v_end)`` at the end of the
+    horizon: (v_j - v_end)^2 / (2 (s_end - s_j - d_safe)) over the predicted states at N of
+    those closing in; +inf if one is already within d_safe, 0 if none closes in."""
+    behind = rows[(snap.s[rows] <= snap.s[me]) & (rows != me)]
+    if behind.size == 0:
+        return 0.0
+    gap = s_end - pred.s[behind, -1] - d_safe(d_gap, snap.length[me], snap.length[behind])
+    closing = pred.v[behind, -1] - v_end
+    if np.any((gap <= 0) & (closing >= 0)):
+        return float("inf")
+    need = np.where(closing > 0, closing**2 / (2.0 * np.maximum(gap, 1e-9)), 0.0)
+    return float(need.max())
+
+
 def nearest_ahead(me: int, rows: np.ndarray, snap: Snapshot) -> int:
     """Row of the nearest vehicle of ``rows`` ahead of ``me``, or -1."""
     ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]

@@ -23,6 +23,8 @@ class SolverStats:
         lc_trials: trial solves made for LC_feasible [-].
         lc_trials_feasible: trials that were feasible [-].
         prechecks_rejected: LC_feasible answered by the corridor pre-check alone [-].
+        rear_unsafe: feasible trials refused by the rear-safety criterion
+            (coordination.rear_safe_decel) [-].
         fallback_steps: CAV-steps driven on the fallback action [-].
         aborts: LC -> LK aborts [-].
     """
@@ -36,6 +38,7 @@ class SolverStats:
     prechecks_rejected: int
     fallback_steps: int
     aborts: int
+    rear_unsafe: int = 0
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         prechecks_rejected=sum(a.stats.prechecks_rejected for a in agents),
         fallback_steps=sum(a.stats.fallback_steps for a in agents),
         aborts=sum(a.stats.aborts for a in agents),
+        rear_unsafe=sum(a.stats.rear_unsafe for a in agents),
     )
     return RunSummary(
         strategy=strategy, scene_id=scene.id,
