@@ -190,3 +190,40 @@ def test_the_front_set_covers_the_band_the_previous_plan_sweeps():
     assert front_of(own_lane_only) == pytest.approx(behind_cav1)
     assert front_of(CFG) == pytest.approx(behind_npc)
     assert front_of(CFG, sweeping=False) == pytest.approx(behind_cav1)  # a plan in lane
+
+
+def test_rear_required_decel_known_answer():
+    from platoonlc.coordination.perception import Predictions, rear_required_decel
+
+    # Me at row 0, an NPC 20 m behind (row 1) and one 5 m ahead (row 2, ignored).
+    snap = snapshot([(100.0, TL, 10.0)], [(80.0, TL, 18.0), (105.0, TL, 30.0)])
+    pred = Predictions(s=np.array([[100.0, 120.0], [80.0, 116.0], [105.0, 165.0]]),
+                       e_y=np.full((3, 2), TL), v=np.array([[10.0] * 2, [18.0] * 2, [30.0] * 2]))
+    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
+    rows = np.array([1, 2])
+    need = rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 130.0, 10.0)
+    assert need == pytest.approx(8.0**2 / (2 * (130.0 - 116.0 - ds)))
+    # Not closing in: nothing to brake for; already within d_safe and closing: infinite.
+    assert rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 130.0, 20.0) == 0.0
+    assert rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 117.0, 10.0) == np.inf
+
+
+@pytest.mark.parametrize("b_safe", [4.0, 0.0])
+def test_a_lane_change_that_would_cut_off_a_faster_tl_car_does_not_start(b_safe):
+    """A TL car 30 m behind the facilitator closes in at 9 m/s: the LC corridor stays open
+    over the horizon, so the trial is feasible, but the car would have to brake at about
+    7 m/s^2 behind the plan's end. With the rear-safety criterion (4 m/s^2) the facilitator
+    keeps its lane; with it off (the paper) it starts."""
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
+                                                       rear_safe_decel=b_safe))
+    snap = snapshot(PLATOON, [(70.0, TL, 19.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)])
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    coord.step(snap, 0, 0.0)
+    f = coord.agents[0]
+    assert f.stats.lc_trials_feasible >= 1
+    if b_safe > 0:
+        assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
+    else:
+        assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
