@@ -394,6 +394,7 @@ _BAD_CONFIGS = [
     (b"[planner]\nmax_iter = 0\n", "planner.max_iter"),
     (b"[planner]\ntol = -1\n", "planner.tol"),
     (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
+    (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
 ]
 
 
@@ -405,6 +406,13 @@ def test_bad_config_files_through_the_real_cli(tmp_path, text, says):
             str(tmp_path / "o"))
     assert r.returncode == 2 and says in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_config_with_a_bad_file_prints_nothing_but_the_error(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[coordination]\nrear_safe_decel = -1\n")
+    r = run("config", "--config", str(cfg))
+    assert r.returncode == 2 and r.stdout == "" and "rear_safe_decel" in r.stderr
 
 
 def _scene_files(tmp_path):

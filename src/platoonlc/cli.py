@@ -562,10 +562,11 @@ def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path) -> None:
 @_config_options
 def config_cmd(preset: str, config: Path | None) -> None:
     """Print the effective configuration (a preset, a TOML file over it) as TOML."""
+    cfg = _load(preset, config)  # a bad file fails before anything is printed
     click.echo(f"# platoonlc {__version__}: preset {preset!r}"
                + (f", then {config}" if config else "") + "; every field with its value. "
                "Units and meanings: the docstrings of platoonlc.config.")
-    click.echo(config_toml(_load(preset, config)), nl=False)
+    click.echo(config_toml(cfg), nl=False)
 
 
 #: what click (>= 8.2) raises for a group called without a command
