@@ -336,11 +336,11 @@ class Coordinator:
         return rows[in_tl]
 
     # ---------------------------------------------------------------- LC_feasible
-    def _precheck(self, req: PlanRequest) -> bool:
+    def _precheck(self, req: PlanRequest, margin: float = 0.0) -> bool:
         """Cheap necessary condition for LC feasibility: the TL corridor is open at every
-        stage and reachable with the acceleration limits."""
+        stage, at least ``margin`` [m] wide, and reachable with the acceleration limits."""
         lb, ub = req.tl_lb[1:], req.tl_ub[1:]
-        if np.any(lb > ub):
+        if np.any(ub - lb < margin):
             return False
         z0 = req.z0
         veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
@@ -370,7 +370,13 @@ class Coordinator:
         Trials do not touch the warm start. Returns (results, indices that were solved)."""
         idx = {a.index for a in group}
         reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
-        ok = {a.index: self._precheck(reqs[a.index]) for a in group}
+        # Hysteresis after an abort: a CAV that has aborted a lane change starts again only
+        # where the corridor leaves coordination.restart_margin of play at every stage, so
+        # that a corridor that opens and closes by centimetres from step to step does not
+        # start and abort a lane change at every step.
+        restart = self.cfg.coordination.restart_margin
+        ok = {a.index: self._precheck(reqs[a.index], restart if a.stats.aborts else 0.0)
+              for a in group}
         for a in group:
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
