@@ -227,3 +227,23 @@ def test_a_lane_change_that_would_cut_off_a_faster_tl_car_does_not_start(b_safe)
         assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
     else:
         assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
+
+
+@pytest.mark.parametrize("aborted", [False, True])
+def test_after_an_abort_a_lane_change_restarts_only_into_a_corridor_with_play(aborted):
+    """The TL corridor beside the facilitator is open but only 0.23 m wide (TL cars
+    d_safe + 0.23 m apart, at the platoon's speed). A CAV that never aborted tries it (a
+    trial solve runs); one that has aborted a lane change needs
+    coordination.restart_margin (0.5 m) of play and is refused by the pre-check."""
+    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
+    snap = snapshot(PLATOON, [(100.0 - ds - 0.015, TL, 10.0), (100.0 + ds + 0.215, TL, 10.0),
+                              (160.0, 0.0, 10.0)])
+    coord = Coordinator("facilitator", CFG, [0, 1, 2], 10.0)
+    f = coord.agents[0]
+    f.stats.aborts = int(aborted)
+    coord.step(snap, 0, 0.0)
+    if aborted:
+        assert f.stats.lc_trials == 0 and f.stats.prechecks_rejected >= 1
+        assert f.mode is Mode.LK
+    else:
+        assert f.stats.lc_trials == 1
