@@ -395,7 +395,7 @@ _BAD_CONFIGS = [
     (b"[planner]\ntol = -1\n", "planner.tol"),
     (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
-    (b"[coordination]\nrestart_margin = -0.5\n", "coordination.restart_margin"),
+    (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
 ]
 
 

@@ -214,9 +214,9 @@ class CoordinationParams:
             would have to brake harder than this to stay d_safe behind the trial plan's
             last state, the safety criterion of MOBIL (Kesting, Treiber and Helbing 2007,
             b_safe = 4 m/s^2) [m/s^2]; 0 turns the check off (the paper: none).
-        restart_margin: after an aborted lane change, a CAV starts another only where the TL
-            corridor of eq. (6h) is at least this wide at every stage (hysteresis against
-            starting and aborting at every step) [m]; 0: any open corridor (the paper).
+        restart_after_s: after an aborted lane change a CAV makes no LC_feasible trial for
+            this long, so that the plans of the others, which reacted over V2V to its lane
+            change, have reacted to its abort too [s]; 0: at once (the paper).
     """
 
     n_cavs: int = 3
@@ -235,7 +235,7 @@ class CoordinationParams:
     keep_tl_after_crossing: bool = True
     front_over_plan: bool = True
     rear_safe_decel: float = 4.0
-    restart_margin: float = 0.5
+    restart_after_s: float = 0.25
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:
@@ -251,10 +251,9 @@ class CoordinationParams:
             raise ConfigError(
                 f"coordination.facilitator_margin must be >= 0, got {self.facilitator_margin!r}"
             )
-        if not self.restart_margin >= 0:
-            raise ConfigError(
-                f"coordination.restart_margin must be >= 0, got {self.restart_margin!r}"
-            )
+        if not 0 <= self.restart_after_s <= MAX_DURATION_S:
+            raise ConfigError(f"coordination.restart_after_s must be in [0, "
+                              f"{MAX_DURATION_S:g}] s, got {self.restart_after_s!r}")
         if not self.rear_safe_decel >= 0:
             raise ConfigError(
                 f"coordination.rear_safe_decel must be >= 0, got {self.rear_safe_decel!r}"

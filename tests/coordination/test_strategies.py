@@ -229,21 +229,18 @@ def test_a_lane_change_that_would_cut_off_a_faster_tl_car_does_not_start(b_safe)
         assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
 
 
-@pytest.mark.parametrize("aborted", [False, True])
-def test_after_an_abort_a_lane_change_restarts_only_into_a_corridor_with_play(aborted):
-    """The TL corridor beside the facilitator is open but only 0.23 m wide (TL cars
-    d_safe + 0.23 m apart, at the platoon's speed). A CAV that never aborted tries it (a
-    trial solve runs); one that has aborted a lane change needs
-    coordination.restart_margin (0.5 m) of play and is refused by the pre-check."""
-    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
-    snap = snapshot(PLATOON, [(100.0 - ds - 0.015, TL, 10.0), (100.0 + ds + 0.215, TL, 10.0),
-                              (160.0, 0.0, 10.0)])
+@pytest.mark.parametrize("since, tries", [(2, False), (5, True)])
+def test_after_an_abort_a_cav_waits_before_it_tries_again(since, tries):
+    """The TL beside the facilitator is open. A facilitator that aborted a lane change
+    ``since`` steps ago makes no LC_feasible trial within coordination.restart_after_s
+    (0.25 s = 5 steps), so that the others' plans have reacted to its abort; after that it
+    tries, and goes."""
+    snap = snapshot(PLATOON, [(40.0, TL, 10.0), (200.0, TL, 10.0), (160.0, 0.0, 10.0)])
     coord = Coordinator("facilitator", CFG, [0, 1, 2], 10.0)
     f = coord.agents[0]
-    f.stats.aborts = int(aborted)
-    coord.step(snap, 0, 0.0)
-    if aborted:
-        assert f.stats.lc_trials == 0 and f.stats.prechecks_rejected >= 1
-        assert f.mode is Mode.LK
+    f.aborted_at = 100
+    coord.step(snap, 100 + since, (100 + since) * DT)
+    if tries:
+        assert f.stats.lc_trials >= 1 and f.mode is Mode.LC
     else:
-        assert f.stats.lc_trials == 1
+        assert f.stats.lc_trials == 0 and f.mode is Mode.LK

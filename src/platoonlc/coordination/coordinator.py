@@ -83,6 +83,7 @@ class CAVAgent:
         self.stats = AgentStats()
         self.completed_at: float | None = None
         self.mode_steps = {m: 0 for m in Mode}  #: steps spent in each mode
+        self.aborted_at: int | None = None  #: step of the last aborted lane change
 
     def record(self, res: PlanResult) -> None:
         if res.status != "infeasible_bounds":
@@ -124,6 +125,7 @@ class Coordinator:
         self.tl_band = road.lane_bounds(road.tl_offset)
         self.tl = road.tl_offset
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
+        self._step = 0  #: the step being decided (for the hold-off after an abort)
         #: the facilitator (None in strategies without one, or while none is chosen), the
         #: other CAVs in their formation order (front to back in the TL) and their slots
         self.fac: CAVAgent | None = None
@@ -336,11 +338,11 @@ class Coordinator:
         return rows[in_tl]
 
     # ---------------------------------------------------------------- LC_feasible
-    def _precheck(self, req: PlanRequest, margin: float = 0.0) -> bool:
+    def _precheck(self, req: PlanRequest) -> bool:
         """Cheap necessary condition for LC feasibility: the TL corridor is open at every
-        stage, at least ``margin`` [m] wide, and reachable with the acceleration limits."""
+        stage and reachable with the acceleration limits."""
         lb, ub = req.tl_lb[1:], req.tl_ub[1:]
-        if np.any(ub - lb < margin):
+        if np.any(lb > ub):
             return False
         z0 = req.z0
         veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
@@ -363,6 +365,16 @@ class Coordinator:
                                    float(s_end), float(v_end))
         return need <= b_safe
 
+    def _holding_off(self, a: CAVAgent) -> bool:
+        """True while CAV ``a`` waits after an aborted lane change
+        (coordination.restart_after_s). The others' plans reacted to its lane change over
+        V2V; a trial made before they have reacted to its abort sees a corridor that its
+        own lane change opened, and would start and abort again at every other step."""
+        if a.aborted_at is None:
+            return False
+        wait = round(self.cfg.coordination.restart_after_s / self.cfg.planner.dt)
+        return self._step - a.aborted_at < wait
+
     def group_trial(self, group: list[CAVAgent], snap, pred, all_or_nothing: bool):
         """LC_feasible of each CAV of a group changing together, as its trial LC plan (None
         if infeasible); each sees the others' virtual vehicles, a group of one is a solo
@@ -370,12 +382,7 @@ class Coordinator:
         Trials do not touch the warm start. Returns (results, indices that were solved)."""
         idx = {a.index for a in group}
         reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
-        # Hysteresis after an abort: a CAV that has aborted a lane change starts again only
-        # where the corridor leaves coordination.restart_margin of play at every stage, so
-        # that a corridor that opens and closes by centimetres from step to step does not
-        # start and abort a lane change at every step.
-        restart = self.cfg.coordination.restart_margin
-        ok = {a.index: self._precheck(reqs[a.index], restart if a.stats.aborts else 0.0)
+        ok = {a.index: self._precheck(reqs[a.index]) and not self._holding_off(a)
               for a in group}
         for a in group:
             if not ok[a.index]:
@@ -407,6 +414,7 @@ class Coordinator:
     # ---------------------------------------------------------------- the step
     def step(self, snap: Snapshot, step: int, t: float) -> np.ndarray:
         """Decide every CAV's input for this step: array (n_cav, 2) of [a, delta]."""
+        self._step = step
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.planner.sigma2)
         self._occ = {}
@@ -480,6 +488,7 @@ class Coordinator:
             a.in_tl = True
         else:
             a.stats.aborts += 1
+            a.aborted_at = self._step
         a.mode = self.policy.end_lane_change(self, a, done)
 
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:

@@ -77,7 +77,7 @@ VARIANTS = (
     _undo("abort-back-across", "31", "coordination", keep_tl_after_crossing=False),
     _undo("front-in-lane-only", "37", "coordination", front_over_plan=False),
     _undo("no-rear-safety", "39", "coordination", rear_safe_decel=0.0),
-    _undo("restart-anywhere", "40", "coordination", restart_margin=0.0),
+    _undo("restart-at-once", "40", "coordination", restart_after_s=0.0),
 )
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
