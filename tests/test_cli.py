@@ -396,6 +396,7 @@ _BAD_CONFIGS = [
     (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
     (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
+    (b"[planner]\nbrake_jerk = -2\n", "planner.brake_jerk"),
 ]
 
 

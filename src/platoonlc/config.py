@@ -75,6 +75,11 @@ class PlannerParams:
             the chain collisions of the synthetic benchmark. False gives the paper's rows.
         terminal_brake: deceleration b_term of the terminal safe-stopping condition on the
             last ACC row [m/s^2] (not in the paper; see docs/deviations).
+        brake_jerk: jerk j with which the CAV builds its braking up in the two
+            safe-stopping rows [m/s^3]: the stopping distance v^2 / (2 b_term) gains
+            v (a + b_term) / (2 j), what the CAV drives while its acceleration a ramps down
+            to -b_term (first order in the ramp time). 0: braking at once (the default,
+            whose per-step rate bound allows 40 m/s^3; the realistic preset sets 2).
         c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
         c_psi: tracking weight of e_psi [1/rad].
         c_v: tracking weight of v [s/m].
@@ -128,6 +133,7 @@ class PlannerParams:
     c_s_terminal: float = 40000.0
     safe_stop_now: bool = True
     terminal_brake: float = 3.0
+    brake_jerk: float = 0.0
     c_y: float = 3.0
     c_psi: float = 3.0
     c_v: float = 2.0
@@ -156,6 +162,8 @@ class PlannerParams:
         for f in ("dt", "terminal_brake", "heading_max", "rti_tol", "c_s_terminal"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")
+        if not self.brake_jerk >= 0:
+            raise ConfigError(f"planner.brake_jerk must be >= 0, got {self.brake_jerk!r}")
         if self.lane_set not in LANE_SETS:
             raise ConfigError(f"planner.lane_set must be one of {', '.join(LANE_SETS)}, "
                               f"got {self.lane_set!r}")

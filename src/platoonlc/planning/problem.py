@@ -15,8 +15,10 @@ the ACC row ``s_k - eps_k``. Two ACC rows are safe-stopping rows instead: row 0 
 ``s_1 + v_1^2 / (2 b_term) - eps_0`` (stop behind every leader that brakes from now) and
 the last one ``s_N + v_N^2 / (2 b_term) - eps`` (stop behind the predicted leader, from the
 plan's last state; ``planner.safe_stop_terminal = False`` makes it the plain row on s_N);
-the terminal slack is scaled so that a metre of it costs ``c_s_terminal``. The rows bound
-s_1 .. s_{N-2} and s_N (s_{N-1} lies between them).
+the terminal slack is scaled so that a metre of it costs ``c_s_terminal``. With
+``planner.brake_jerk`` > 0 both stopping distances also count the ramp of the braking,
+``v (a + b_term) / (2 j)``. The rows bound s_1 .. s_{N-2} and s_N (s_{N-1} lies between
+them).
 
 Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
 vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
@@ -121,6 +123,14 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     g = []
     curv = ca.SX(lay.nw, lay.nw)
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
+
+    def stopping(v, a):
+        """Stopping distance [m] from speed v [m/s] with acceleration a [m/s^2]: braking at
+        b_term, built up at planner.brake_jerk (at once if 0)."""
+        dist = v ** 2 / (2 * pp.terminal_brake)
+        if pp.brake_jerk > 0:
+            dist += v * ca.fmax(a + pp.terminal_brake, 0) / (2 * pp.brake_jerk)
+        return dist
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
         # Speed is tracked along the lane (v cos e_psi), so weaving cannot "save" speed
@@ -162,7 +172,7 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
         if k == 0:
             # Safe stopping after this step against every leader braking from now: with
             # x_0 fixed, s_1 and v_1 = v_0 + dt a_0 depend on stage 0 only.
-            g.append(z_next[0] + z_next[3] ** 2 / (2 * pp.terminal_brake) - u[2])
+            g.append(z_next[0] + stopping(z_next[3], u[0]) - u[2])
         elif k < n - 1:
             g.append(x[0] - u[2])
         elif pp.safe_stop_terminal:
@@ -170,7 +180,7 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             # u_{N-1}) (stage-local through F): own braking distance counted in. Its slack
             # is scaled so that one metre of it costs c_s_terminal while the cost gradient
             # stays c_s (a 40x larger linear cost doubled the QP time).
-            g.append(z_next[0] + z_next[3] ** 2 / (2 * pp.terminal_brake)
+            g.append(z_next[0] + stopping(z_next[3], u[0])
                      - u[2] * (pp.c_s / pp.c_s_terminal))
         else:
             g.append(z_next[0] - u[2])  # the paper's ACC row, on s_N
