@@ -30,6 +30,10 @@ def test_the_stopping_distance_counts_the_braking_ramp_only_with_a_brake_jerk():
     assert NG_STAGE == NX + 3
     s1, v1, b = 0.05 * 10.0, 10.0 + 0.05 * 1.0, CFG.planner.terminal_brake
     assert brake_now_row() == pytest.approx(s1 + v1**2 / (2 * b))
-    # Built up at 2 m/s^3 from +1 m/s^2 to -3 m/s^2: 2 s, of which half is lost at v1.
-    assert brake_now_row(brake_jerk=2.0) == pytest.approx(
-        s1 + v1**2 / (2 * b) + v1 * (1.0 + b) / (2 * 2.0))
+    # Built up at 2 m/s^3 from +1 m/s^2 to -3 m/s^2 it takes 2 s: 2 v1 - 2 m (a: +1 to -3
+    # over 2 s, so s = v1 t + t^2/2 - t^3/3) to the ramp's end, at v1 - 2 m/s, then the
+    # stop at 3 m/s^2.
+    t = 2.0
+    ramp = v1 * t + 1.0 * t**2 / 2 - 2.0 * t**3 / 6
+    v_r = v1 + 1.0 * t - 2.0 * t**2 / 2
+    assert brake_now_row(brake_jerk=2.0) == pytest.approx(s1 + ramp + v_r**2 / (2 * b))

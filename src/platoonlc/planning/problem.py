@@ -16,9 +16,9 @@ the ACC row ``s_k - eps_k``. Two ACC rows are safe-stopping rows instead: row 0 
 the last one ``s_N + v_N^2 / (2 b_term) - eps`` (stop behind the predicted leader, from the
 plan's last state; ``planner.safe_stop_terminal = False`` makes it the plain row on s_N);
 the terminal slack is scaled so that a metre of it costs ``c_s_terminal``. With
-``planner.brake_jerk`` > 0 both stopping distances also count the ramp of the braking,
-``v (a + b_term) / (2 j)``. The rows bound s_1 .. s_{N-2} and s_N (s_{N-1} lies between
-them).
+``planner.brake_jerk`` > 0 both stopping distances also count the ramp of the braking
+from the stage's acceleration to -b_term (see ``stopping``). The rows bound
+s_1 .. s_{N-2} and s_N (s_{N-1} lies between them).
 
 Cost (6a) in least-squares form, ``f = ||r(w, p)||^2 + c_s * sum_k eps_k``: the residual
 vector ``r`` holds every weighted tracking, input and input-rate term. IPOPT uses ``f`` with
@@ -126,10 +126,14 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
 
     def stopping(v, a):
         """Stopping distance [m] from speed v [m/s] with acceleration a [m/s^2]: braking at
-        b_term, built up at planner.brake_jerk (at once if 0)."""
-        dist = v ** 2 / (2 * pp.terminal_brake)
+        b = b_term, built up at j = planner.brake_jerk (at once if 0). The ramp from a to -b
+        takes t = (a + b) / j; it is exact while the CAV still moves at the ramp's end (it
+        errs by under 0.2 m below 1 m/s, where the CAV stops during the ramp)."""
+        b = pp.terminal_brake
+        dist = v ** 2 / (2 * b)
         if pp.brake_jerk > 0:
-            dist += v * ca.fmax(a + pp.terminal_brake, 0) / (2 * pp.brake_jerk)
+            t = ca.fmax(a + b, 0) / pp.brake_jerk
+            dist += v * t * (a + b) / (2 * b) + t ** 2 * ((2 * a - b) / 6 + (a - b) ** 2 / (8 * b))
         return dist
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
