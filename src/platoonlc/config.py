@@ -222,6 +222,10 @@ class CoordinationParams:
             would have to brake harder than this to stay d_safe behind the trial plan's
             last state, the safety criterion of MOBIL (Kesting, Treiber and Helbing 2007,
             b_safe = 4 m/s^2) [m/s^2]; 0 turns the check off (the paper: none).
+        lc_start_stop_safe: a lane change starts only if its trial plan keeps the brake-now
+            row without slack: the CAV can still stop behind the car ahead in the lane it
+            leaves (the realistic preset; its jerk-limited car cannot undo a lane change
+            that first speeds up towards a slow leader). False: slack allowed (the default).
         restart_after_s: after an aborted lane change a CAV makes no LC_feasible trial for
             this long, so that the plans of the others, which reacted over V2V to its lane
             change, have reacted to its abort too [s]; 0: at once (the paper).
@@ -244,6 +248,7 @@ class CoordinationParams:
     front_over_plan: bool = True
     rear_safe_decel: float = 4.0
     restart_after_s: float = 0.25
+    lc_start_stop_safe: bool = False
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:

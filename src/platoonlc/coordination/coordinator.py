@@ -33,6 +33,10 @@ from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
 
+#: brake-now slack [m] up to which a trial plan counts as able to stop
+#: (coordination.lc_start_stop_safe): the solvers' feasibility tolerance, with margin
+STOP_SLACK_TOL_M = 1e-3
+
 
 @dataclass
 class AgentStats:
@@ -46,6 +50,8 @@ class AgentStats:
         prechecks_rejected: LC_feasible answered False by the corridor pre-check alone [-].
         rear_unsafe: feasible trials refused because an NPC behind in the TL would have to
             brake harder than coordination.rear_safe_decel [-].
+        stop_unsafe: feasible trials refused because the plan needs slack in the brake-now
+            row (coordination.lc_start_stop_safe) [-].
         fallback_steps: steps driven on the fallback action [-].
         aborts: LC -> LK aborts [-].
         solve_ms: wall time of every solver call [ms].
@@ -57,6 +63,7 @@ class AgentStats:
     lc_trials_feasible: int = 0
     prechecks_rejected: int = 0
     rear_unsafe: int = 0
+    stop_unsafe: int = 0
     fallback_steps: int = 0
     aborts: int = 0
     solve_ms: list = field(default_factory=list)
@@ -236,17 +243,19 @@ class Coordinator:
         u_prev = np.array([snap.a[r], snap.delta[r]])
         kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
         d_gap = cfg.planner.d_gap
+        jerk = cfg.planner.brake_jerk
         co = cfg.coordination
         if mode is Mode.LC:
             # OL front (slacked) only while the CAV is still in the OL.
             guess = self._ey_guess(a, snap)
             in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band) & co.lc_ol_front
             ol_front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
-                                   pred, d_gap, cfg.planner.terminal_brake)
+                                   pred, d_gap, cfg.planner.terminal_brake, jerk)
             front = np.where(in_ol, ol_front, np.inf)
             occupants = self._tl_occupants(a, snap, pred, lc_group or set())
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
-            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake)
+            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake,
+                                   jerk)
             # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
             now = ol_front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
                 else tl_front[0]
@@ -274,7 +283,7 @@ class Coordinator:
         own = (ey_lo - 0.5 * snap.width[r], ey_hi + 0.5 * snap.width[r])
         bands = [cfg.road.lane_bounds(lane), own]
         front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
-                            cfg.planner.terminal_brake)
+                            cfg.planner.terminal_brake, jerk)
         s_ref, d_des, v_des = None, 0.0, self.v_des
         if mode is Mode.GR:
             ref, d_des = self.gap_target(a, snap, pred)
@@ -404,6 +413,10 @@ class Coordinator:
                 a.stats.lc_trials_feasible += 1
                 if not self._rear_safe(a, res, snap, pred, idx):
                     a.stats.rear_unsafe += 1
+                    out[a.index] = None
+                elif (self.cfg.coordination.lc_start_stop_safe
+                      and res.slack[0] > STOP_SLACK_TOL_M):
+                    a.stats.stop_unsafe += 1
                     out[a.index] = None
             elif all_or_nothing:
                 for b in group:

@@ -145,3 +145,19 @@ def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):
         return tuple(zi + dt * ri for zi, ri in zip(z, rhs, strict=True))
     return z + dt * rhs
 
+
+def stopping_distance(v, a, brake: float, jerk: float, lib=np):
+    """Distance [m] a vehicle at speed v [m/s] with acceleration a [m/s^2] needs to stop
+    when it brakes at ``brake`` [m/s^2], built up at ``jerk`` [m/s^3] (at once if 0).
+
+    The ramp from a to -brake takes t = (a + brake) / jerk; the result is exact while the
+    vehicle still moves at the ramp's end, and under 0.2 m short below 1 m/s (for brake 3,
+    jerk 2), where it stops during the ramp. ``lib`` is numpy or casadi.
+    """
+    b = brake
+    dist = v ** 2 / (2 * b)
+    if jerk > 0:
+        t = lib.fmax(a + b, 0) / jerk
+        dist = (dist + v * t * (a + b) / (2 * b)
+                + t ** 2 * ((2 * a - b) / 6 + (a - b) ** 2 / (8 * b)))
+    return dist

@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import euler_step
+from platoonlc.models.vehicle import euler_step, stopping_distance
 
 NX = 7  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev, sigma]
 NU = 3  #: planner input size [a, delta, eps]
@@ -125,16 +125,8 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
 
     def stopping(v, a):
-        """Stopping distance [m] from speed v [m/s] with acceleration a [m/s^2]: braking at
-        b = b_term, built up at j = planner.brake_jerk (at once if 0). The ramp from a to -b
-        takes t = (a + b) / j; it is exact while the CAV still moves at the ramp's end (it
-        errs by under 0.2 m below 1 m/s, where the CAV stops during the ramp)."""
-        b = pp.terminal_brake
-        dist = v ** 2 / (2 * b)
-        if pp.brake_jerk > 0:
-            t = ca.fmax(a + b, 0) / pp.brake_jerk
-            dist += v * t * (a + b) / (2 * b) + t ** 2 * ((2 * a - b) / 6 + (a - b) ** 2 / (8 * b))
-        return dist
+        """The CAV's stopping distance [m] at b_term, built up at planner.brake_jerk."""
+        return stopping_distance(v, a, pp.terminal_brake, pp.brake_jerk, lib=ca)
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
         # Speed is tracked along the lane (v cos e_psi), so weaving cannot "save" speed

@@ -25,6 +25,8 @@ class SolverStats:
         prechecks_rejected: LC_feasible answered by the corridor pre-check alone [-].
         rear_unsafe: feasible trials refused by the rear-safety criterion
             (coordination.rear_safe_decel) [-].
+        stop_unsafe: feasible trials refused for brake-now slack
+            (coordination.lc_start_stop_safe) [-].
         fallback_steps: CAV-steps driven on the fallback action [-].
         aborts: LC -> LK aborts [-].
     """
@@ -39,6 +41,7 @@ class SolverStats:
     fallback_steps: int
     aborts: int
     rear_unsafe: int = 0
+    stop_unsafe: int = 0
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         fallback_steps=sum(a.stats.fallback_steps for a in agents),
         aborts=sum(a.stats.aborts for a in agents),
         rear_unsafe=sum(a.stats.rear_unsafe for a in agents),
+        stop_unsafe=sum(a.stats.stop_unsafe for a in agents),
     )
     return RunSummary(
         strategy=strategy, scene_id=scene.id,
