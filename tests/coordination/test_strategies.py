@@ -208,20 +208,25 @@ def test_rear_required_decel_known_answer():
     assert rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 117.0, 10.0) == np.inf
 
 
+def facilitator_after_one_step(npcs, **coordination):
+    """The facilitator of PLATOON among ``npcs`` after the first step, with the
+    coordination fields ``coordination`` changed."""
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination, **coordination))
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    coord.step(snapshot(PLATOON, npcs), 0, 0.0)
+    return coord.agents[0]
+
+
 @pytest.mark.parametrize("b_safe", [4.0, 0.0])
 def test_a_lane_change_that_would_cut_off_a_faster_tl_car_does_not_start(b_safe):
     """A TL car 30 m behind the facilitator closes in at 9 m/s: the LC corridor stays open
     over the horizon, so the trial is feasible, but the car would have to brake at about
     7 m/s^2 behind the plan's end. With the rear-safety criterion (4 m/s^2) the facilitator
     keeps its lane; with it off (the paper) it starts."""
-    import dataclasses
-
-    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
-                                                       rear_safe_decel=b_safe))
-    snap = snapshot(PLATOON, [(70.0, TL, 19.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)])
-    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
-    coord.step(snap, 0, 0.0)
-    f = coord.agents[0]
+    f = facilitator_after_one_step([(70.0, TL, 19.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)],
+                                   rear_safe_decel=b_safe)
     assert f.stats.lc_trials_feasible >= 1
     if b_safe > 0:
         assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
@@ -277,14 +282,8 @@ def test_a_lane_change_that_cannot_stop_behind_the_ol_leader_does_not_start(stop
     behind it if it braked now (the brake-now row needs slack), but the TL beside it is
     open. With coordination.lc_start_stop_safe (the realistic preset) the lane change does
     not start; by default it does."""
-    import dataclasses
-
-    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
-                                                       lc_start_stop_safe=stop_safe))
-    snap = snapshot(PLATOON, [(40.0, TL, 10.0), (200.0, TL, 10.0), (112.0, 0.0, 5.0)])
-    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
-    coord.step(snap, 0, 0.0)
-    f = coord.agents[0]
+    f = facilitator_after_one_step([(40.0, TL, 10.0), (200.0, TL, 10.0), (112.0, 0.0, 5.0)],
+                                   lc_start_stop_safe=stop_safe)
     assert f.stats.lc_trials_feasible >= 1
     if stop_safe:
         assert f.mode is Mode.LK and f.stats.stop_unsafe >= 1
