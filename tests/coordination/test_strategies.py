@@ -251,31 +251,6 @@ def test_after_an_abort_a_cav_waits_before_it_tries_again(since, tries):
         assert f.stats.lc_trials == 0 and f.mode is Mode.LK
 
 
-def test_a_cav_leader_is_credited_its_braking_ramp_and_an_npc_is_not():
-    from platoonlc.coordination.perception import Predictions, front_bound
-    from platoonlc.models.vehicle import stopping_distance
-
-    # Row 0 is me; a CAV (row 1) and an NPC (row 2) ahead, both at 10 m/s, a = +1 m/s^2.
-    snap = snapshot([(100.0, 0.0, 10.0), (130.0, 0.0, 10.0)], [(130.0, 0.0, 10.0)])
-    snap = Snapshot(**{**snap.__dict__, "a": np.array([0.0, 1.0, 1.0])})
-    k = np.arange(3)
-    pred = Predictions(s=np.array([100.0, 130.0, 130.0])[:, None] + 0.5 * k,
-                       e_y=np.zeros((3, 3)), v=np.full((3, 3), 10.0))
-    b, j, d_gap = 3.0, 2.0, CFG.planner.d_gap
-    cav_only = front_bound(0, np.array([1]), snap, pred, d_gap, b, j)
-    npc_only = front_bound(0, np.array([2]), snap, pred, d_gap, b, j)
-    ds_cav = float(d_safe(d_gap, L_CAR, L_CAR))
-    ds_npc = float(d_safe(d_gap, L_CAR, L_NPC))
-    assert cav_only[0] == pytest.approx(130.0 + stopping_distance(10.0, 1.0, b, j) - ds_cav)
-    assert cav_only[0] > 130.0 + 10.0**2 / (2 * b) - ds_cav + 5.0  # the ramp: metres more
-    assert npc_only[0] == pytest.approx(130.0 + 10.0**2 / (2 * b) - ds_npc)
-    # At the end of its plan the CAV leader holds its speed: the ramp from a = 0.
-    assert cav_only[-1] == pytest.approx(131.0 - ds_cav + stopping_distance(10.0, 0.0, b, j))
-    # Without a jerk (the default) both brake at once.
-    assert front_bound(0, np.array([1]), snap, pred, d_gap, b)[0] == pytest.approx(
-        130.0 + 10.0**2 / (2 * b) - ds_cav)
-
-
 @pytest.mark.parametrize("stop_safe", [False, True])
 def test_a_lane_change_that_cannot_stop_behind_the_ol_leader_does_not_start(stop_safe):
     """A slow car 12 m ahead of the facilitator in the OL: the facilitator could not stop

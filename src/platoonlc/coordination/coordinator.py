@@ -243,19 +243,17 @@ class Coordinator:
         u_prev = np.array([snap.a[r], snap.delta[r]])
         kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
         d_gap = cfg.planner.d_gap
-        jerk = cfg.planner.brake_jerk
         co = cfg.coordination
         if mode is Mode.LC:
             # OL front (slacked) only while the CAV is still in the OL.
             guess = self._ey_guess(a, snap)
             in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band) & co.lc_ol_front
             ol_front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
-                                   pred, d_gap, cfg.planner.terminal_brake, jerk)
+                                   pred, d_gap, cfg.planner.terminal_brake)
             front = np.where(in_ol, ol_front, np.inf)
             occupants = self._tl_occupants(a, snap, pred, lc_group or set())
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
-            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake,
-                                   jerk)
+            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake)
             # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
             now = ol_front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
                 else tl_front[0]
@@ -283,7 +281,7 @@ class Coordinator:
         own = (ey_lo - 0.5 * snap.width[r], ey_hi + 0.5 * snap.width[r])
         bands = [cfg.road.lane_bounds(lane), own]
         front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
-                            cfg.planner.terminal_brake, jerk)
+                            cfg.planner.terminal_brake)
         s_ref, d_des, v_des = None, 0.0, self.v_des
         if mode is Mode.GR:
             ref, d_des = self.gap_target(a, snap, pred)

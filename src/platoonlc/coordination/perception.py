@@ -9,7 +9,6 @@ import numpy as np
 
 from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.road import Road
-from platoonlc.models.vehicle import stopping_distance
 from platoonlc.traffic.prediction import predict_npc
 
 
@@ -73,16 +72,14 @@ def occupies(pred: Predictions, rows: np.ndarray, width: np.ndarray, band) -> np
 
 
 def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
-                d_gap: float, brake: float | None = None, jerk: float = 0.0) -> np.ndarray:
+                d_gap: float, brake: float | None = None) -> np.ndarray:
     """Upper bound on s_k, min_j E[s_j,k] - d_safe, over ``rows`` ahead of ``me``; +inf if none.
 
     With ``brake`` [m/s^2] the first and the last entries are the bounds of the planner's
     safe-stopping rows: entry 0 is where each leader stops if it brakes at ``brake`` from
     now, s_j + v_j^2 / (2 brake), minus d_safe; entry N credits each leader's predicted
-    state the same way. With ``jerk`` > 0 (planner.brake_jerk) a CAV leader, which builds
-    its braking up at that jerk as ``me`` does, is credited its ramp too (from its
-    acceleration now, and from holding its speed at the end of its shared plan); an NPC
-    brakes at once.
+    state the same way. Every leader is assumed to brake at once, whatever its own jerk
+    limit (``me`` counts its own ramp in the planner's rows, planner.brake_jerk).
     """
     ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
     if ahead.size == 0:
@@ -91,14 +88,8 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     bound = pred.s[ahead] - ds[:, None]
     out = np.min(bound, axis=0)
     if brake is not None:
-        cav = snap.is_cav[ahead]
-        ramp = jerk if jerk > 0 else 0.0
-        stop_n = np.where(cav, stopping_distance(pred.v[ahead, -1], 0.0, brake, ramp),
-                          pred.v[ahead, -1] ** 2 / (2.0 * brake))
-        stop_0 = np.where(cav, stopping_distance(snap.v[ahead], snap.a[ahead], brake, ramp),
-                          snap.v[ahead] ** 2 / (2.0 * brake))
-        out[-1] = np.min(bound[:, -1] + stop_n)
-        out[0] = np.min(snap.s[ahead] + stop_0 - ds)
+        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * brake))
+        out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * brake) - ds)
     return out
 
 
