@@ -224,8 +224,9 @@ class CoordinationParams:
             b_safe = 4 m/s^2) [m/s^2]; 0 turns the check off (the paper: none).
         lc_start_stop_safe: a lane change starts only if its trial plan keeps the brake-now
             row without slack: the CAV can still stop behind the car ahead in the lane it
-            leaves (the realistic preset; its jerk-limited car cannot undo a lane change
-            that first speeds up towards a slow leader). False: slack allowed (the default).
+            leaves (meant for a jerk-limited car, which cannot undo a lane change that
+            first speeds up towards a slow leader; off in every preset, see
+            docs/deviations.md 42). False: slack allowed.
         restart_after_s: after an aborted lane change a CAV makes no LC_feasible trial for
             this long, so that the plans of the others, which reacted over V2V to its lane
             change, have reacted to its abort too [s]; 0: at once (the paper).

@@ -255,7 +255,7 @@ def test_after_an_abort_a_cav_waits_before_it_tries_again(since, tries):
 def test_a_lane_change_that_cannot_stop_behind_the_ol_leader_does_not_start(stop_safe):
     """A slow car 12 m ahead of the facilitator in the OL: the facilitator could not stop
     behind it if it braked now (the brake-now row needs slack), but the TL beside it is
-    open. With coordination.lc_start_stop_safe (the realistic preset) the lane change does
+    open. With coordination.lc_start_stop_safe the lane change does
     not start; by default it does."""
     f = facilitator_after_one_step([(40.0, TL, 10.0), (200.0, TL, 10.0), (112.0, 0.0, 5.0)],
                                    lc_start_stop_safe=stop_safe)
