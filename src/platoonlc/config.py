@@ -76,10 +76,9 @@ class PlannerParams:
         terminal_brake: deceleration b_term of the terminal safe-stopping condition on the
             last ACC row [m/s^2] (not in the paper; see docs/deviations).
         brake_jerk: jerk j with which the CAV builds its braking up in the two
-            safe-stopping rows [m/s^3]: the stopping distance v^2 / (2 b_term) gains
-            v (a + b_term) / (2 j), what the CAV drives while its acceleration a ramps down
-            to -b_term (first order in the ramp time). 0: braking at once (the default,
-            whose per-step rate bound allows 40 m/s^3; the realistic preset sets 2).
+            safe-stopping rows [m/s^3] (models.vehicle.stopping_distance). 0: braking at
+            once, in every preset (docs/deviations.md 41 measures 2 with the realistic
+            preset).
         c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
         c_psi: tracking weight of e_psi [1/rad].
         c_v: tracking weight of v [s/m].
