@@ -71,6 +71,16 @@ def occupies(pred: Predictions, rows: np.ndarray, width: np.ndarray, band) -> np
     return np.any(lateral_overlap(pred.e_y[rows], width[rows, None], lo, hi), axis=1)
 
 
+def _ahead(me: int, rows: np.ndarray, snap: Snapshot) -> np.ndarray:
+    """The rows of ``rows`` ahead of ``me`` (larger s)."""
+    return rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
+
+
+def _behind(me: int, rows: np.ndarray, snap: Snapshot) -> np.ndarray:
+    """The rows of ``rows`` other than ``me`` not ahead of it."""
+    return rows[(snap.s[rows] <= snap.s[me]) & (rows != me)]
+
+
 def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
                 d_gap: float, brake: float | None = None) -> np.ndarray:
     """Upper bound on s_k, min_j E[s_j,k] - d_safe, over ``rows`` ahead of ``me``; +inf if none.
@@ -81,7 +91,7 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     state the same way. Every leader is assumed to brake at once, whatever its own jerk
     limit (``me`` counts its own ramp in the planner's rows, planner.brake_jerk).
     """
-    ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
+    ahead = _ahead(me, rows, snap)
     if ahead.size == 0:
         return np.full(pred.s.shape[1], np.inf)
     ds = d_safe(d_gap, snap.length[me], snap.length[ahead])
@@ -96,7 +106,7 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
 def rear_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
                d_gap: float) -> np.ndarray:
     """Lower bound on s_k, max_j E[s_j,k] + d_safe, over ``rows`` behind ``me``; -inf if none."""
-    behind = rows[(snap.s[rows] <= snap.s[me]) & (rows != me)]
+    behind = _behind(me, rows, snap)
     if behind.size == 0:
         return np.full(pred.s.shape[1], -np.inf)
     ds = d_safe(d_gap, snap.length[me], snap.length[behind])
@@ -109,7 +119,7 @@ def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predict
     to stay d_safe behind ``me`` once ``me`` has reached ``(s_end, v_end)`` at the end of the
     horizon: (v_j - v_end)^2 / (2 (s_end - s_j - d_safe)) over the predicted states at N of
     those closing in; +inf if one is already within d_safe, 0 if none closes in."""
-    behind = rows[(snap.s[rows] <= snap.s[me]) & (rows != me)]
+    behind = _behind(me, rows, snap)
     if behind.size == 0:
         return 0.0
     gap = s_end - pred.s[behind, -1] - d_safe(d_gap, snap.length[me], snap.length[behind])
@@ -122,7 +132,7 @@ def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predict
 
 def nearest_ahead(me: int, rows: np.ndarray, snap: Snapshot) -> int:
     """Row of the nearest vehicle of ``rows`` ahead of ``me``, or -1."""
-    ahead = rows[(snap.s[rows] > snap.s[me]) & (rows != me)]
+    ahead = _ahead(me, rows, snap)
     if ahead.size == 0:
         return -1
     return int(ahead[np.argmin(snap.s[ahead])])
