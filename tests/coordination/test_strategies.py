@@ -249,6 +249,7 @@ def test_after_an_abort_a_cav_waits_before_it_tries_again(since, tries):
         assert f.stats.lc_trials >= 1 and f.mode is Mode.LC
     else:
         assert f.stats.lc_trials == 0 and f.mode is Mode.LK
+        assert f.stats.prechecks_rejected == 0  # waiting is not a pre-check answer
 
 
 @pytest.mark.parametrize("stop_safe", [False, True])

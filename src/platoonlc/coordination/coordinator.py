@@ -388,10 +388,13 @@ class Coordinator:
         trial. With ``all_or_nothing`` no solve runs unless every pre-check passes.
         Trials do not touch the warm start. Returns (results, indices that were solved)."""
         idx = {a.index for a in group}
-        reqs = {a.index: self._request(a, Mode.LC, snap, pred, idx) for a in group}
-        ok = {a.index: self._precheck(reqs[a.index]) and not self._holding_off(a)
-              for a in group}
+        reqs, ok = {}, {}
         for a in group:
+            if self._holding_off(a):
+                ok[a.index] = False  # waiting after an abort: not tried, not pre-checked
+                continue
+            reqs[a.index] = self._request(a, Mode.LC, snap, pred, idx)
+            ok[a.index] = self._precheck(reqs[a.index])
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
         if all_or_nothing and not all(ok.values()):
