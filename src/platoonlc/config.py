@@ -294,6 +294,8 @@ class SimulationParams:
         steer_reversal_threshold: the same for the steering angle [rad].
         chatter_window: a reversal this soon after the previous one counts as input
             chatter [s] (traffic makes a CAV reverse in seconds, chatter at every step).
+        stop_at_collision: end the run at its first collision (bodies cannot drive
+            through each other); False runs on and counts every colliding pair.
     """
 
     duration: float = 25.0
@@ -307,6 +309,7 @@ class SimulationParams:
     reversal_threshold: float = 0.2
     steer_reversal_threshold: float = 0.005
     chatter_window: float = 0.25
+    stop_at_collision: bool = True
 
     def __post_init__(self) -> None:
         for f in ("reversal_threshold", "steer_reversal_threshold", "chatter_window"):

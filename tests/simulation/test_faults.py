@@ -169,3 +169,23 @@ def test_emergency_braking_avoids_the_rear_end_collision_with_a_9_ms2_driver():
     assert a.min() == pytest.approx(-9.0)  # the physical limit, not the planner's -3
     # The brakes build up at the actuator's 40 m/s^3 (2 m/s^2 per step), never at once.
     assert (-np.diff(a, axis=0)).max() <= 40.0 * 0.05 + 1e-9
+
+
+def test_a_collision_ends_the_run_and_is_no_completion():
+    # The same rear-end collision without emergency braking: the run stops at the first
+    # contact, records it, and counts no completion (bodies do not drive through each other).
+    scene = synthetic_scenes(5, 0)[4]
+    base = Config().replace(faults=FaultParams(hard_brake_events=1),
+                            simulation=dataclasses.replace(Config().simulation, duration=6.0))
+    res = simulate(scene, "passive", base)
+    s = res.summary
+    first = s.first_collision
+    assert first is not None and first["cav_at_fault"]
+    assert s.steps * 0.05 == pytest.approx(first["t"])
+    assert res.log.t.max() == pytest.approx(first["t"] - 0.05)
+    assert first["closing_speed"] > 0.5
+    cav_ids = set(res.log.vehicle_id[res.log.role == "cav"])
+    assert first["rear_id"] in cav_ids and not s.completed
+    on = simulate(scene, "passive", base.replace(simulation=dataclasses.replace(
+        base.simulation, stop_at_collision=False))).summary
+    assert on.steps == 120 and on.first_collision == first

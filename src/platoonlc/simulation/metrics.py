@@ -77,12 +77,16 @@ class RunSummary:
         strategy, scene_id: what ran.
         facilitator: cav_index of the facilitator at the end of the run (None if the
             strategy has none; ``auto`` chooses it during the run).
-        completed: every CAV settled in the TL (LC_complete^i for all i).
+        completed: every CAV settled in the TL (LC_complete^i for all i) and no vehicle
+            collided: a run with a collision is no completion.
         completion_time_s: time from the start until the last CAV completed [s] (None if not).
         cav_completion_s: completion time of each CAV [s] (None where not completed).
         collisions: number of distinct colliding vehicle pairs [-].
         collisions_cav_at_fault: of those, the pairs where a CAV was the rear vehicle [-].
         collision_pairs: [id_a, id_b, first time s] of each.
+        first_collision: the run's first collision (None if none): ``t`` [s], ``rear_id``
+            and ``front_id``, ``cav_at_fault`` (a CAV was the rear vehicle) and
+            ``closing_speed`` [m/s]; the run ends there (simulation.stop_at_collision).
         min_gap_m: smallest bumper gap to the vehicle ahead in the same lane, all vehicles [m].
         min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
         min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.
@@ -105,6 +109,7 @@ class RunSummary:
     collisions: int
     collisions_cav_at_fault: int
     collision_pairs: list
+    first_collision: dict | None
     min_gap_m: float
     min_ttc_s: float
     min_gap_cav_m: float
@@ -134,7 +139,8 @@ def _percentile(x, q) -> float:
 
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
               comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
-              cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0):
+              cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0,
+              first_collision: dict | None = None):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -157,7 +163,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
             min_ttc_cn = min(min_ttc_cn, ttc[mixed].min())
     agents = coord.agents
     times = [a.completed_at for a in agents]
-    completed = all(t is not None for t in times)
+    completed = all(t is not None for t in times) and not collided
     all_ms = np.concatenate([np.asarray(a.stats.solve_ms, float) for a in agents])
     solver = SolverStats(
         solves=sum(a.stats.solves for a in agents),
@@ -178,6 +184,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         cav_completion_s=[None if t is None else round(t, 6) for t in times],
         collisions=len(collided), collisions_cav_at_fault=int(cav_at_fault),
         collision_pairs=[[a, b, t] for (a, b), t in sorted(collided.items())],
+        first_collision=first_collision,
         min_gap_m=float(min_gap), min_ttc_s=float(min_ttc),
         min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
         mode_time_s={str(a.index): {m.value: round(a.mode_steps[m] * dt, 6) for m in Mode}

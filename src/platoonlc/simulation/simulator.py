@@ -101,6 +101,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     cav_u, cav_v = [], []
     collided: dict[tuple[int, int], float] = {}
     cav_at_fault: set[tuple[int, int]] = set()
+    first_collision: dict | None = None
     plans: dict[int, list] = {a.index: [] for a in coord.agents}
     mode_names = np.array([""] * nv, dtype=object)
     npc_delay, npc_brake = 0.0, 0.0
@@ -182,8 +183,14 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                 rear = i if z[0][i] < z[0][j] else j
                 if is_cav[rear]:  # the CAV ran into the vehicle ahead of it: at fault
                     cav_at_fault.add(key)
+                if first_collision is None:
+                    first_collision = collision_record(t + dt, z, i, j, rear, ids, is_cav)
         if progress:
             progress(step + 1, n_steps)
+        if first_collision is not None and sim.stop_at_collision:
+            # Bodies do not drive through each other: the run ends at its first collision.
+            end_step = step + 1
+            break
         done = [a.completed_at for a in coord.agents]
         if (sim.stop_when_complete_s >= 0 and all(c is not None for c in done)
                 and t >= max(done) + sim.stop_when_complete_s):
@@ -200,11 +207,24 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
                         comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
                         cav_at_fault=len(cav_at_fault), aeb_steps=aeb_steps,
+                        first_collision=first_collision,
                         fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
                                    "hard_brakes": [ev.record(ids) for ev in events
                                                    if ev.row is not None]})
     return RunResult(summary=summary, log=frame, cav_inputs=inputs,
                      plans={k: np.array(v) for k, v in plans.items()} if record_plans else None)
+
+
+def collision_record(t: float, z: np.ndarray, i: int, j: int, rear: int, ids: np.ndarray,
+                     is_cav: np.ndarray) -> dict:
+    """The first collision of a run: time [s], the two vehicle ids (rear one first), whether
+    a CAV was the rear vehicle (at fault), and the closing speed [m/s], the magnitude of the
+    two bodies' relative velocity in the road frame at contact."""
+    front = j if rear == i else i
+    vel = z[3] * np.stack([np.cos(z[2]), np.sin(z[2])])
+    closing = float(np.hypot(*(vel[:, rear] - vel[:, front])))
+    return {"t": round(float(t), 6), "rear_id": int(ids[rear]), "front_id": int(ids[front]),
+            "cav_at_fault": bool(is_cav[rear]), "closing_speed": round(closing, 4)}
 
 
 def _executed_plan(agent, n: int) -> np.ndarray:
