@@ -68,8 +68,9 @@ def _config_options(fn):
                       default=None, help="TOML file overriding parameters of the preset.")(fn)
     return click.option("--preset", type=click.Choice(PRESETS), default="default",
                         show_default=True,
-                        help="Shipped configuration: the defaults, the paper's, or realistic "
-                             "rate bounds (platoonlc config --preset NAME shows it).")(fn)
+                        help="Shipped configuration: the defaults, the paper's, realistic "
+                             "rate bounds, or the physical car (platoonlc config --preset "
+                             "NAME shows it).")(fn)
 
 
 def _load(preset: str, config: Path | None) -> Config:

@@ -24,6 +24,7 @@ from pathlib import Path
 import tomli_w
 
 from platoonlc.errors import ConfigError
+from platoonlc.models.plant import PlantParams
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.traffic.eidm import EIDMParams
@@ -38,7 +39,9 @@ SLOT_FORMULAS = ("corrected", "printed")
 #: Longest simulated time a run may ask for [s] (a run is about 0.1 s of CPU per second).
 MAX_DURATION_S = 3600.0
 #: Float fields for which +-inf means "no bound" (every other float must be finite).
-INFINITE_OK = {"planner.heading_max"}
+INFINITE_OK = {"planner.heading_max", "vehicle.lat_accel_max", "vehicle.lat_jerk_max"}
+#: What the safe-stopping rows assume (``planner.safe_distance``).
+SAFE_DISTANCES = ("comfort", "rss")
 #: Speed reference in GR mode (``coordination.gr_speed_ref``).
 GR_SPEED_REFS = ("reference", "v_des")
 
@@ -79,6 +82,16 @@ class PlannerParams:
             safe-stopping rows [m/s^3] (models.vehicle.stopping_distance). 0: braking at
             once, in every preset (docs/deviations.md 41 measures 2 with the realistic
             preset).
+        safe_distance: what the two safe-stopping rows assume: ``comfort`` (the CAV and
+            every leader brake at terminal_brake, at once) or ``rss`` (the rule of
+            Shalev-Shwartz, Shammah and Shashua 2017: the CAV responds after
+            response_time, accelerating meanwhile at its planned acceleration, then brakes
+            at rss_brake, its guaranteed emergency braking; every leader may brake at its
+            worst case from now, an NPC at simulation.npc_max_brake, a CAV at aeb.decel).
+        response_time: rho of the ``rss`` rows [s]: a control step plus the drive/brake
+            actuator's lag (plant.tau_accel), after which the CAV's braking acts.
+        rss_brake: a_brake,min of the ``rss`` rows [m/s^2]: the braking the CAV guarantees
+            after rho (its emergency layer, aeb.decel, brakes at least this hard).
         c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
         c_psi: tracking weight of e_psi [1/rad].
         c_v: tracking weight of v [s/m].
@@ -133,6 +146,9 @@ class PlannerParams:
     safe_stop_now: bool = True
     terminal_brake: float = 3.0
     brake_jerk: float = 0.0
+    safe_distance: str = "comfort"
+    response_time: float = 0.3
+    rss_brake: float = 8.0
     c_y: float = 3.0
     c_psi: float = 3.0
     c_v: float = 2.0
@@ -163,6 +179,14 @@ class PlannerParams:
                 raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")
         if not self.brake_jerk >= 0:
             raise ConfigError(f"planner.brake_jerk must be >= 0, got {self.brake_jerk!r}")
+        if self.safe_distance not in SAFE_DISTANCES:
+            raise ConfigError(f"planner.safe_distance must be one of "
+                              f"{', '.join(SAFE_DISTANCES)}, got {self.safe_distance!r}")
+        if not 0 <= self.response_time <= 5.0:
+            raise ConfigError(f"planner.response_time must be in [0, 5] s, "
+                              f"got {self.response_time!r}")
+        if not self.rss_brake > 0:
+            raise ConfigError(f"planner.rss_brake must be > 0, got {self.rss_brake!r}")
         if self.lane_set not in LANE_SETS:
             raise ConfigError(f"planner.lane_set must be one of {', '.join(LANE_SETS)}, "
                               f"got {self.lane_set!r}")
@@ -226,6 +250,13 @@ class CoordinationParams:
             leaves (meant for a jerk-limited car, which cannot undo a lane change that
             first speeds up towards a slow leader; off in every preset, see
             docs/deviations.md 42). False: slack allowed.
+        lc_duration_s: length of the lane-change path tracked in LC mode [s]: from where
+            and when the lane change starts, a minimum-jerk (quintic) path to the TL centre
+            in this time, e_y and its heading being the LC mode's references at each stage;
+            the terminal set (6g) still puts the plan in the TL at stage N. A 3.8 m lane
+            change in T s peaks at 5.77 D / T^2 of lateral acceleration and takes 0.51 T
+            from 10 to 90 % of the move. 0: the TL centre at every stage (the paper), which
+            makes the lane change as fast as the limits allow.
         restart_after_s: after an aborted lane change a CAV makes no LC_feasible trial for
             this long, so that the plans of the others, which reacted over V2V to its lane
             change, have reacted to its abort too [s]; 0: at once (the paper).
@@ -249,6 +280,7 @@ class CoordinationParams:
     rear_safe_decel: float = 4.0
     restart_after_s: float = 0.25
     lc_start_stop_safe: bool = False
+    lc_duration_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:
@@ -267,6 +299,9 @@ class CoordinationParams:
         if not 0 <= self.restart_after_s <= MAX_DURATION_S:
             raise ConfigError(f"coordination.restart_after_s must be in [0, "
                               f"{MAX_DURATION_S:g}] s, got {self.restart_after_s!r}")
+        if not 0 <= self.lc_duration_s <= MAX_DURATION_S:
+            raise ConfigError(f"coordination.lc_duration_s must be in [0, "
+                              f"{MAX_DURATION_S:g}] s, got {self.lc_duration_s!r}")
         if not self.rear_safe_decel >= 0:
             raise ConfigError(
                 f"coordination.rear_safe_decel must be >= 0, got {self.rear_safe_decel!r}"
@@ -434,6 +469,7 @@ class Config:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     faults: FaultParams = field(default_factory=FaultParams)
     aeb: EmergencyBrakeParams = field(default_factory=EmergencyBrakeParams)
+    plant: PlantParams = field(default_factory=PlantParams)
 
     def __post_init__(self) -> None:
         if abs(self.planner.dt - self.simulation.dt) > 1e-12:
@@ -444,6 +480,10 @@ class Config:
             raise ConfigError(f"faults.hard_brake_decel ({self.faults.hard_brake_decel}) must "
                               f"not exceed simulation.npc_max_brake "
                               f"({self.simulation.npc_max_brake})")
+        if self.planner.safe_distance == "rss" and self.aeb.decel < self.planner.rss_brake:
+            raise ConfigError(f"aeb.decel ({self.aeb.decel}) must be at least the braking "
+                              f"the rss rows count on, planner.rss_brake "
+                              f"({self.planner.rss_brake})")
         if self.aeb.decel < -self.vehicle.a_min:
             raise ConfigError(f"aeb.decel ({self.aeb.decel}) must be at least the planner's "
                               f"braking -vehicle.a_min ({-self.vehicle.a_min})")
@@ -505,7 +545,7 @@ def apply_overrides(cfg: Config, data: dict) -> Config:
 
 #: Shipped presets (``--preset NAME``): ``default`` is :class:`Config` as it is; the others
 #: are TOML files of :mod:`platoonlc.presets` over it.
-PRESETS = ("default", "paper", "realistic")
+PRESETS = ("default", "paper", "realistic", "physical")
 
 
 def preset_config(name: str = "default") -> Config:

@@ -81,3 +81,28 @@ def test_road_geometry():
     assert road.road_bounds() == pytest.approx((-1.9, 5.7))
     with pytest.raises(ValueError, match="curvature"):
         Road(curvature=0.5)
+
+
+def test_lateral_limits_bound_steering_by_speed():
+    import math
+
+    from platoonlc.models.vehicle import VehicleParams
+    vp = VehicleParams(rate_bounds="per_second", lat_accel_max=3.0, lat_jerk_max=5.0)
+    wb = vp.wheelbase
+    d_max, rate = vp.steer_limits(np.array([20.0, 5.0, 0.0]), 0.05)
+    # 3 m/s^2 at 20 m/s: atan(3 L / 400); 5 m/s^3: 0.05 * 5 L / 400 rad per step.
+    assert d_max[0] == pytest.approx(math.atan(3.0 * wb / 400.0))
+    assert rate[0] == pytest.approx(0.05 * 5.0 * wb / 400.0)
+    # Slow, Table 2's limits hold: 0.4 rad and 0.3 rad/s (per second: 0.015 per step).
+    assert d_max[1] == pytest.approx(0.4) and rate[1] == pytest.approx(0.015)
+    assert rate[2] == rate[1]
+    assert not VehicleParams().lateral_limited and vp.lateral_limited
+
+
+def test_rss_stopping_distance_known_answer():
+    from platoonlc.models.vehicle import rss_stopping_distance
+    # 20 m/s, +1 m/s^2 for 0.3 s, then 8 m/s^2: 6 + 0.045 + 20.3^2 / 16.
+    assert rss_stopping_distance(20.0, 1.0, 0.3, 8.0) == pytest.approx(
+        6.0 + 0.045 + 20.3**2 / 16)
+    # Braking already: no acceleration during the response time.
+    assert rss_stopping_distance(20.0, -2.0, 0.3, 8.0) == pytest.approx(6.0 + 400 / 16)

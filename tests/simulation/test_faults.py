@@ -104,7 +104,7 @@ def _braking(active, lead, gap, v, a=(0.0, 0.0, 0.0, 0.0), **fields):
     params = EmergencyBrakeParams(enabled=True, **fields)
     return emergency_braking(np.array(active), np.array([0, 1]), np.array(lead),
                              np.array(gap, float), np.array(v, float), np.array(a, float),
-                             -3.0, params)
+                             -3.0, params)[0]
 
 
 def test_emergency_braking_triggers_on_time_to_collision_and_holds_while_closing():
@@ -121,7 +121,7 @@ def test_emergency_braking_triggers_on_time_to_collision_and_holds_while_closing
     assert list(_braking([False, False], lead, [0.0, -0.1, np.inf, np.inf], v)) == [True, True]
     off = emergency_braking(np.array([True, True]), np.array([0, 1]), np.array(lead),
                             np.array(gap), np.array(v), np.zeros(4), -3.0,
-                            EmergencyBrakeParams())
+                            EmergencyBrakeParams())[0]
     assert not off.any()
 
 
@@ -189,3 +189,24 @@ def test_a_collision_ends_the_run_and_is_no_completion():
     on = simulate(scene, "passive", base.replace(simulation=dataclasses.replace(
         base.simulation, stop_at_collision=False))).summary
     assert on.steps == 120 and on.first_collision == first
+
+
+def test_emergency_braking_on_an_rss_violation_only_when_an_event_breaks_the_rule():
+    # CAV 0 at 20 m/s, 10 m behind an NPC at 20 m/s: RSS with rho 0.3 s, 8 m/s^2 against
+    # 9 m/s^2 needs 20 * 0.3 + 400 / 16 - 400 / 18 = 8.78 m, kept. At 6 m it is broken.
+    rss = (0.3, 8.0, np.array([9.0, 9.0, 9.0, 9.0]))
+    params = EmergencyBrakeParams(enabled=True)
+
+    def run(gap, was_ok, active=False):
+        return emergency_braking(np.array([active, False]), np.array([0, 1]),
+                                 np.array([2, -1, -1, -1]), np.array([gap, np.inf, 0, 0]),
+                                 np.array([20.0, 20.0, 20.0, 20.0]), np.zeros(4), -3.0,
+                                 params, rss, np.array(was_ok))
+    on, ok = run(10.0, [True, True])
+    assert not on[0] and ok[0]
+    on, ok = run(6.0, [True, True])
+    assert on[0] and not ok[0]  # the gap fell below the RSS distance: brake
+    on, _ = run(6.0, [False, True])
+    assert not on[0]  # below it already (a scene that starts so): the planner's to restore
+    on, _ = run(6.0, [False, True], active=True)
+    assert on[0]  # once braking, it holds until the RSS distance is back

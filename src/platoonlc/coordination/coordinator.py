@@ -36,6 +36,8 @@ from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
 #: brake-now slack [m] up to which a trial plan counts as able to stop
 #: (coordination.lc_start_stop_safe): the solvers' feasibility tolerance, with margin
 STOP_SLACK_TOL_M = 1e-3
+#: Floor of the speed that turns the lane-change path's lateral rate into a heading [m/s]
+LC_PATH_V_MIN = 1.0
 
 
 @dataclass
@@ -91,6 +93,8 @@ class CAVAgent:
         self.completed_at: float | None = None
         self.mode_steps = {m: 0 for m in Mode}  #: steps spent in each mode
         self.aborted_at: int | None = None  #: step of the last aborted lane change
+        #: (step, e_y [m]) where the current lane change started (None outside LC mode)
+        self.lc_start: tuple[int, float] | None = None
 
     def record(self, res: PlanResult) -> None:
         if res.status != "infeasible_bounds":
@@ -131,6 +135,7 @@ class Coordinator:
         self.ol_band = road.lane_bounds(0.0)
         self.tl_band = road.lane_bounds(road.tl_offset)
         self.tl = road.tl_offset
+        self._rss = cfg.planner.safe_distance == "rss"  #: RSS rows at every stage
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
         self._step = 0  #: the step being decided (for the hold-off after an abort)
         #: the facilitator (None in strategies without one, or while none is chosen), the
@@ -148,14 +153,33 @@ class Coordinator:
         self.formation = [a for a in self.agents if a is not fac] if fac is not None else []
         self.slot_offset, self._front_offset = self._slots() if fac is not None else ({}, 0.0)
 
-    def _slots(self) -> tuple[dict[int, float], float]:
+    def _rss_headway(self, speed: float, cav_leader: bool) -> float:
+        """What the RSS rows ask beyond d_safe of a follower at ``speed`` [m/s] behind a
+        leader at the same speed [m]: v rho + v^2 / (2 rss_brake) - v^2 / (2 b_leader)
+        (0 with the ``comfort`` rows, where equal speeds need d_safe only)."""
+        if not self._rss:
+            return 0.0
+        pp = self.cfg.planner
+        b_lead = self.cfg.aeb.decel if cav_leader else self.cfg.simulation.npc_max_brake
+        v = max(float(speed), 0.0)
+        return v * pp.response_time + v * v / (2 * pp.rss_brake) - v * v / (2 * b_lead)
+
+    def update_slots(self, snap: Snapshot) -> None:
+        """Recompute the slots for the facilitator's current speed (the RSS headways grow
+        with it; with the ``comfort`` rows the slots do not depend on the speed)."""
+        if self.fac is not None and self._rss:
+            self.slot_offset, self._front_offset = self._slots(float(snap.v[self.fac.row]))
+
+    def _slots(self, speed: float = 0.0) -> tuple[dict[int, float], float]:
         """({i: signed slot offset d^i_des of CAV i}, offset of the formation's front).
 
         In the TL the formation is, front to back: the other CAVs in their platoon order,
         then the facilitator (CAV 2, ..., CAV n, CAV 1 for the paper's facilitator).
         Neighbours in it stand d_safe of that pair (d_gap + half of each length) plus
         margin / n apart, so a CAV at its slot can meet the TL constraints of every
-        neighbour, whatever the CAVs' lengths. d^i = s^f - s^i, so slots ahead are negative.
+        neighbour, whatever the CAVs' lengths, plus, with the RSS rows, the headway they
+        ask between CAVs at ``speed`` [m/s] (:meth:`_rss_headway`). d^i = s^f - s^i, so
+        slots ahead are negative.
         ``_front_offset`` is the front CAV's distance ahead of the facilitator (0 for n = 1).
         ``coordination.slot_formula = "printed"`` gives eq. (Pi) as printed instead.
         """
@@ -169,7 +193,7 @@ class Coordinator:
             offsets = {a.index: -(len(others) - 1 - k) * float(d_safe(d_gap, f.length, a.length))
                        for k, a in enumerate(others)}
             return offsets, -min(offsets.values(), default=0.0)
-        step = self.cfg.coordination.facilitator_margin / n
+        step = self.cfg.coordination.facilitator_margin / n + self._rss_headway(speed, True)
         order = [f] + others[::-1]  # facilitator, then the formation from its back
         offsets, ahead = {}, 0.0
         for behind, a in zip(order, order[1:], strict=False):
@@ -205,7 +229,8 @@ class Coordinator:
             front = self.formation[0] if self.formation else a
             d_des = self._front_offset + float(
                 d_safe(self.cfg.planner.d_gap, front.length, snap.length[j])
-            ) + self.cfg.coordination.facilitator_margin / n_cav
+            ) + self.cfg.coordination.facilitator_margin / n_cav + self._rss_headway(
+                float(snap.v[a.row]), False)
             return j, d_des
         return self.fac.row, self.slot_offset[a.index]
 
@@ -249,11 +274,12 @@ class Coordinator:
             guess = self._ey_guess(a, snap)
             in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band) & co.lc_ol_front
             ol_front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
-                                   pred, d_gap, cfg.planner.terminal_brake)
+                                   pred, d_gap, self._lead_brake(snap), self._rss)
             front = np.where(in_ol, ol_front, np.inf)
             occupants = self._tl_occupants(a, snap, pred, lc_group or set())
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
-            tl_front = front_bound(r, occupants, snap, pred, d_gap, cfg.planner.terminal_brake)
+            tl_front = front_bound(r, occupants, snap, pred, d_gap, self._lead_brake(snap),
+                                   self._rss)
             # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
             now = ol_front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
                 else tl_front[0]
@@ -267,7 +293,9 @@ class Coordinator:
                     and co.gr_speed_ref == "reference"):
                 # A follower merging into the facilitator's gap keeps the formation's speed.
                 v_des = float(min(pred.v[f.row, 0], self.v_des))
+            y_ref, psi_ref = self._lc_path(a, snap)
             return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=self.tl,
+                               y_ref=y_ref, psi_ref=psi_ref,
                                v_des=v_des, kappa=kappa, front_ub=front,
                                tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
                                tl_ub=front_bound(r, occupants, snap, pred, d_gap),
@@ -281,7 +309,7 @@ class Coordinator:
         own = (ey_lo - 0.5 * snap.width[r], ey_hi + 0.5 * snap.width[r])
         bands = [cfg.road.lane_bounds(lane), own]
         front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
-                            cfg.planner.terminal_brake)
+                            self._lead_brake(snap), self._rss)
         s_ref, d_des, v_des = None, 0.0, self.v_des
         if mode is Mode.GR:
             ref, d_des = self.gap_target(a, snap, pred)
@@ -301,6 +329,34 @@ class Coordinator:
         return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=y_des, v_des=v_des,
                            kappa=kappa, front_ub=front, s_ref=s_ref, d_des=d_des,
                            ey_lb=lo + half, ey_ub=hi - half)
+
+    def _lead_brake(self, snap: Snapshot):
+        """How hard each vehicle ahead may brake in the safe-stopping rows [m/s^2]: the
+        CAV's own terminal_brake (``comfort`` rows), or, by the RSS rule, each vehicle's
+        worst case (an NPC at its physical limit, a CAV at its emergency braking)."""
+        cfg = self.cfg
+        if cfg.planner.safe_distance != "rss":
+            return cfg.planner.terminal_brake
+        return np.where(snap.is_cav, cfg.aeb.decel, cfg.simulation.npc_max_brake)
+
+    def _lc_path(self, a: CAVAgent, snap: Snapshot):
+        """(y_ref, psi_ref) of an LC request, (N+1,) each: the minimum-jerk path from where
+        the lane change started (now, for a trial) to the TL centre in
+        coordination.lc_duration_s, and its heading at the current speed; (None, None)
+        with lc_duration_s = 0 (the TL centre at every stage)."""
+        duration = self.cfg.coordination.lc_duration_s
+        if duration <= 0:
+            return None, None
+        dt = self.cfg.planner.dt
+        r = a.row
+        step0, y0 = (a.lc_start if a.mode is Mode.LC and a.lc_start is not None
+                     else (self._step, float(snap.e_y[r])))
+        tau = np.clip((self._step - step0 + np.arange(self.n + 1)) * dt / duration, 0.0, 1.0)
+        span = self.tl - y0
+        y_ref = y0 + span * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        y_rate = span / duration * (30 * tau**2 - 60 * tau**3 + 30 * tau**4)
+        psi_ref = np.arctan2(y_rate, max(float(snap.v[r]), LC_PATH_V_MIN))
+        return y_ref, psi_ref
 
     def _return_blocked(self, a: CAVAgent, lane: float, snap: Snapshot,
                         pred: Predictions) -> bool:
@@ -432,10 +488,17 @@ class Coordinator:
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.planner.sigma2)
         self._occ = {}
+        self.update_slots(snap)
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
         adopted: dict[int, PlanResult] = {}
         self.policy.modes(self, snap, pred, complete, adopted)
         for a in self.agents:
+            # The lane change's path starts where and when the CAV entered LC mode (its
+            # trial, which it adopts, was planned from there).
+            if a.mode is not Mode.LC:
+                a.lc_start = None
+            elif a.lc_start is None:
+                a.lc_start = (step, float(snap.e_y[a.row]))
             if a.in_tl and a.completed_at is None:
                 a.completed_at = t
         return self._solve_and_publish(snap, pred, step, adopted)
@@ -511,18 +574,28 @@ class Coordinator:
         a.stats.fallback_steps += 1
         veh, dt = self.cfg.vehicle, self.cfg.planner.dt
         r = a.row
+        da_lo, da_hi, dd_lo, dd_hi = veh.step_rate_bounds(dt)
         if a.last_plan is not None and a.plan_age + 1 < self.n:
             a.plan_age += 1
             self.bus.publish(a.index, step, a.last_plan.states[a.plan_age:])
-            return a.last_plan.inputs[a.plan_age].copy()
+            # The old plan's input, within the rate bounds of the input applied last (an
+            # emergency braking may have acted since that plan was made).
+            acc, steer = a.last_plan.inputs[a.plan_age]
+            return np.array([np.clip(acc, snap.a[r] + da_lo, snap.a[r] + da_hi),
+                             np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)])
         sim = self.cfg.simulation
         lane = self.tl if a.in_tl else 0.0
-        da_lo, _, dd_lo, dd_hi = veh.step_rate_bounds(dt)
         acc = max(veh.a_min, snap.a[r] + da_lo)
         steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
                  - sim.npc_heading_gain * snap.e_psi[r])
+        d_lo, d_hi = veh.delta_min, veh.delta_max
+        if veh.lateral_limited:
+            cap, rate = (float(x) for x in veh.steer_limits(snap.v[r], dt))
+            dd_lo, dd_hi = max(dd_lo, -rate), min(dd_hi, rate)
+            cap = max(cap, abs(snap.delta[r]) - rate)
+            d_lo, d_hi = max(d_lo, -cap), min(d_hi, cap)
         steer = np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)
-        steer = float(np.clip(steer, veh.delta_min, veh.delta_max))
+        steer = float(np.clip(steer, d_lo, d_hi))
         k = np.arange(self.n + 1) * dt
         v = np.maximum(snap.v[r] + acc * k, 0.0)
         states = np.column_stack([snap.s[r] + np.cumsum(np.r_[0.0, v[:-1] * dt]),

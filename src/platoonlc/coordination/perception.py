@@ -82,7 +82,8 @@ def _behind(me: int, rows: np.ndarray, snap: Snapshot) -> np.ndarray:
 
 
 def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
-                d_gap: float, brake: float | None = None) -> np.ndarray:
+                d_gap: float, brake: float | np.ndarray | None = None,
+                every_stage: bool = False) -> np.ndarray:
     """Upper bound on s_k, min_j E[s_j,k] - d_safe, over ``rows`` ahead of ``me``; +inf if none.
 
     With ``brake`` [m/s^2] the first and the last entries are the bounds of the planner's
@@ -90,6 +91,9 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     now, s_j + v_j^2 / (2 brake), minus d_safe; entry N credits each leader's predicted
     state the same way. Every leader is assumed to brake at once, whatever its own jerk
     limit (``me`` counts its own ramp in the planner's rows, planner.brake_jerk).
+    ``brake`` may be an array over every vehicle of the snapshot: each leader's own
+    worst-case braking (the RSS rows). With ``every_stage`` every entry credits the
+    leaders' predicted states so (the RSS rows of every stage).
     """
     ahead = _ahead(me, rows, snap)
     if ahead.size == 0:
@@ -98,8 +102,13 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     bound = pred.s[ahead] - ds[:, None]
     out = np.min(bound, axis=0)
     if brake is not None:
-        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * brake))
-        out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * brake) - ds)
+        b = np.asarray(brake, float)
+        b = b[ahead] if b.ndim else b
+        if every_stage:
+            b_col = b[:, None] if b.ndim else b
+            out = np.min(bound + pred.v[ahead] ** 2 / (2.0 * b_col), axis=0)
+        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
+        out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * b) - ds)
     return out
 
 

@@ -60,7 +60,7 @@ def _flatten(summary: dict) -> dict:
             row["faults_v2v_sent"] = v.get("v2v_sent", 0)
             row["faults_v2v_lost"] = v.get("v2v_lost", 0)
             row["faults_hard_brakes"] = json.dumps(v.get("hard_brakes", []))
-        elif k in ("solver", "comfort", "traffic"):
+        elif k in ("solver", "comfort", "traffic", "motion"):
             for sk, sv in v.items():
                 row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, list) else sv
         else:

@@ -54,6 +54,15 @@ class VehicleParams:
             congested-traffic lane changes are feasible within its 2 s horizon) or
             ``per_second`` (the units printed in Table 2 and the DESIGN-NOTES reading: the
             bound times dt per step). See docs/deviations.md.
+        lat_accel_max: largest lateral acceleration of a plan, |v^2 tan(delta) / L| [m/s^2]
+            (ISO 11270's 3 m/s^2, as openpilot applies it); inf: none (the paper). It bounds
+            delta at each stage by the speed of the stage (:meth:`steer_limits`).
+        lat_jerk_max: largest lateral jerk from steering, v^2 |d delta/dt| / L [m/s^3]
+            (ISO 11270's 5 m/s^3, openpilot); inf: none. The steering-rate bound so falls
+            with the square of the speed: 0.3 rad/s holds only below about 8.6 m/s for
+            L = 4.47 m.
+        v_lat_floor: speed below which the lateral limits no longer loosen the steering
+            bounds [m/s] (at a standstill they would allow any steering).
     """
 
     l_f: float = 2.235
@@ -70,6 +79,9 @@ class VehicleParams:
     ddelta_min: float = -0.3
     ddelta_max: float = 0.3
     rate_bounds: str = "per_step"
+    lat_accel_max: float = math.inf
+    lat_jerk_max: float = math.inf
+    v_lat_floor: float = 2.0
 
     def __post_init__(self) -> None:
         if self.rate_bounds not in RATE_BOUND_READINGS:
@@ -87,6 +99,9 @@ class VehicleParams:
                     f"vehicle.{lo} ({getattr(self, lo)!r}) must be below "
                     f"vehicle.{hi} ({getattr(self, hi)!r})"
                 )
+        for f in ("lat_accel_max", "lat_jerk_max", "v_lat_floor"):
+            if not getattr(self, f) > 0:
+                raise ConfigError(f"vehicle.{f} must be > 0, got {getattr(self, f)!r}")
         if self.l_f <= 0 or self.l_r <= 0 or self.width <= 0:
             raise ConfigError("vehicle.l_f, vehicle.l_r and vehicle.width must be > 0")
 
@@ -95,6 +110,23 @@ class VehicleParams:
         length ``dt`` [s], in m/s^2 and rad."""
         f = dt if self.rate_bounds == "per_second" else 1.0
         return self.da_min * f, self.da_max * f, self.ddelta_min * f, self.ddelta_max * f
+
+    def steer_limits(self, v, dt: float):
+        """(bound on |delta| [rad], bound on |delta_k - delta_{k-1}| [rad per step of
+        ``dt`` s]) at speed ``v`` [m/s] (array or float): Table 2's limits, tightened by
+        the lateral acceleration and lateral jerk limits at that speed."""
+        v2 = np.maximum(np.asarray(v, float), self.v_lat_floor) ** 2
+        wb = self.wheelbase
+        d_max = np.minimum(np.arctan(self.lat_accel_max * wb / v2),
+                           min(-self.delta_min, self.delta_max))
+        _, _, dd_lo, dd_hi = self.step_rate_bounds(dt)
+        rate = np.minimum(dt * self.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
+        return d_max, rate
+
+    @property
+    def lateral_limited(self) -> bool:
+        """Whether a lateral acceleration or jerk limit is set."""
+        return math.isfinite(self.lat_accel_max) or math.isfinite(self.lat_jerk_max)
 
     @property
     def wheelbase(self) -> float:
@@ -161,3 +193,14 @@ def stopping_distance(v, a, brake: float, jerk: float, lib=np):
         dist = (dist + v * t * (a + b) / (2 * b)
                 + t ** 2 * ((2 * a - b) / 6 + (a - b) ** 2 / (8 * b)))
     return dist
+
+
+def rss_stopping_distance(v, a, response: float, brake: float, lib=np):
+    """Distance [m] a vehicle at speed v [m/s] covers until it stops when, for the response
+    time ``response`` [s], it keeps accelerating at a [m/s^2] (if a > 0; the RSS worst case
+    of the rear car, Shalev-Shwartz, Shammah and Shashua 2017) and then brakes at
+    ``brake`` [m/s^2]: v rho + a+ rho^2 / 2 + (v + rho a+)^2 / (2 brake). ``lib`` is numpy
+    or casadi."""
+    a_pos = lib.fmax(a, 0)
+    v_r = v + response * a_pos
+    return v * response + 0.5 * a_pos * response ** 2 + v_r ** 2 / (2 * brake)

@@ -78,6 +78,9 @@ class PlanRequest:
         d_des: desired gap d^i_des [m] (GR).
         ey_lb, ey_ub: lateral bounds on e_y_k, k >= 1 [m] (the set Z): the road in LC mode,
             the CAV's own lane in LK and GR mode; both already shrunk by half the width.
+        y_ref, psi_ref: lateral position [m] and heading [rad] tracked at each stage, shape
+            (N+1,); None: y_des and 0 (a timed lane-change path sets them,
+            coordination.lc_duration_s).
     """
 
     z0: np.ndarray
@@ -93,6 +96,8 @@ class PlanRequest:
     d_des: float = 0.0
     ey_lb: float = -np.inf
     ey_ub: float = np.inf
+    y_ref: np.ndarray | None = None
+    psi_ref: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -243,7 +248,13 @@ class MPCPlanner:
                 target = math.atan(wb * yaw_rate / v)
             else:
                 target = delta
-            delta = min(max(target, delta + dd_lo, vp.delta_min), delta + dd_hi, vp.delta_max)
+            d_lo, d_hi, r_lo, r_hi = vp.delta_min, vp.delta_max, dd_lo, dd_hi
+            if vp.lateral_limited:
+                d_cap, r_cap = vp.steer_limits(v, dt)
+                d_cap = max(float(d_cap), abs(delta) - float(r_cap))
+                d_lo, d_hi = max(d_lo, -d_cap), min(d_hi, d_cap)
+                r_lo, r_hi = max(r_lo, -float(r_cap)), min(r_hi, float(r_cap))
+            delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
             acc = max(acc + da_lo, vp.a_min)
             if v + acc * dt < vp.v_min:
                 acc = min((vp.v_min - v) / dt, 0.0)
@@ -339,8 +350,14 @@ class MPCPlanner:
         else:
             q_d, s_ref = 0.0, np.zeros(n + 1)
         p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des, self.vp.l_f, self.vp.l_r],
-                            np.broadcast_to(req.kappa, (n,)), s_ref])
+                            np.broadcast_to(req.kappa, (n,)), s_ref,
+                            np.full(n + 1, req.y_des) if req.y_ref is None else req.y_ref,
+                            np.zeros(n + 1) if req.psi_ref is None else req.psi_ref])
         w0 = self._initial_guess(x0, s0, req)
+        lbg = self._lbg_base
+        if self.vp.lateral_limited:
+            lbg = lbg.copy()
+            self._lateral_limits(x0, w0, lbx, ubx, lbg, ubg)
         retry = None
         if req.mode is not Mode.LC:
             # The turn-back rollout rides the funnel, so a QP linearised along it is
@@ -356,7 +373,7 @@ class MPCPlanner:
             if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
                     or np.any(w0[lat] > ubx[lat] + FUNNEL_TOL)):
                 w0, retry = retry(), None
-        data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg_base, ubg=ubg,
+        data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        retry_w0=retry)
         if self.recorder is not None:
             self.recorder(req.mode, data)
@@ -378,6 +395,27 @@ class MPCPlanner:
             iterations=out.iterations,
             w=w if ok else None,
         )
+
+    def _lateral_limits(self, x0: np.ndarray, w0: np.ndarray, lbx: np.ndarray,
+                        ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
+        """Tighten the bounds on delta_k and on its rate to the lateral acceleration and
+        lateral jerk limits (vehicle.lat_accel_max, lat_jerk_max) at the speed of stage k.
+
+        The speed of a stage is that of the warm start, or the current speed where it is
+        higher (a plan rarely speeds up much faster than the previous one did). The bound
+        on |delta_k| is never tighter than where the steering can get to from its current
+        angle at the rate bound, so a CAV that sped up with the wheels turned is not
+        infeasible: it straightens them as fast as it may.
+        """
+        ui = self._ui
+        v_hat = np.maximum(w0[self._xi[:-1, 3]], x0[3])
+        d_max, rate = self.vp.steer_limits(v_hat, self.pp.dt)
+        d_max = np.maximum(d_max, abs(x0[5]) - np.cumsum(rate))
+        lbx[ui[:, 1]] = np.maximum(lbx[ui[:, 1]], -d_max)
+        ubx[ui[:, 1]] = np.minimum(ubx[ui[:, 1]], d_max)
+        rows = self._acc_rows - 1  # the rate rows of delta
+        lbg[rows] = np.maximum(lbg[rows], -rate)
+        ubg[rows] = np.minimum(ubg[rows], rate)
 
     def adopt(self, res: PlanResult) -> None:
         """Make a plan found by a trial solve (``commit=False``) the next warm start."""

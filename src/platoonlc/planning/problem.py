@@ -26,8 +26,11 @@ its exact Hessian; the real-time backend uses the Gauss-Newton Hessian ``2 J_r^T
 ``curvature``, the one second-order term of the residuals that Gauss-Newton must not drop
 (see :func:`symbolic_problem`).
 Parameters ``p = [v_des, y_des, q_d, d_des, l_f, l_r, kappa_0..kappa_{N-1},
-s_ref_0..s_ref_N]``: the axle distances are parameters, so one prebuilt solver plans every
-CAV with that CAV's own geometry.
+s_ref_0..s_ref_N, y_ref_0..y_ref_N, psi_ref_0..psi_ref_N]``: the axle distances are
+parameters, so one prebuilt solver plans every CAV with that CAV's own geometry; ``y_ref``
+and ``psi_ref`` are the lateral position and heading tracked at each stage (y_des and 0,
+except on the timed lane-change path of ``coordination.lc_duration_s``), while ``y_des``
+is the lane whose length sigma measures.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import euler_step, stopping_distance
+from platoonlc.models.vehicle import euler_step, rss_stopping_distance, stopping_distance
 
 NX = 7  #: planner state size [s, e_y, e_psi, v, a_prev, delta_prev, sigma]
 NU = 3  #: planner input size [a, delta, eps]
@@ -66,7 +69,7 @@ class Layout:
     @property
     def np(self) -> int:
         """Number of parameters."""
-        return NP_FIXED + self.n + (self.n + 1)
+        return NP_FIXED + self.n + 3 * (self.n + 1)
 
     def x_idx(self, k: int) -> slice:
         start = k * (NX + NU)
@@ -117,7 +120,9 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     p = ca.SX.sym("p", lay.np)
     v_des, y_des, q_d, d_des, l_f, l_r = (p[i] for i in range(NP_FIXED))
     kappa = p[NP_FIXED:NP_FIXED + n]
-    s_ref = p[NP_FIXED + n:]
+    s_ref = p[NP_FIXED + n:NP_FIXED + 2 * n + 1]
+    y_ref = p[NP_FIXED + 2 * n + 1:NP_FIXED + 3 * n + 2]
+    psi_ref = p[NP_FIXED + 3 * n + 2:]
     res = []
     lin = 0
     g = []
@@ -125,7 +130,10 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))
 
     def stopping(v, a):
-        """The CAV's stopping distance [m] at b_term, built up at planner.brake_jerk."""
+        """The CAV's stopping distance [m]: at b_term, built up at planner.brake_jerk, or
+        by the RSS rule (planner.safe_distance = "rss")."""
+        if pp.safe_distance == "rss":
+            return rss_stopping_distance(v, a, pp.response_time, pp.rss_brake, lib=ca)
         return stopping_distance(v, a, pp.terminal_brake, pp.brake_jerk, lib=ca)
     for k in range(n + 1):
         x = w[lay.x_idx(k)]
@@ -151,7 +159,8 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
         # to its slot is paid for, and GR plans wove inside the horizon, left and right on
         # alternate steps (the steering chatter of docs/solver.md). Driving along the lane,
         # sigma = s.
-        res += [pp.c_y * (x[1] - y_des), pp.c_psi * x[2], pp.c_v * (v_lane - v_des),
+        res += [pp.c_y * (x[1] - y_ref[k]), pp.c_psi * (x[2] - psi_ref[k]),
+                pp.c_v * (v_lane - v_des),
                 q_d * (s_ref[k] - (x[6] if pp.gap_on_distance_driven else x[0]) - d_des)]
         if k == n:
             break
@@ -170,7 +179,11 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             # x_0 fixed, s_1 and v_1 = v_0 + dt a_0 depend on stage 0 only.
             g.append(z_next[0] + stopping(z_next[3], u[0]) - u[2])
         elif k < n - 1:
-            g.append(x[0] - u[2])
+            # With the RSS rows every stage keeps the rule from its own state (the plan sees
+            # the rule coming and eases off within its jerk bound, instead of meeting it at
+            # the brake-now row with an acceleration it cannot shed in time).
+            g.append(x[0] + (stopping(x[3], u[0]) if pp.safe_distance == "rss" else 0)
+                     - u[2])
         elif pp.safe_stop_terminal:
             # Terminal safe-stopping condition on the plan's last state x_N = F(x_{N-1},
             # u_{N-1}) (stage-local through F): own braking distance counted in. Its slack

@@ -10,6 +10,7 @@ import numpy as np
 from platoonlc.models.geometry import time_to_collision
 from platoonlc.planning.mpc import Mode
 from platoonlc.simulation.comfort import ComfortStats
+from platoonlc.simulation.motion import MotionStats
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,10 @@ class RunSummary:
         min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
         min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.
         mode_time_s: time each CAV spent in each mode [s].
-        comfort: ride comfort of the CAVs (:mod:`platoonlc.simulation.comfort`).
+        comfort: ride comfort of the CAVs from their commanded inputs
+            (:mod:`platoonlc.simulation.comfort`).
+        motion: how the CAVs moved, from their trajectories (the plant's;
+            :mod:`platoonlc.simulation.motion`).
         traffic: what the run cost the NPCs (:class:`TrafficStats`).
         faults: what the injected faults did (plans sent and lost over V2V, the hard-braking
             events as [start s, NPC id]); empty lists and zeros without faults.
@@ -116,6 +120,7 @@ class RunSummary:
     min_ttc_cav_s: float
     mode_time_s: dict
     comfort: ComfortStats
+    motion: MotionStats
     traffic: TrafficStats
     faults: dict
     aeb_steps: int
@@ -140,7 +145,7 @@ def _percentile(x, q) -> float:
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
               comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
               cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0,
-              first_collision: dict | None = None):
+              first_collision: dict | None = None, motion: MotionStats | None = None):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -189,7 +194,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         min_gap_cav_m=float(min_gap_c), min_ttc_cav_s=float(min_ttc_c),
         mode_time_s={str(a.index): {m.value: round(a.mode_steps[m] * dt, 6) for m in Mode}
                      for a in agents},
-        comfort=comfort,
+        comfort=comfort, motion=motion,
         traffic=TrafficStats(npc_delay_s=round(float(npc_delay_s), 4),
                              npc_max_brake=round(float(npc_max_brake), 4),
                              min_ttc_cav_npc_s=float(min_ttc_cn)),

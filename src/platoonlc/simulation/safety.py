@@ -14,11 +14,23 @@ import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
 from platoonlc.models.geometry import time_to_collision
+from platoonlc.models.vehicle import rss_stopping_distance
+
+
+def rss_violated(gap: np.ndarray, v_f: np.ndarray, a_f: np.ndarray, v_l: np.ndarray,
+                 response: float, brake_own: float, brake_lead: np.ndarray) -> np.ndarray:
+    """True where a bumper gap [m] is below the RSS safe distance (Shalev-Shwartz, Shammah
+    and Shashua 2017): the rear car, at v_f [m/s] and accelerating at a_f [m/s^2] for the
+    response time [s], then braking at brake_own [m/s^2], could not stop behind a leader at
+    v_l braking at brake_lead [m/s^2] from now."""
+    own = rss_stopping_distance(v_f, a_f, response, brake_own)
+    return gap < own - v_l ** 2 / (2.0 * brake_lead)
 
 
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
                       gap: np.ndarray, v: np.ndarray, a: np.ndarray, a_min: float,
-                      params: EmergencyBrakeParams) -> np.ndarray:
+                      params: EmergencyBrakeParams, rss: tuple | None = None,
+                      rss_was_ok: np.ndarray | None = None, a_cmd: np.ndarray | None = None):
     """Which CAVs brake at ``params.decel`` this step.
 
     A CAV brakes when, towards the vehicle ahead of it, either
@@ -29,7 +41,20 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
       v_l²/(2 b_l), the CAV at v needs v²/(2 (gap + v_l²/(2 b_l))) (what the brake-now row
       assumes away: it takes b_l <= -a_min),
 
-    or it braked in the previous step and is still closing in.
+    * with ``rss = (response, brake_own, brake_lead)`` (brake_lead [m/s^2] per vehicle),
+      the gap has just fallen below the RSS safe distance (:func:`rss_violated`; it was
+      not below it in the previous step, ``rss_was_ok``): an event broke the rule, and the
+      car brakes at its emergency capability, RSS's proper response. (A gap that starts
+      below it, as a scene may, is the planner's to restore at its comfort limits,)
+
+    or it braked in the previous step and is still closing in (or, with ``rss``, still
+    below the RSS distance).
+
+    ``a_cmd`` [m/s^2] per CAV is what its planner commands for this step, the acceleration
+    of the RSS response time (the planner's own rows count it so); default: ``a``.
+
+    Returns the CAVs that brake, and (with ``rss``) which of them keep the RSS distance
+    now (the next step's ``rss_was_ok``); without ``rss`` the second is None.
 
     Args:
         active: per CAV, whether it was braking in the previous step [-].
@@ -44,7 +69,7 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
         params: the layer's parameters.
     """
     if not params.enabled:
-        return np.zeros(rows.size, bool)
+        return np.zeros(rows.size, bool), None
     ld = lead[rows]
     has = ld >= 0
     j = np.where(has, ld, rows)
@@ -55,4 +80,17 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
     leader_stops = np.where(b_l > 0, v_l ** 2 / (2.0 * np.where(b_l > 0, b_l, 1.0)), np.inf)
     room = g + leader_stops
     need = np.where(room > 0, v_f ** 2 / (2.0 * np.where(room > 0, room, 1.0)), np.inf)
-    return has & ((ttc < params.ttc_s) | (need > -a_min) | (active & (closing > 0)))
+    trigger = (ttc < params.ttc_s) | (need > -a_min)
+    hold = closing > 0
+    ok_now = None
+    if rss is not None:
+        response, brake_own, brake_lead = rss
+        a_own = a[rows] if a_cmd is None else a_cmd
+        unsafe = has & rss_violated(g, v_f, a_own, v_l, response, brake_own,
+                                    np.asarray(brake_lead, float)[j])
+        # At the first step a gap below the RSS distance is the scene's, not an event's.
+        was_ok = ~unsafe if rss_was_ok is None else rss_was_ok
+        trigger |= unsafe & was_ok
+        hold |= unsafe
+        ok_now = ~unsafe
+    return has & (trigger | (active & hold)), ok_now

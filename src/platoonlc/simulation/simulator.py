@@ -16,10 +16,12 @@ from platoonlc.config import Config, FaultParams
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
 from platoonlc.models import geometry
+from platoonlc.models.plant import Plant
 from platoonlc.models.vehicle import euler_step
 from platoonlc.scenarios.scene import Scene
 from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
+from platoonlc.simulation.motion import motion_stats
 from platoonlc.simulation.safety import emergency_braking
 from platoonlc.traffic.eidm import eidm_acceleration
 
@@ -109,6 +111,17 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     veh_p = cfg.vehicle
     aeb_on = np.zeros(rows.size, bool)  # per CAV: emergency braking in the last step
     aeb_steps = 0
+    rss_ok = None  # per CAV: whether it kept the RSS distance in the last step
+    emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
+    # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag, or
+    # the planner's own kinematic bicycle (plant = None).
+    plant = (Plant(cfg.plant, [(l_f[r], l_r[r]) for r in cav_rows], z[:, cav_rows],
+                   u[0, cav_rows]) if cfg.plant.model == "single_track" else None)
+    curvature = road.curvature
+    # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
+    rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
+                 np.where(is_cav, cfg.aeb.decel, sim.npc_max_brake))
+                if cfg.planner.safe_distance == "rss" else None)
     wall0 = time.perf_counter()
     end_step = n_steps
     for step in range(n_steps):
@@ -129,8 +142,9 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             # The emergency layer sees each body turned by its heading (a car stopped at an
             # angle mid lane change reaches into the next lane).
             aeb_lead, aeb_gap = geometry.turned_leaders(z[0], z[1], z[2], width, length)
-            aeb_on = emergency_braking(aeb_on, rows, aeb_lead, aeb_gap, z[3], u[0],
-                                       veh_p.a_min, cfg.aeb)
+            aeb_on, rss_ok = emergency_braking(aeb_on, rows, aeb_lead, aeb_gap, z[3], u[0],
+                                               veh_p.a_min, cfg.aeb, rss_rule, rss_ok,
+                                               u_new[0, rows])
             # The brakes build up and release at the actuator's jerk.
             braking = rows[aeb_on]
             u_new[0, braking] = np.maximum(-cfg.aeb.decel, u[0, braking] - cfg.aeb.jerk * dt)
@@ -138,6 +152,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             u_new[0, release] = np.minimum(u_new[0, release],
                                            u[0, release] + cfg.aeb.jerk * dt)
             aeb_steps += int(aeb_on.sum())
+        emergency.append(aeb_on.copy())
         if record_plans:
             for a in coord.agents:
                 plans[a.index].append(_executed_plan(a, coord.n))
@@ -176,6 +191,9 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         # Phase 2: all integrate, then collisions are checked.
         z = euler_step(z, u, kap, dt, l_f, l_r)
         z[3] = np.maximum(z[3], 0.0)
+        if plant is not None:
+            z[:, cav_rows] = plant.step(u[:, cav_rows], lambda _s: curvature, dt,
+                                        direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
             key = (int(ids[i]), int(ids[j]))
             if key not in collided:
@@ -203,11 +221,13 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                             np.array(cav_v).reshape(-1, len(cav_rows)),
                             (l_f + l_r)[cav_rows], dt, sim.reversal_threshold,
                             sim.steer_reversal_threshold, sim.chatter_window)
+    motion = motion_stats(frame, dt, road.tl_offset,
+                          np.array(emergency).reshape(-1, len(cav_rows)))
     summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
                         is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
                         comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
                         cav_at_fault=len(cav_at_fault), aeb_steps=aeb_steps,
-                        first_collision=first_collision,
+                        first_collision=first_collision, motion=motion,
                         fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
                                    "hard_brakes": [ev.record(ids) for ev in events
                                                    if ev.row is not None]})

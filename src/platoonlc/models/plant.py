@@ -1,0 +1,290 @@
+"""The CAVs' plant: a single-track model with tyres and actuator lag, not the planner's model.
+
+The planner plans with the kinematic bicycle of :mod:`platoonlc.models.vehicle` (eq. 1), as
+on a real car; the simulated car it commands is this model:
+
+* **Body.** A planar single-track (bicycle) model with the states speed v of the centre of
+  gravity [m/s], side-slip angle beta [rad] and yaw rate r [rad/s], driven by the tyre
+  forces of each axle (Althoff and Wuersching, *CommonRoad: Vehicle Models*, 2020, the
+  single-track equations of their drift model without its wheel-spin states). Its pose is
+  integrated in the road's Frenet frame: ``ds/dt = v cos(e_psi + beta) / (1 - kappa e_y)``,
+  ``de_y/dt = v sin(e_psi + beta)``, ``de_psi/dt = r - kappa ds/dt``.
+* **Tyres.** The lateral force of each axle is Pacejka's Magic Formula with the tyre
+  coefficients and the axle loads (with load transfer from the centre-of-gravity height) of
+  a CommonRoad parameter set, taken from the ``commonroad-vehicle-models`` package
+  (``vehiclemodels``), its peak friction scaled to ``mu``. The longitudinal force of an
+  axle (the brake split and the driven axle of the set) is bounded by mu F_z, and the
+  lateral force is reduced to what the friction circle leaves,
+  ``F_y = F_y0 sqrt(1 - (F_x / (mu F_z))^2)``.
+* **Actuators.** The commanded acceleration and steering angle reach the car through
+  first-order lags (``tau_accel``, ``tau_steer``); the steering rate and the acceleration are
+  further bounded by the set's own limits (``vehiclemodels``' ``steering_constraints`` and
+  ``acceleration_constraints``).
+* **Low speed.** Below ``V_BLEND_LO`` the tyre model is singular (slip angles from v), so
+  beta and r are blended into their kinematic values, fully kinematic below ``V_BLEND_LO``
+  and fully dynamic above ``V_BLEND_HI``.
+
+The geometry (l_f, l_r) is the vehicle's own, the one the planner plans with
+(:meth:`platoonlc.scenarios.scene.VehicleSpec.axles`); mass, centre-of-gravity height,
+tyres and actuator limits come from the parameter set, and the yaw inertia keeps the set's
+dynamic index I_z / (m l_f l_r). Integration: classic Runge-Kutta of order 4 with
+``substeps`` steps per control step.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from platoonlc.errors import ConfigError
+
+#: Plant models (``plant.model``): the planner's own kinematic bicycle (eq. 1, forward
+#: Euler, the paper's simulator), or the single-track model with tyres of this module.
+PLANT_MODELS = ("kinematic", "single_track")
+#: CommonRoad parameter sets of passenger cars (1: Ford Escort, 2: BMW 320i, 3: VW Vanagon).
+PARAMETER_SETS = (1, 2, 3)
+#: Speed below which beta and r follow the kinematic model, and above which the tyre model
+#: alone acts [m/s] (between them, a linear blend).
+V_BLEND_LO, V_BLEND_HI = 1.0, 3.0
+#: Gravity [m/s^2].
+G = 9.81
+
+#: Indices of the plant state: the Frenet pose and speed (as the planner's z), then the
+#: side slip, the yaw rate and the actuators' outputs.
+S, EY, EPSI, V, BETA, R, ACC, STEER = range(8)
+NXP = 8
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """The simulated CAV (``[plant]``).
+
+    Attributes:
+        model: ``single_track`` (tyres, actuator lag) or ``kinematic`` (the planner's
+            model, applied as commanded: the paper's simulator).
+        parameter_set: CommonRoad vehicle parameter set of mass, centre-of-gravity height,
+            yaw inertia (as a dynamic index), tyres and actuator limits [-] (2: BMW 320i).
+        mu: tyre-road friction coefficient [-] (dry asphalt 0.8-0.9; the Magic Formula's
+            peak is scaled to it).
+        tau_accel: time constant of the drive and brake actuators [s] (production cars
+            about 0.2-0.3 s).
+        tau_steer: time constant of the steering actuator [s] (about 0.1 s).
+        substeps: Runge-Kutta steps per control step [-].
+        accel_feedforward: the CAV's low-level acceleration controller inverts the known
+            first-order lag of the drive/brake actuator over one control step (the input
+            held over the step that brings the delivered acceleration to the commanded one
+            at the step's end), bounded by mu g either way; emergency braking bypasses it
+            and acts through the lag. False: the command goes to the actuator as it is.
+    """
+
+    model: str = "kinematic"
+    parameter_set: int = 2
+    mu: float = 0.9
+    tau_accel: float = 0.25
+    tau_steer: float = 0.1
+    substeps: int = 5
+    accel_feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        if self.model not in PLANT_MODELS:
+            raise ConfigError(f"plant.model must be one of {', '.join(PLANT_MODELS)}, "
+                              f"got {self.model!r}")
+        if self.parameter_set not in PARAMETER_SETS:
+            raise ConfigError(f"plant.parameter_set must be one of "
+                              f"{', '.join(map(str, PARAMETER_SETS))}, "
+                              f"got {self.parameter_set!r}")
+        if not 0 < self.mu <= 1.5:
+            raise ConfigError(f"plant.mu must be in (0, 1.5], got {self.mu!r}")
+        for f in ("tau_accel", "tau_steer"):
+            if not 0 < getattr(self, f) <= 2.0:
+                raise ConfigError(f"plant.{f} must be in (0, 2] s, got {getattr(self, f)!r}")
+        if not 1 <= self.substeps <= 100:
+            raise ConfigError(f"plant.substeps must be in [1, 100], got {self.substeps!r}")
+
+
+@functools.cache
+def vehicle_set(parameter_set: int):
+    """The CommonRoad parameter set ``parameter_set`` (``vehiclemodels``)."""
+    from vehiclemodels.vehicle_parameters import setup_vehicle_parameters
+
+    return setup_vehicle_parameters(vehicle_id=parameter_set)
+
+
+@dataclass(frozen=True)
+class _Car:
+    """What the right-hand side needs of one car, SI units."""
+
+    l_f: float
+    l_r: float
+    m: float
+    i_z: float
+    h_s: float
+    mu: float
+    brake_front: float  #: share of the braking force on the front axle [-]
+    drive_front: float  #: share of the driving force on the front axle [-]
+    tau_accel: float
+    tau_steer: float
+    tire: object  #: vehiclemodels tyre parameters, peak friction scaled to mu
+    steering: object
+    longitudinal: object
+
+
+def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
+    """The plant of a CAV with axle distances ``l_f``, ``l_r`` [m] (its planner's)."""
+    p = vehicle_set(params.parameter_set)
+    tire = copy.copy(p.tire)
+    scale = params.mu / p.tire.p_dy1
+    tire.p_dy1 = p.tire.p_dy1 * scale
+    tire.p_dx1 = p.tire.p_dx1 * scale
+    dyn_index = p.I_z / (p.m * p.a * p.b)
+    return _Car(l_f=float(l_f), l_r=float(l_r), m=float(p.m),
+                i_z=float(dyn_index * p.m * l_f * l_r), h_s=float(p.h_s), mu=params.mu,
+                brake_front=float(p.T_sb), drive_front=float(p.T_se),
+                tau_accel=params.tau_accel, tau_steer=params.tau_steer, tire=tire,
+                steering=p.steering, longitudinal=p.longitudinal)
+
+
+def _axle_forces(car: _Car, alpha: float, f_z: float, f_x: float) -> tuple[float, float]:
+    """(F_x, F_y) of one axle [N]: the longitudinal force bounded by mu F_z, the Magic
+    Formula lateral force reduced to what the friction circle leaves."""
+    from vehiclemodels.utils.tire_model import formula_lateral
+
+    cap = car.mu * max(f_z, 0.0)
+    f_x = min(max(f_x, -cap), cap)
+    f_y0 = formula_lateral(alpha, 0.0, f_z, car.tire)[0] if f_z > 0 else 0.0
+    share = math.sqrt(max(1.0 - (f_x / cap) ** 2, 0.0)) if cap > 0 else 0.0
+    return f_x, f_y0 * share
+
+
+def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
+    """Time derivative of one car's plant state ``x`` (see the module docstring) under the
+    commands ``a_cmd`` [m/s^2] and ``delta_cmd`` [rad]; ``kappa(s)`` is the road's
+    curvature [1/m]."""
+    from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
+    from vehiclemodels.utils.steering_constraints import steering_constraints
+
+    v, beta, r, acc, steer = x[V], x[BETA], x[R], x[ACC], x[STEER]
+    d_steer = steering_constraints(steer, (delta_cmd - steer) / car.tau_steer, car.steering)
+    d_acc = (a_cmd - acc) / car.tau_accel
+    a = acceleration_constraints(v, acc, car.longitudinal) if v > 0 or acc > 0 else 0.0
+    l_f, l_r, m = car.l_f, car.l_r, car.m
+    wb = l_f + l_r
+    f_zf = m * (-a * car.h_s + G * l_r) / wb
+    f_zr = m * (a * car.h_s + G * l_f) / wb
+    front = car.brake_front if a < 0 else car.drive_front
+    f_xf_dem, f_xr_dem = front * m * a, (1.0 - front) * m * a
+    k = kappa(x[S])
+    den = 1.0 - k * x[EY]
+    if v > V_BLEND_LO:
+        alpha_f = math.atan((v * math.sin(beta) + r * l_f) / (v * math.cos(beta))) - steer
+        alpha_r = math.atan((v * math.sin(beta) - r * l_r) / (v * math.cos(beta)))
+        f_xf, f_yf = _axle_forces(car, alpha_f, f_zf, f_xf_dem)
+        f_xr, f_yr = _axle_forces(car, alpha_r, f_zr, f_xr_dem)
+        d_v = (-f_yf * math.sin(steer - beta) + f_yr * math.sin(beta)
+               + f_xr * math.cos(beta) + f_xf * math.cos(steer - beta)) / m
+        d_r = (f_yf * math.cos(steer) * l_f - f_yr * l_r + f_xf * math.sin(steer) * l_f) / car.i_z
+        d_beta = -r + (f_yf * math.cos(steer - beta) + f_yr * math.cos(beta)
+                       - f_xr * math.sin(beta) + f_xf * math.sin(steer - beta)) / (m * v)
+    else:
+        d_v, d_r, d_beta = a, 0.0, 0.0  # beta and r are set kinematically (blend_low_speed)
+    ds = v * math.cos(x[EPSI] + beta) / den
+    return [ds, v * math.sin(x[EPSI] + beta), r - k * ds, d_v, d_beta, d_r, d_acc, d_steer]
+
+
+def kinematic_slip(v: float, steer: float, car: _Car) -> tuple[float, float]:
+    """(beta, r) of the kinematic single-track model at the centre of gravity."""
+    beta = math.atan(car.l_r * math.tan(steer) / (car.l_f + car.l_r))
+    return beta, v * math.cos(beta) * math.tan(steer) / (car.l_f + car.l_r)
+
+
+def blend_low_speed(x: list, car: _Car) -> list:
+    """Blend beta and r into their kinematic values at low speed (module docstring)."""
+    v = x[V]
+    if v >= V_BLEND_HI:
+        return x
+    w = min(max((v - V_BLEND_LO) / (V_BLEND_HI - V_BLEND_LO), 0.0), 1.0)
+    beta_k, r_k = kinematic_slip(v, x[STEER], car)
+    x = list(x)
+    x[BETA] = w * x[BETA] + (1.0 - w) * beta_k
+    x[R] = w * x[R] + (1.0 - w) * r_k
+    return x
+
+
+def step(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa, dt: float,
+         substeps: int) -> list:
+    """One control step ``dt`` [s] of one car: ``substeps`` Runge-Kutta-4 steps. The speed
+    does not go below 0 (the car stops, it does not reverse)."""
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = rhs(x, a_cmd, delta_cmd, car, kappa)
+        k2 = rhs([xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)], a_cmd,
+                 delta_cmd, car, kappa)
+        k3 = rhs([xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)], a_cmd,
+                 delta_cmd, car, kappa)
+        k4 = rhs([xi + h * ki for xi, ki in zip(x, k3, strict=True)], a_cmd, delta_cmd,
+                 car, kappa)
+        x = [xi + h / 6.0 * (a + 2 * b + 2 * c + d)
+             for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)]
+        if x[V] < 0:
+            x[V] = 0.0
+        x = blend_low_speed(x, car)
+    return x
+
+
+def lag_feedforward(a_cmd: float, a_now: float, tau: float, dt: float, cap: float) -> float:
+    """The actuator input [m/s^2], held for ``dt`` [s], that takes a first-order lag of time
+    constant ``tau`` [s] from ``a_now`` to ``a_cmd`` at the end of the step, within
+    [-cap, cap]."""
+    decay = math.exp(-dt / tau)
+    u = (a_cmd - a_now * decay) / (1.0 - decay)
+    return min(max(u, -cap), cap)
+
+
+class Plant:
+    """The plants of a run's CAVs: their extra states (side slip, yaw rate, actuators) and
+    the step that moves them.
+
+    Args:
+        params: the plant.
+        axles: (l_f, l_r) [m] of each CAV, the planner's geometry.
+        z0: the CAVs' initial Frenet states, shape (4, n_cav) [m, m, rad, m/s].
+        a0: their initial acceleration [m/s^2], shape (n_cav,).
+    """
+
+    def __init__(self, params: PlantParams, axles, z0: np.ndarray, a0: np.ndarray):
+        self.params = params
+        self.cars = [make_car(params, lf, lr) for lf, lr in axles]
+        self.x = []
+        for i, car in enumerate(self.cars):
+            x = [float(z0[0, i]), float(z0[1, i]), float(z0[2, i]), float(z0[3, i]),
+                 0.0, 0.0, float(a0[i]), 0.0]
+            self.x.append(blend_low_speed(x, car) if x[V] < V_BLEND_HI else x)
+
+    def step(self, u: np.ndarray, kappa, dt: float,
+             direct: np.ndarray | None = None) -> np.ndarray:
+        """Move every CAV one step under the commands ``u`` (2, n_cav) [m/s^2, rad];
+        returns the new Frenet states (4, n_cav). ``direct`` marks the CAVs whose
+        acceleration command goes to the actuator without the feedforward (emergency
+        braking)."""
+        for i, car in enumerate(self.cars):
+            a_cmd = float(u[0, i])
+            if self.params.accel_feedforward and not (direct is not None and direct[i]):
+                a_cmd = lag_feedforward(a_cmd, self.x[i][ACC], car.tau_accel, dt,
+                                        car.mu * G)
+            self.x[i] = step(self.x[i], a_cmd, float(u[1, i]), car, kappa, dt,
+                             self.params.substeps)
+        return np.array([[x[k] for x in self.x] for k in (S, EY, EPSI, V)])
+
+    def actual(self) -> np.ndarray:
+        """What the actuators deliver now, (2, n_cav): acceleration [m/s^2] and steering
+        angle [rad]."""
+        return np.array([[x[ACC] for x in self.x], [x[STEER] for x in self.x]])
+
+    def slip(self) -> np.ndarray:
+        """Side slip beta [rad] and yaw rate r [rad/s] of each CAV, (2, n_cav)."""
+        return np.array([[x[BETA] for x in self.x], [x[R] for x in self.x]])
+

@@ -1,0 +1,100 @@
+"""The single-track plant with tyres and actuator lags (models.plant): physics sanity."""
+
+import math
+
+import numpy as np
+import pytest
+
+from platoonlc.errors import ConfigError
+from platoonlc.models.plant import ACC, G, Plant, PlantParams, lag_feedforward
+from platoonlc.models.vehicle import euler_step
+
+L_F = L_R = 2.235
+DT = 0.05
+
+
+def straight(_s):
+    return 0.0
+
+
+def quintic_lane_change(plant_params, v0, duration, steps):
+    """Drive the kinematic steering of a quintic 3.8-m lane change of ``duration`` s at
+    ``v0`` through the plant and the kinematic bicycle; their e_y over time."""
+    plant = Plant(plant_params, [(L_F, L_R)], np.array([[0.0], [0.0], [0.0], [v0]]),
+                  np.zeros(1))
+    zk = np.array([[0.0], [0.0], [0.0], [v0]])
+    ey_plant, ey_kin = [], []
+    for k in range(steps):
+        tau = min(k * DT / duration, 1.0)
+        a_y = 3.8 * (60 * tau - 180 * tau**2 + 120 * tau**3) / duration**2
+        u = np.array([[0.0], [math.atan((L_F + L_R) * a_y / v0**2)]])
+        ey_plant.append(plant.step(u, straight, DT)[1, 0])
+        zk = euler_step(zk, u, 0.0, DT, L_F, L_R)
+        ey_kin.append(zk[1, 0])
+    return np.array(ey_plant), np.array(ey_kin)
+
+
+def test_a_gentle_lane_change_follows_the_kinematic_bicycle():
+    # Peak 0.6 m/s^2 (a 6-s lane change): the tyres barely slip, the paths agree.
+    p, k = quintic_lane_change(PlantParams(model="single_track"), 14.0, 6.0, 140)
+    assert np.max(np.abs(p - k)) < 0.1
+    assert p[-1] == pytest.approx(3.8, abs=0.1)
+
+
+def test_a_two_g_lane_change_is_beyond_the_tyres():
+    # 1.2 s for 3.8 m needs 15 m/s^2: the kinematic bicycle does it, the car cannot.
+    p, k = quintic_lane_change(PlantParams(model="single_track"), 14.0, 1.2, 60)
+    assert np.max(np.abs(p - k)) > 1.0
+
+
+def test_steady_cornering_saturates_at_mu_g():
+    # 0.1 rad of steering at 20 m/s asks the kinematic bicycle for 9 m/s^2: the lateral
+    # acceleration the car reaches, v (r + beta'), stays at or below mu g.
+    for mu in (0.5, 0.9):
+        plant = Plant(PlantParams(model="single_track", mu=mu), [(L_F, L_R)],
+                      np.array([[0.0], [0.0], [0.0], [20.0]]), np.zeros(1))
+        lat = []
+        prev_heading = None
+        for _ in range(60):
+            z = plant.step(np.array([[0.0], [0.1]]), straight, DT)
+            beta, r = plant.slip()[:, 0]
+            heading = z[2, 0] + beta
+            if prev_heading is not None:
+                lat.append(z[3, 0] * (heading - prev_heading) / DT)
+            prev_heading = heading
+        assert max(np.abs(lat)) <= mu * G * 1.05
+        assert max(np.abs(lat)) > 0.5 * mu * G
+
+
+def test_the_actuator_lag_and_its_feedforward():
+    # Without the feedforward a step to -0.1 m/s^2 (the comfort jerk's step) reaches
+    # 1 - exp(-0.05 / 0.25) of it in a step; with it the delivered acceleration is the
+    # commanded one at the step's end.
+    for ff, expected in ((False, -0.1 * (1 - math.exp(-0.2))), (True, -0.1)):
+        plant = Plant(PlantParams(model="single_track", accel_feedforward=ff),
+                      [(L_F, L_R)], np.array([[0.0], [0.0], [0.0], [14.0]]), np.zeros(1))
+        plant.step(np.array([[-0.1], [0.0]]), straight, DT)
+        assert plant.x[0][ACC] == pytest.approx(expected, rel=1e-3)
+    # The feedforward never asks the actuator for more than mu g.
+    assert lag_feedforward(-8.0, 0.0, 0.25, DT, 8.8) == -8.8
+    # Emergency braking bypasses it and builds up through the lag.
+    plant = Plant(PlantParams(model="single_track"), [(L_F, L_R)],
+                  np.array([[0.0], [0.0], [0.0], [14.0]]), np.zeros(1))
+    plant.step(np.array([[-8.0], [0.0]]), straight, DT, direct=np.array([True]))
+    assert plant.x[0][ACC] == pytest.approx(-8.0 * (1 - math.exp(-0.2)), rel=1e-3)
+
+
+def test_a_stopped_car_stays_stopped_and_never_reverses():
+    plant = Plant(PlantParams(model="single_track"), [(L_F, L_R)],
+                  np.array([[0.0], [0.0], [0.0], [0.5]]), np.zeros(1))
+    for _ in range(40):
+        z = plant.step(np.array([[-3.0], [0.05]]), straight, DT)
+    assert z[3, 0] == 0.0 and np.isfinite(z).all()
+
+
+@pytest.mark.parametrize("field, value", [("model", "bicycle"), ("mu", 0.0),
+                                          ("tau_accel", -1.0), ("substeps", 0),
+                                          ("parameter_set", 4)])
+def test_bad_plant_fields_are_refused(field, value):
+    with pytest.raises(ConfigError, match=f"plant.{field}"):
+        PlantParams(**{field: value})
