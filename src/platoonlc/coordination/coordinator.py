@@ -585,7 +585,10 @@ class Coordinator:
                              np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)])
         sim = self.cfg.simulation
         lane = self.tl if a.in_tl else 0.0
-        acc = max(veh.a_min, snap.a[r] + da_lo)
+        # The strongest braking from which the CAV can still come to a smooth stop at its
+        # jerk bound: |a| <= sqrt(2 j v).
+        smooth = -np.sqrt(2.0 * (da_hi / dt) * max(float(snap.v[r]), 0.0))
+        acc = max(veh.a_min, snap.a[r] + da_lo, min(smooth, snap.a[r] + da_hi))
         steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
                  - sim.npc_heading_gain * snap.e_psi[r])
         d_lo, d_hi = veh.delta_min, veh.delta_max

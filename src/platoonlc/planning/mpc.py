@@ -35,6 +35,9 @@ LC_GUESS_TOL = 0.5
 #: Floor of the speed used to build that guess [m/s] and bound of its heading [-] (sin).
 V_GUESS_MIN = 1.0
 PSI_GUESS_MAX = 0.5
+#: Factor on the release rate of the brake that just lets a CAV braking too hard for its
+#: speed stay at v >= v_min (:meth:`MPCPlanner._stop_release`) [-].
+STOP_RELEASE_MARGIN = 1.5
 #: Index of sigma, the distance driven along the lane, in the planner state.
 SIGMA = NX - 1
 #: Time constant of the heading return of the reference rollout behind the LK/GR heading
@@ -199,7 +202,7 @@ class MPCPlanner:
         return w
 
     def _funnel(self, x0: np.ndarray, kappa: np.ndarray, ey_lb: float,
-                ey_ub: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                ey_ub: float, lat=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bounds of e_psi_k and e_y_k, k = 1..N, in LK and GR: (psi_max, ey_lo, ey_hi), a
         funnel from the CAV's current state into the lane and down to ``heading_max``.
 
@@ -219,19 +222,21 @@ class MPCPlanner:
         weaving, forward speed being v cos e_psi.)
         """
         hmax = self.pp.heading_max
-        slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax)
-        fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED)
+        slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax, lat)
+        fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED, lat)
         ey = fast[1:, 1]
         return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
 
     def _rollout(self, x0: np.ndarray, kappa: np.ndarray, t_return: float,
-                 settled: float | None) -> tuple[np.ndarray, np.ndarray]:
+                 settled: float | None, lat=None) -> tuple[np.ndarray, np.ndarray]:
         """(states (N+1, NX), inputs (N, NU)) of the model driven from ``x0`` by a steering
         law that returns the heading to 0 with time constant ``t_return`` [s] (one step:
         as fast as the steering allows), at the rate limits, braking towards a_min at the
         rate limit (the lowest speed, hence the least yaw authority, the CAV can have). With
         ``settled`` [rad] it stops once the steering is no longer rate-limited and
-        |e_psi| <= settled, and the later rows repeat the last state."""
+        |e_psi| <= settled, and the later rows repeat the last state. ``lat`` is the
+        (bound on |delta_k|, bound on its rate) per stage of the lateral limits
+        (:meth:`_lateral_arrays`), the same the solve then imposes, or None."""
         vp, pp, n = self.vp, self.pp, self.n
         dt, wb = pp.dt, vp.wheelbase
         da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
@@ -249,11 +254,10 @@ class MPCPlanner:
             else:
                 target = delta
             d_lo, d_hi, r_lo, r_hi = vp.delta_min, vp.delta_max, dd_lo, dd_hi
-            if vp.lateral_limited:
-                d_cap, r_cap = vp.steer_limits(v, dt)
-                d_cap = max(float(d_cap), abs(delta) - float(r_cap))
+            if lat is not None:
+                d_cap, r_cap = float(lat[0][k]), float(lat[1][k])
                 d_lo, d_hi = max(d_lo, -d_cap), min(d_hi, d_cap)
-                r_lo, r_hi = max(r_lo, -float(r_cap)), min(r_hi, float(r_cap))
+                r_lo, r_hi = max(r_lo, -r_cap), min(r_hi, r_cap)
             delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
             acc = max(acc + da_lo, vp.a_min)
             if v + acc * dt < vp.v_min:
@@ -324,9 +328,11 @@ class MPCPlanner:
         ubg[self._acc_rows] = req.front_ub[self._acc_entries] - s0
         if not self.pp.safe_stop_now:
             ubg[self._acc_rows[0]] = np.inf
+        w0 = self._initial_guess(x0, s0, req)
+        steer_lim = self._lateral_arrays(x0, w0) if self.vp.lateral_limited else None
         if req.mode is not Mode.LC:
             psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
-                                                                   req.ey_ub)
+                                                                   req.ey_ub, steer_lim)
             lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
         else:
             lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
@@ -353,11 +359,11 @@ class MPCPlanner:
                             np.broadcast_to(req.kappa, (n,)), s_ref,
                             np.full(n + 1, req.y_des) if req.y_ref is None else req.y_ref,
                             np.zeros(n + 1) if req.psi_ref is None else req.psi_ref])
-        w0 = self._initial_guess(x0, s0, req)
         lbg = self._lbg_base
-        if self.vp.lateral_limited:
+        if steer_lim is not None:
             lbg = lbg.copy()
-            self._lateral_limits(x0, w0, lbx, ubx, lbg, ubg)
+            self._lateral_limits(steer_lim, lbx, ubx, lbg, ubg)
+        self._stop_release(x0, ubg)
         retry = None
         if req.mode is not Mode.LC:
             # The turn-back rollout rides the funnel, so a QP linearised along it is
@@ -367,7 +373,8 @@ class MPCPlanner:
 
             def retry() -> np.ndarray:
                 w = np.empty_like(w0)
-                w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None)
+                w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None,
+                                                   steer_lim)
                 return w
 
             if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
@@ -396,21 +403,48 @@ class MPCPlanner:
             w=w if ok else None,
         )
 
-    def _lateral_limits(self, x0: np.ndarray, w0: np.ndarray, lbx: np.ndarray,
-                        ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
-        """Tighten the bounds on delta_k and on its rate to the lateral acceleration and
-        lateral jerk limits (vehicle.lat_accel_max, lat_jerk_max) at the speed of stage k.
+    def _lateral_arrays(self, x0: np.ndarray, w0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(bound on |delta_k| [rad], bound on |delta_k - delta_{k-1}| [rad]), k < N: the
+        lateral acceleration and lateral jerk limits (vehicle.lat_accel_max,
+        lat_jerk_max) at the speed of stage k.
 
         The speed of a stage is that of the warm start, or the current speed where it is
         higher (a plan rarely speeds up much faster than the previous one did). The bound
         on |delta_k| is never tighter than where the steering can get to from its current
         angle at the rate bound, so a CAV that sped up with the wheels turned is not
-        infeasible: it straightens them as fast as it may.
+        infeasible: it straightens them as fast as it may. The funnel's rollouts keep the
+        same bounds, so the funnel stays within the plan's reach.
         """
-        ui = self._ui
         v_hat = np.maximum(w0[self._xi[:-1, 3]], x0[3])
         d_max, rate = self.vp.steer_limits(v_hat, self.pp.dt)
-        d_max = np.maximum(d_max, abs(x0[5]) - np.cumsum(rate))
+        return np.maximum(d_max, abs(x0[5]) - np.cumsum(rate)), rate
+
+    def _stop_release(self, x0: np.ndarray, ubg: np.ndarray) -> None:
+        """Let a CAV that brakes too hard for its speed release the brake faster than the
+        jerk bound: from a < 0 at jerk j the car loses a^2 / (2 j) of speed before a
+        reaches 0, so below v = a^2 / (2 j) it could not stay at v >= v_min (a car coming
+        to a stop releases its brakes at once). The rate bound on the increase of a is
+        widened to the jerk that just avoids it, with STOP_RELEASE_MARGIN; otherwise it
+        stays as it is."""
+        a0, v0 = float(x0[4]), float(x0[3]) - self.vp.v_min
+        da_hi = self._ubg_base[self._acc_rows[0] - 2]
+        if a0 >= 0 or not np.isfinite(da_hi):
+            return
+        dt = self.pp.dt
+        if v0 <= 0:
+            need = -a0
+        else:
+            # speed lost while a climbs from a0 at the bound: a0^2 dt / (2 da) (+ one step)
+            need = a0 * a0 * dt / (2.0 * max(v0 + a0 * dt, 1e-3))
+        if need > da_hi:
+            rows = self._acc_rows - 2  # the rate rows of a
+            ubg[rows] = np.maximum(ubg[rows], STOP_RELEASE_MARGIN * need)
+
+    def _lateral_limits(self, lat, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray,
+                        ubg: np.ndarray) -> None:
+        """Impose the per-stage steering bounds ``lat`` (:meth:`_lateral_arrays`)."""
+        d_max, rate = lat
+        ui = self._ui
         lbx[ui[:, 1]] = np.maximum(lbx[ui[:, 1]], -d_max)
         ubx[ui[:, 1]] = np.minimum(ubx[ui[:, 1]], d_max)
         rows = self._acc_rows - 1  # the rate rows of delta
