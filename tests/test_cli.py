@@ -459,3 +459,32 @@ def test_more_bad_cli_values(tmp_path):
         r = run(*args)
         assert r.returncode == 2 and says in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("text, field", [
+    ("[plant]\nmodel = 'rigid'\n", "plant.model"),
+    ("[plant]\nmu = 2.5\n", "plant.mu"),
+    ("[vehicle]\nlat_jerk_max = -1.0\n", "vehicle.lat_jerk_max"),
+    ("[planner]\nsafe_distance = 'fast'\n", "planner.safe_distance"),
+    ("[coordination]\nlc_duration_s = -6.0\n", "coordination.lc_duration_s"),
+    ("[planner]\nsafe_distance = 'rss'\nrss_brake = 9.5\n", "aeb.decel"),
+])
+def test_bad_physical_fields_are_one_line_and_exit_2(tmp_path, text, field):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    r = run("simulate", "--strategy", "passive", "--preset", "physical", "--out",
+            str(tmp_path / "o"), "--config", str(cfg))
+    assert r.returncode == 2 and field in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_physical_preset_runs_and_reports_its_motion(tmp_path):
+    out = tmp_path / "run"
+    r = run("simulate", "--strategy", "facilitator", "--preset", "physical", "--duration",
+            "2.0", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["motion"]) >= {"max_long_jerk", "max_lat_accel", "max_lat_jerk",
+                                      "lane_change_s", "emergency_steps"}
+    assert summary["first_collision"] is None
