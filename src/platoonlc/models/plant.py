@@ -79,6 +79,8 @@ class PlantParams:
             held over the step that brings the delivered acceleration to the commanded one
             at the step's end), bounded by mu g either way; emergency braking bypasses it
             and acts through the lag. False: the command goes to the actuator as it is.
+        steer_feedforward: the same for the steering actuator's lag (the steering rate
+            stays bounded by the parameter set's own limit).
     """
 
     model: str = "kinematic"
@@ -88,6 +90,7 @@ class PlantParams:
     tau_steer: float = 0.1
     substeps: int = 5
     accel_feedforward: bool = True
+    steer_feedforward: bool = True
 
     def __post_init__(self) -> None:
         if self.model not in PLANT_MODELS:
@@ -275,7 +278,11 @@ class Plant:
             if self.params.accel_feedforward and not (direct is not None and direct[i]):
                 a_cmd = lag_feedforward(a_cmd, self.x[i][ACC], car.tau_accel, dt,
                                         car.mu * G)
-            self.x[i] = step(self.x[i], a_cmd, float(u[1, i]), car, kappa, dt,
+            d_cmd = float(u[1, i])
+            if self.params.steer_feedforward:
+                d_cmd = lag_feedforward(d_cmd, self.x[i][STEER], car.tau_steer, dt,
+                                        float(car.steering.max))
+            self.x[i] = step(self.x[i], a_cmd, d_cmd, car, kappa, dt,
                              self.params.substeps)
         return np.array([[x[k] for x in self.x] for k in (S, EY, EPSI, V)])
 

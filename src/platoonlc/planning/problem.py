@@ -182,14 +182,19 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             # With the RSS rows every stage keeps the rule from its own state (the plan sees
             # the rule coming and eases off within its jerk bound, instead of meeting it at
             # the brake-now row with an acceleration it cannot shed in time).
-            g.append(x[0] + (stopping(x[3], u[0]) if pp.safe_distance == "rss" else 0)
-                     - u[2])
+            # The RSS rows bound the distance driven, sigma, not the progress s: a plan
+            # that must slow faster than its jerk bound allows would otherwise "brake" by
+            # weaving (progress is v cos e_psi, the stopping distance counts v); sigma >= s
+            # driving along the lane, so the row is the same straight ahead and no looser.
+            g.append(x[6] + stopping(x[3], u[0]) - u[2] if pp.safe_distance == "rss"
+                     else x[0] - u[2])
         elif pp.safe_stop_terminal:
             # Terminal safe-stopping condition on the plan's last state x_N = F(x_{N-1},
             # u_{N-1}) (stage-local through F): own braking distance counted in. Its slack
             # is scaled so that one metre of it costs c_s_terminal while the cost gradient
             # stays c_s (a 40x larger linear cost doubled the QP time).
-            g.append(z_next[0] + stopping(z_next[3], u[0])
+            s_end = sigma_next if pp.safe_distance == "rss" else z_next[0]
+            g.append(s_end + stopping(z_next[3], u[0])
                      - u[2] * (pp.c_s / pp.c_s_terminal))
         else:
             g.append(z_next[0] - u[2])  # the paper's ACC row, on s_N
