@@ -98,3 +98,15 @@ def test_a_stopped_car_stays_stopped_and_never_reverses():
 def test_bad_plant_fields_are_refused(field, value):
     with pytest.raises(ConfigError, match=f"plant.{field}"):
         PlantParams(**{field: value})
+
+
+def test_the_steering_lag_and_its_feedforward():
+    # A steering command of 0.005 rad (within the set's 0.4 rad/s rate over a step): with
+    # the feedforward the wheels are there at the step's end, without it 1 - exp(-0.5) of
+    # the way.
+    from platoonlc.models.plant import STEER
+    for ff, expected in ((False, 0.005 * (1 - math.exp(-0.5))), (True, 0.005)):
+        plant = Plant(PlantParams(model="single_track", steer_feedforward=ff),
+                      [(L_F, L_R)], np.array([[0.0], [0.0], [0.0], [14.0]]), np.zeros(1))
+        plant.step(np.array([[0.0], [0.005]]), straight, DT)
+        assert plant.x[0][STEER] == pytest.approx(expected, rel=1e-3)
