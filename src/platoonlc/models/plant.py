@@ -80,7 +80,9 @@ class PlantParams:
             at the step's end), bounded by mu g either way; emergency braking bypasses it
             and acts through the lag. False: the command goes to the actuator as it is.
         steer_feedforward: the same for the steering actuator's lag (the steering rate
-            stays bounded by the parameter set's own limit).
+            stays bounded by the parameter set's own limit). Off: it sharpens every reversal
+            of the steering rate, and the side slip turns that into lateral jerk (12 m/s^3
+            on synthetic-0002, 6.4 without it).
     """
 
     model: str = "kinematic"
@@ -90,7 +92,7 @@ class PlantParams:
     tau_steer: float = 0.1
     substeps: int = 5
     accel_feedforward: bool = True
-    steer_feedforward: bool = True
+    steer_feedforward: bool = False
 
     def __post_init__(self) -> None:
         if self.model not in PLANT_MODELS:
