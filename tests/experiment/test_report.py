@@ -29,3 +29,24 @@ def test_the_shipped_fault_rows_parse_and_the_aeb_rows_switch_it_on():
     assert on == {"nominal-aeb", "latency-100ms-aeb", "hard-braking-aeb"}
     assert rows["hard-braking-aeb"].faults == rows["hard-braking"].faults
     assert rows["latency-100ms-aeb"].faults == rows["latency-100ms"].faults
+
+
+def test_the_report_has_the_motion_of_the_runs():
+    from platoonlc.experiment.report import results_frame, summarise_results, summary_markdown
+
+    def summary(lat, lcs, aeb):
+        return {"completed": True, "completion_time_s": 10.0, "collisions": 0,
+                "collisions_cav_at_fault": 0, "first_collision": None,
+                "solver": {"failures": 0, "solves": 10, "median_ms": 1.0},
+                "aeb_steps": aeb,
+                "motion": {"max_long_jerk": 2.0, "max_long_decel": 1.0, "max_lat_accel": lat,
+                           "max_lat_jerk": 1.0, "lane_change_s": lcs, "emergency_steps": 0}}
+    rows = [(0, "a", "facilitator", summary(1.0, [3.0, None, 4.0], 0)),
+            (1, "b", "facilitator", summary(3.0, [5.0], 7))]
+    s = summarise_results(results_frame(rows), ["facilitator"])
+    m = s["strategies"]["facilitator"]["motion"]
+    assert m["max_lat_accel"] == {"median": 2.0, "p90": 2.8, "max": 3.0}
+    assert m["lane_changes"] == 3 and m["lane_change_median_s"] == 4.0
+    assert m["lane_change_min_s"] == 3.0 and m["runs_with_emergency"] == 1
+    md = summary_markdown(s, "t", "synthetic")
+    assert "| lane change, 10-90 % [s]: median / shortest (count) | 4.00 / 3.00 (3) |" in md

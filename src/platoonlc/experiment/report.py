@@ -29,6 +29,11 @@ COMFORT_FIGURES = {"max_jerk": "largest jerk [m/s³]", "rms_jerk": "RMS jerk [m/
                    "accel_reversals": "acceleration reversals > threshold [-]",
                    "accel_chatter": "acceleration chatter (reversals < 0.25 s apart) [-]",
                    "steer_chatter": "steering chatter (reversals < 0.25 s apart) [-]"}
+#: Motion figures from the trajectories (summary.motion; simulation/motion.py).
+MOTION_FIGURES = {"max_long_jerk": "largest longitudinal jerk [m/s³]",
+                  "max_long_decel": "hardest braking [m/s²]",
+                  "max_lat_accel": "largest lateral acceleration [m/s²]",
+                  "max_lat_jerk": "largest lateral jerk [m/s³]"}
 #: Quantiles of the comfort distribution in summary.json and summary.md.
 COMFORT_QUANTILES = {"median": 50, "p90": 90, "max": 100}
 
@@ -106,6 +111,7 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
             "solves": int(d["solver_solves"].sum()),
             "median_solve_ms": round(float(d["solver_median_ms"].median()), 3) if len(d) else None,
             "comfort": comfort_distribution(d),
+            "motion": motion_distribution(d),
             "traffic": traffic_figures(d),
         }
     _paired_figures(df, strategies, out)
@@ -169,6 +175,26 @@ def comfort_distribution(runs: pd.DataFrame) -> dict:
     return out
 
 
+def motion_distribution(runs: pd.DataFrame) -> dict:
+    """{figure: {median, p90, max}} of the motion figures over ``runs`` (outside emergency
+    events), the median and the shortest 10-90 % lane change over every CAV's lane change
+    [s], and the runs in which the emergency layer braked; empty for stores without them."""
+    if "motion_max_lat_accel" not in runs or runs["motion_max_lat_accel"].isna().all():
+        return {}
+    out = {}
+    for name in MOTION_FIGURES:
+        x = runs[f"motion_{name}"].dropna().astype(float).to_numpy()
+        out[name] = {q: round(float(np.percentile(x, p)), 3)
+                     for q, p in COMFORT_QUANTILES.items()}
+    lcs = [d for cell in runs["motion_lane_change_s"].dropna()
+           for d in json.loads(cell) if d is not None]
+    out["lane_changes"] = len(lcs)
+    out["lane_change_median_s"] = round(float(np.median(lcs)), 3) if lcs else None
+    out["lane_change_min_s"] = round(float(np.min(lcs)), 3) if lcs else None
+    out["runs_with_emergency"] = int((runs["aeb_steps"].astype(int) > 0).sum())
+    return out
+
+
 def _fmt(x, nd=2) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
 
@@ -219,6 +245,22 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
             cells = [" / ".join(_fmt(c[name][q]) for q in COMFORT_QUANTILES)
                      if name in c else "-" for c in comfort.values()]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    motion = {s: r.get("motion", {}) for s, r in summary["strategies"].items()}
+    if any(motion.values()):
+        lines += ["", "Motion of the CAVs from their trajectories (simulation/motion.py), "
+                  "outside emergency events (median / p90 / max over the runs):", "",
+                  "| figure | " + " | ".join(motion) + " |",
+                  "|---" * (len(motion) + 1) + "|"]
+        for name, label in MOTION_FIGURES.items():
+            cells = [" / ".join(_fmt(m[name][q]) for q in COMFORT_QUANTILES)
+                     if name in m else "-" for m in motion.values()]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append("| lane change, 10-90 % [s]: median / shortest (count) | " + " | ".join(
+            f"{_fmt(m.get('lane_change_median_s'))} / {_fmt(m.get('lane_change_min_s'))} "
+            f"({m.get('lane_changes', 0)})" if m else "-" for m in motion.values()) + " |")
+        lines.append("| runs with emergency braking | " + " | ".join(
+            str(m.get("runs_with_emergency", "-")) if m else "-" for m in motion.values())
+            + " |")
     errors = summary.get("errors", [])
     if errors:
         lines += ["", f"Runs that failed with an error: {len(errors)} (`--resume` runs them "
