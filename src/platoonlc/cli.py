@@ -504,6 +504,29 @@ def _load_run(run_dir: Path, run: str | None):
             load_plans(run_dir / "plans.npz"))
 
 
+@cli.command("audit")
+@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
+              help="A run of a benchmark folder saved with --save-trajectories.")
+@click.option("--mu", type=click.FloatRange(0.05, 1.5), default=0.9, show_default=True,
+              help="Tyre-road friction of the replay's plant.")
+def audit_cmd(run_dir: Path, run: str | None, mu: float) -> None:
+    """Audit a run from its trajectories: jerk, lateral acceleration and jerk, lane-change
+    durations, and its lane changes replayed through the single-track plant with tyres.
+    Writes RUN_DIR/audit.json (audit-SCENE__STRATEGY.json for --run) and prints Markdown."""
+    from platoonlc.experiment.audit import audit, audit_markdown
+    from platoonlc.models.plant import PlantParams
+
+    log, road, title, _fac, _done, _plans = _load_run(run_dir, run)
+    motion, replays = audit(log, road, PlantParams(model="single_track", mu=mu))
+    name = "audit.json" if run is None else (
+        "audit-" + run.replace(":", "__").replace("/", "_") + ".json")
+    write_text_atomic(run_dir / name, json.dumps(
+        {"run": title, "motion": motion.to_dict(),
+         "replay": [dataclasses.asdict(r) for r in replays]}, indent=2) + "\n")
+    click.echo(audit_markdown(title, motion, replays), nl=False)
+
+
 @cli.command("replay")
 @click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",

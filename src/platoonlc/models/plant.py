@@ -200,6 +200,14 @@ def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
     return [ds, v * math.sin(x[EPSI] + beta), r - k * ds, d_v, d_beta, d_r, d_acc, d_steer]
 
 
+def front_slip_angle(x: list, car: _Car) -> float:
+    """Front tyre slip angle [rad] of the plant state ``x`` (0 below V_BLEND_LO)."""
+    v, beta, r, steer = x[V], x[BETA], x[R], x[STEER]
+    if v <= V_BLEND_LO:
+        return 0.0
+    return math.atan((v * math.sin(beta) + r * car.l_f) / (v * math.cos(beta))) - steer
+
+
 def kinematic_slip(v: float, steer: float, car: _Car) -> tuple[float, float]:
     """(beta, r) of the kinematic single-track model at the centre of gravity."""
     beta = math.atan(car.l_r * math.tan(steer) / (car.l_f + car.l_r))
