@@ -88,6 +88,9 @@ class PlannerParams:
             response_time, accelerating meanwhile at its planned acceleration, then brakes
             at rss_brake, its guaranteed emergency braking; every leader may brake at its
             worst case from now, an NPC at simulation.npc_max_brake, a CAV at aeb.decel).
+        smooth_stop: brake no harder, at each stage, than the car can ease off from at its
+            jerk bound j before it stops, |a_k| <= v_k j / |a_min| (a jerk-limited car that
+            brakes at a_min to a standstill stops with a jolt; docs/deviations.md 49).
         response_time: rho of the ``rss`` rows [s]: a control step plus the drive/brake
             actuator's lag (plant.tau_accel), after which the CAV's braking acts.
         rss_brake: a_brake,min of the ``rss`` rows [m/s^2]: the braking the CAV guarantees
@@ -147,6 +150,7 @@ class PlannerParams:
     terminal_brake: float = 3.0
     brake_jerk: float = 0.0
     safe_distance: str = "comfort"
+    smooth_stop: bool = False
     response_time: float = 0.3
     rss_brake: float = 8.0
     c_y: float = 3.0

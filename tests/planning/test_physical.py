@@ -124,3 +124,25 @@ def test_closed_loop_lane_change_in_the_plant_is_smooth():
     t10, t90 = np.argmax(y >= 0.1) * DT, np.argmax(y >= 0.9) * DT
     assert t90 - t10 >= 3.0
     assert y[-1] == pytest.approx(1.0, abs=0.02)
+
+
+def test_a_smooth_stop_eases_off_the_brakes_before_the_car_stands():
+    # In closed loop from 3 m/s with the stopping bound 3 m ahead: the plan must stop. With
+    # planner.smooth_stop the applied jerk stays within 2 m/s^3 down to the standstill;
+    # without it the car brakes at a_min into v = 0 and the brake release jolts (30 m/s^3).
+    def largest_jerk(smooth: bool) -> float:
+        p = MPCPlanner(dataclasses.replace(PHYS.planner, smooth_stop=smooth), PHYS.vehicle)
+        z, u = np.array([0.0, 0.0, 0.0, 3.0]), np.zeros(2)
+        acc = [0.0]
+        for _ in range(120):
+            res = p.solve(request(z, u, Mode.LK, 0.0, 10.0, front_ub=np.full(N + 1, 3.0)))
+            assert res.success, res.status
+            u = res.inputs[0]
+            acc.append(u[0])
+            z = euler_step(z, u, 0.0, DT, 2.235, 2.235)
+            z[3] = max(z[3], 0.0)
+        assert z[3] < 0.1
+        return float(np.abs(np.diff(acc)).max() / DT)
+    assert PHYS.planner.smooth_stop
+    assert largest_jerk(True) <= 2.0 + 1e-6
+    assert largest_jerk(False) > 10.0

@@ -364,6 +364,8 @@ class MPCPlanner:
             lbg = lbg.copy()
             self._lateral_limits(steer_lim, lbx, ubx, lbg, ubg)
         self._stop_release(x0, ubg)
+        if self.pp.smooth_stop:
+            self._smooth_stop(x0, w0, lbx, ubg)
         retry = None
         if req.mode is not Mode.LC:
             # The turn-back rollout rides the funnel, so a QP linearised along it is
@@ -439,6 +441,31 @@ class MPCPlanner:
         if need > da_hi:
             rows = self._acc_rows - 2  # the rate rows of a
             ubg[rows] = np.maximum(ubg[rows], STOP_RELEASE_MARGIN * need)
+
+    def _smooth_stop(self, x0: np.ndarray, w0: np.ndarray, lbx: np.ndarray,
+                     ubg: np.ndarray) -> None:
+        """planner.smooth_stop: at each stage brake no harder than a car at the stage's
+        speed can ease off from at the jerk bound before it stops, |a_k| <=
+        (v_k - v_min) j / |a_min|, with the speed of the warm start (or the current one where
+        that is higher). A plan braking at a_min to a standstill would otherwise meet
+        v >= v_min with its brakes still on, and stop with a jolt. No stage's bound
+        excludes what the rate bound (or the brake release) lets a_k reach from a_prev."""
+        ui = self._ui
+        rows = self._acc_rows - 2  # the rate rows of a
+        jerk = self._ubg_base[rows[0]] / self.pp.dt
+        if not np.isfinite(jerk):
+            return
+        v_hat = np.maximum(w0[self._xi[:-1, 3]], x0[3]) - self.vp.v_min
+        # |a| <= v / T with T = -a_min / j: a braking car's speed then decays with time
+        # constant T into the stop, its deceleration falling at |a| / T <= j, within the
+        # jerk bound, and the brakes are off when it stands (the square root sqrt(2 j v)
+        # of a stop at constant jerk is looser above 2 j T^2 and leaves a last step of
+        # jerk at 20 Hz).
+        stop_time = -self.vp.a_min / jerk
+        floor = -np.maximum(v_hat, 0.0) / stop_time
+        # Never above what a_k can reach from a_0 at the rate bound (or the brake release).
+        floor = np.minimum(floor, x0[4] + np.cumsum(ubg[rows]))
+        lbx[ui[:, 0]] = np.maximum(lbx[ui[:, 0]], floor)
 
     def _lateral_limits(self, lat, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray,
                         ubg: np.ndarray) -> None:
