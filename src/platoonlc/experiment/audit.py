@@ -22,7 +22,7 @@ import pandas as pd
 
 from platoonlc.models.plant import STEER, Plant, PlantParams, front_slip_angle
 from platoonlc.models.road import Road
-from platoonlc.simulation.motion import LC_FRACTION, MotionStats, motion_stats
+from platoonlc.simulation.motion import MotionStats, lane_change_samples, motion_stats
 
 #: A lane change is replayed from this long before 10 % of its lateral move to this long
 #: after 90 % of it [s].
@@ -52,19 +52,10 @@ class ReplayResult:
 def _lane_change_window(t: np.ndarray, e_y: np.ndarray, offset: float):
     """(first, last) sample of the window around the last lane change in ``e_y``, or
     None if there is none."""
-    frac = e_y / offset
-    if frac[0] > 0.5:
-        frac = 1.0 - frac
-    crossed = np.nonzero((frac[:-1] < 0.5) & (frac[1:] >= 0.5))[0]
-    if crossed.size == 0:
+    found = lane_change_samples(e_y, offset)
+    if found is None:
         return None
-    k = int(crossed[-1])
-    start = k
-    while start > 0 and frac[start] > LC_FRACTION:
-        start -= 1
-    end = k + 1
-    while end < frac.size - 1 and frac[end] < 1.0 - LC_FRACTION:
-        end += 1
+    _, start, end = found
     dt = float(np.median(np.diff(t)))
     return (max(start - int(round(REPLAY_BEFORE / dt)), 0),
             min(end + int(round(REPLAY_AFTER / dt)), t.size - 1))

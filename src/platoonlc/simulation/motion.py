@@ -74,11 +74,13 @@ def _dilate(mask: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
-def lane_change_duration(t: np.ndarray, e_y: np.ndarray, offset: float) -> float | None:
-    """10-90 % duration [s] of the last lane change in ``e_y`` between 0 and ``offset``
-    (the two lane centres) [m], None if the lateral position never crossed the lane line."""
+def lane_change_samples(e_y: np.ndarray, offset: float):
+    """(fraction of the move at each sample, last sample at or below 10 %, first sample at
+    or above 90 %) of the last lane change in ``e_y`` between 0 and ``offset`` (the two
+    lane centres) [m], a move back to the lane started in timed the same way; None if the
+    lateral position never crossed the lane line. The two samples may miss 10 % and 90 %
+    when the move began before the log or ends after it."""
     frac = np.asarray(e_y, float) / offset
-    lo, hi = LC_FRACTION, 1.0 - LC_FRACTION
     if frac[0] > 0.5:  # started in the other lane: time the move back the same way
         frac = 1.0 - frac
     crossed = np.nonzero((frac[:-1] < 0.5) & (frac[1:] >= 0.5))[0]
@@ -86,11 +88,23 @@ def lane_change_duration(t: np.ndarray, e_y: np.ndarray, offset: float) -> float
         return None
     k = int(crossed[-1])
     start = k
-    while start > 0 and frac[start] > lo:
+    while start > 0 and frac[start] > LC_FRACTION:
         start -= 1
     end = k + 1
-    while end < frac.size - 1 and frac[end] < hi:
+    while end < frac.size - 1 and frac[end] < 1.0 - LC_FRACTION:
         end += 1
+    return frac, start, end
+
+
+def lane_change_duration(t: np.ndarray, e_y: np.ndarray, offset: float) -> float | None:
+    """10-90 % duration [s] of the last lane change in ``e_y`` between 0 and ``offset``
+    (the two lane centres) [m], None if the lateral position never crossed the lane line
+    or the move is not whole in the log."""
+    found = lane_change_samples(e_y, offset)
+    if found is None:
+        return None
+    frac, start, end = found
+    lo, hi = LC_FRACTION, 1.0 - LC_FRACTION
     if frac[end] < hi or frac[start] > lo:
         return None  # the move is not over when the run ends (or began before it)
 
