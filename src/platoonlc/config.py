@@ -123,6 +123,11 @@ class PlannerParams:
             docs/deviations.md 9.)
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
+        rti_rescue_qp: ``fast``: an LK or GR solve whose QP failed goes to the IPOPT rescue
+            too (with rti_rescue): linearised at a lane change's warm start, an LK plan
+            right after an abort can be infeasible in the QP and feasible in the NLP, and
+            the CAV then drove its old, accelerating plan (synthetic-0022 of the physical
+            preset's hard-braking row). Off in every preset (measured as an option).
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
@@ -168,6 +173,7 @@ class PlannerParams:
     rti_max_iter: int = 10
     rti_tol: float = 0.05
     rti_rescue: bool = True
+    rti_rescue_qp: bool = False
     heading_max: float = 0.1
     safe_stop_terminal: bool = True
     gap_on_distance_driven: bool = True

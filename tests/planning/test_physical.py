@@ -146,3 +146,18 @@ def test_a_smooth_stop_eases_off_the_brakes_before_the_car_stands():
     assert PHYS.planner.smooth_stop
     assert largest_jerk(True) <= 2.0 + 1e-6
     assert largest_jerk(False) > 10.0
+
+
+def test_the_qp_rescue_option_reaches_ipopt_only_for_lk_and_gr():
+    # planner.rti_rescue_qp marks the LK and GR solves for the IPOPT rescue of a failed QP;
+    # LC solves (most of them trials, infeasible in the NLP too) never are.
+    seen = []
+    p = MPCPlanner(dataclasses.replace(PHYS.planner, rti_rescue_qp=True), PHYS.vehicle)
+    p.recorder = lambda mode, data: seen.append((mode, data.rescue_qp))
+    p.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LK, 0.0, 10.0))
+    p.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LC, 3.8, 10.0), commit=False)
+    assert seen == [(Mode.LK, True), (Mode.LC, False)]
+    off = MPCPlanner(PHYS.planner, PHYS.vehicle)
+    off.recorder = lambda mode, data: seen.append((mode, data.rescue_qp))
+    off.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LK, 0.0, 10.0))
+    assert seen[-1] == (Mode.LK, False)

@@ -70,6 +70,9 @@ class NLPData:
     #: accepted is tried once more from it (the planner passes its turn-back rollout in LK
     #: and GR, see ``MPCPlanner._funnel``).
     retry_w0: Callable[[], np.ndarray] | None = None
+    #: hand a solve whose QP failed to IPOPT too (the ``fast`` backend's rescue, which
+    #: otherwise takes only solves that ran out of SQP steps; planner.rti_rescue_qp)
+    rescue_qp: bool = False
 
 
 @dataclass(frozen=True)
@@ -308,7 +311,8 @@ class RTIBackend:
         w = self._w.copy()
         g = self._fg.outputs[1].copy()
         f = float(self._fg.outputs[0][0])
-        if status == "max_iter" and self._pp.rti_rescue:
+        if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
+                and self._pp.rti_rescue:
             ref = make_backend(self._pp, "ipopt").solve(
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))

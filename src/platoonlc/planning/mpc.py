@@ -383,6 +383,7 @@ class MPCPlanner:
                     or np.any(w0[lat] > ubx[lat] + FUNNEL_TOL)):
                 w0, retry = retry(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                       rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
                        retry_w0=retry)
         if self.recorder is not None:
             self.recorder(req.mode, data)
