@@ -21,6 +21,7 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
 from platoonlc.errors import ConfigError
@@ -180,6 +181,11 @@ class PlannerParams:
     track_lane_speed: bool = True
     lane_set: str = "lane"
     lc_terminal_steer: bool = True
+
+    @property
+    def rss(self) -> bool:
+        """Whether the safe-stopping rows follow the RSS rule (``safe_distance``)."""
+        return self.safe_distance == "rss"
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -490,13 +496,19 @@ class Config:
             raise ConfigError(f"faults.hard_brake_decel ({self.faults.hard_brake_decel}) must "
                               f"not exceed simulation.npc_max_brake "
                               f"({self.simulation.npc_max_brake})")
-        if self.planner.safe_distance == "rss" and self.aeb.decel < self.planner.rss_brake:
+        if self.planner.rss and self.aeb.decel < self.planner.rss_brake:
             raise ConfigError(f"aeb.decel ({self.aeb.decel}) must be at least the braking "
                               f"the rss rows count on, planner.rss_brake "
                               f"({self.planner.rss_brake})")
         if self.aeb.decel < -self.vehicle.a_min:
             raise ConfigError(f"aeb.decel ({self.aeb.decel}) must be at least the planner's "
                               f"braking -vehicle.a_min ({-self.vehicle.a_min})")
+
+    def worst_case_brake(self, is_cav):
+        """How hard a vehicle may brake at worst [m/s^2] (RSS's a_brake,max of a leader):
+        a CAV at its emergency braking ``aeb.decel``, a human driver at
+        ``simulation.npc_max_brake``; ``is_cav`` a bool or an array of them."""
+        return np.where(is_cav, self.aeb.decel, self.simulation.npc_max_brake)
 
     def replace(self, **sections) -> Config:
         """A copy with whole sections replaced (``cfg.replace(planner=...)``)."""

@@ -135,7 +135,7 @@ class Coordinator:
         self.ol_band = road.lane_bounds(0.0)
         self.tl_band = road.lane_bounds(road.tl_offset)
         self.tl = road.tl_offset
-        self._rss = cfg.planner.safe_distance == "rss"  #: RSS rows at every stage
+        self._rss = cfg.planner.rss  #: RSS rows at every stage
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
         self._step = 0  #: the step being decided (for the hold-off after an abort)
         #: the facilitator (None in strategies without one, or while none is chosen), the
@@ -160,7 +160,7 @@ class Coordinator:
         if not self._rss:
             return 0.0
         pp = self.cfg.planner
-        b_lead = self.cfg.aeb.decel if cav_leader else self.cfg.simulation.npc_max_brake
+        b_lead = float(self.cfg.worst_case_brake(cav_leader))
         v = max(float(speed), 0.0)
         return v * pp.response_time + v * v / (2 * pp.rss_brake) - v * v / (2 * b_lead)
 
@@ -334,10 +334,9 @@ class Coordinator:
         """How hard each vehicle ahead may brake in the safe-stopping rows [m/s^2]: the
         CAV's own terminal_brake (``comfort`` rows), or, by the RSS rule, each vehicle's
         worst case (an NPC at its physical limit, a CAV at its emergency braking)."""
-        cfg = self.cfg
-        if cfg.planner.safe_distance != "rss":
-            return cfg.planner.terminal_brake
-        return np.where(snap.is_cav, cfg.aeb.decel, cfg.simulation.npc_max_brake)
+        if not self._rss:
+            return self.cfg.planner.terminal_brake
+        return self.cfg.worst_case_brake(snap.is_cav)
 
     def _lc_path(self, a: CAVAgent, snap: Snapshot):
         """(y_ref, psi_ref) of an LC request, (N+1,) each: the minimum-jerk path from where
@@ -593,9 +592,9 @@ class Coordinator:
                  - sim.npc_heading_gain * snap.e_psi[r])
         d_lo, d_hi = veh.delta_min, veh.delta_max
         if veh.lateral_limited:
-            cap, rate = (float(x) for x in veh.steer_limits(snap.v[r], dt))
+            cap, rate = (float(np.ravel(x)[0])
+                         for x in veh.steer_limits(snap.v[r], dt, delta_now=snap.delta[r]))
             dd_lo, dd_hi = max(dd_lo, -rate), min(dd_hi, rate)
-            cap = max(cap, abs(snap.delta[r]) - rate)
             d_lo, d_hi = max(d_lo, -cap), min(d_hi, cap)
         steer = np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)
         steer = float(np.clip(steer, d_lo, d_hi))

@@ -107,7 +107,8 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
         if every_stage:
             b_col = b[:, None] if b.ndim else b
             out = np.min(bound + pred.v[ahead] ** 2 / (2.0 * b_col), axis=0)
-        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
+        else:
+            out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
         out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * b) - ds)
     return out
 

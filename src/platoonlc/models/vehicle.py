@@ -111,16 +111,20 @@ class VehicleParams:
         f = dt if self.rate_bounds == "per_second" else 1.0
         return self.da_min * f, self.da_max * f, self.ddelta_min * f, self.ddelta_max * f
 
-    def steer_limits(self, v, dt: float):
+    def steer_limits(self, v, dt: float, delta_now: float | None = None):
         """(bound on |delta| [rad], bound on |delta_k - delta_{k-1}| [rad per step of
-        ``dt`` s]) at speed ``v`` [m/s] (array or float): Table 2's limits, tightened by
-        the lateral acceleration and lateral jerk limits at that speed."""
+        ``dt`` s]) at speed ``v`` [m/s] (array over the next steps, or float): Table 2's
+        limits, tightened by the lateral acceleration and lateral jerk limits at that
+        speed. With ``delta_now`` [rad] the bound on |delta| of step k is never tighter
+        than where the steering can get to from ``delta_now`` at the rate bound."""
         v2 = np.maximum(np.asarray(v, float), self.v_lat_floor) ** 2
         wb = self.wheelbase
         d_max = np.minimum(np.arctan(self.lat_accel_max * wb / v2),
                            min(-self.delta_min, self.delta_max))
         _, _, dd_lo, dd_hi = self.step_rate_bounds(dt)
         rate = np.minimum(dt * self.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
+        if delta_now is not None:
+            d_max = np.maximum(d_max, abs(float(delta_now)) - np.cumsum(rate))
         return d_max, rate
 
     @property

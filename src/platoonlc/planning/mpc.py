@@ -163,6 +163,8 @@ class MPCPlanner:
         self._lbg_base[rows + 2] = -np.inf
         self._ubg_base[rows + 2] = np.inf
         self._acc_rows = rows + 2
+        #: the rate rows of a and of delta
+        self._rate_a_rows, self._rate_delta_rows = rows, rows + 1
         #: the front_ub entry of each ACC row
         self._acc_entries = np.r_[np.arange(self.n - 1), self.n]
 
@@ -329,7 +331,11 @@ class MPCPlanner:
         if not self.pp.safe_stop_now:
             ubg[self._acc_rows[0]] = np.inf
         w0 = self._initial_guess(x0, s0, req)
-        steer_lim = self._lateral_arrays(x0, w0) if self.vp.lateral_limited else None
+        # The speed of each stage k < N for the speed-dependent bounds: the warm start's, or
+        # the current speed where it is higher (a plan rarely speeds up much faster than
+        # the previous one did).
+        v_stage = np.maximum(w0[xi[:-1, 3]], x0[3])
+        steer_lim = self._lateral_arrays(x0, v_stage) if self.vp.lateral_limited else None
         if req.mode is not Mode.LC:
             psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
                                                                    req.ey_ub, steer_lim)
@@ -365,7 +371,7 @@ class MPCPlanner:
             self._lateral_limits(steer_lim, lbx, ubx, lbg, ubg)
         self._stop_release(x0, ubg)
         if self.pp.smooth_stop:
-            self._smooth_stop(x0, w0, lbx, ubg)
+            self._smooth_stop(x0, v_stage, lbx, ubg)
         retry = None
         if req.mode is not Mode.LC:
             # The turn-back rollout rides the funnel, so a QP linearised along it is
@@ -406,21 +412,16 @@ class MPCPlanner:
             w=w if ok else None,
         )
 
-    def _lateral_arrays(self, x0: np.ndarray, w0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _lateral_arrays(self, x0: np.ndarray,
+                        v_stage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(bound on |delta_k| [rad], bound on |delta_k - delta_{k-1}| [rad]), k < N: the
         lateral acceleration and lateral jerk limits (vehicle.lat_accel_max,
-        lat_jerk_max) at the speed of stage k.
-
-        The speed of a stage is that of the warm start, or the current speed where it is
-        higher (a plan rarely speeds up much faster than the previous one did). The bound
-        on |delta_k| is never tighter than where the steering can get to from its current
-        angle at the rate bound, so a CAV that sped up with the wheels turned is not
-        infeasible: it straightens them as fast as it may. The funnel's rollouts keep the
+        lat_jerk_max) at ``v_stage``, the speed of stage k [m/s], from the current
+        steering angle on (:meth:`VehicleParams.steer_limits`): a CAV that sped up with the
+        wheels turned straightens them as fast as it may. The funnel's rollouts keep the
         same bounds, so the funnel stays within the plan's reach.
         """
-        v_hat = np.maximum(w0[self._xi[:-1, 3]], x0[3])
-        d_max, rate = self.vp.steer_limits(v_hat, self.pp.dt)
-        return np.maximum(d_max, abs(x0[5]) - np.cumsum(rate)), rate
+        return self.vp.steer_limits(v_stage, self.pp.dt, delta_now=x0[5])
 
     def _stop_release(self, x0: np.ndarray, ubg: np.ndarray) -> None:
         """Let a CAV that brakes too hard for its speed release the brake faster than the
@@ -430,7 +431,8 @@ class MPCPlanner:
         widened to the jerk that just avoids it, with STOP_RELEASE_MARGIN; otherwise it
         stays as it is."""
         a0, v0 = float(x0[4]), float(x0[3]) - self.vp.v_min
-        da_hi = self._ubg_base[self._acc_rows[0] - 2]
+        rows = self._rate_a_rows
+        da_hi = self._ubg_base[rows[0]]
         if a0 >= 0 or not np.isfinite(da_hi):
             return
         dt = self.pp.dt
@@ -440,23 +442,21 @@ class MPCPlanner:
             # speed lost while a climbs from a0 at the bound: a0^2 dt / (2 da) (+ one step)
             need = a0 * a0 * dt / (2.0 * max(v0 + a0 * dt, 1e-3))
         if need > da_hi:
-            rows = self._acc_rows - 2  # the rate rows of a
             ubg[rows] = np.maximum(ubg[rows], STOP_RELEASE_MARGIN * need)
 
-    def _smooth_stop(self, x0: np.ndarray, w0: np.ndarray, lbx: np.ndarray,
+    def _smooth_stop(self, x0: np.ndarray, v_stage: np.ndarray, lbx: np.ndarray,
                      ubg: np.ndarray) -> None:
         """planner.smooth_stop: at each stage brake no harder than a car at the stage's
-        speed can ease off from at the jerk bound before it stops, |a_k| <=
-        (v_k - v_min) j / |a_min|, with the speed of the warm start (or the current one where
-        that is higher). A plan braking at a_min to a standstill would otherwise meet
-        v >= v_min with its brakes still on, and stop with a jolt. No stage's bound
+        speed ``v_stage`` [m/s] can ease off from at the jerk bound before it stops,
+        |a_k| <= (v_k - v_min) j / |a_min|. A plan braking at a_min to a standstill would
+        otherwise meet v >= v_min with its brakes still on, and stop with a jolt. No stage's bound
         excludes what the rate bound (or the brake release) lets a_k reach from a_prev."""
         ui = self._ui
-        rows = self._acc_rows - 2  # the rate rows of a
+        rows = self._rate_a_rows
         jerk = self._ubg_base[rows[0]] / self.pp.dt
         if not np.isfinite(jerk):
             return
-        v_hat = np.maximum(w0[self._xi[:-1, 3]], x0[3]) - self.vp.v_min
+        v_hat = v_stage - self.vp.v_min
         # |a| <= v / T with T = -a_min / j: a braking car's speed then decays with time
         # constant T into the stop, its deceleration falling at |a| / T <= j, within the
         # jerk bound, and the brakes are off when it stands (the square root sqrt(2 j v)
@@ -475,7 +475,7 @@ class MPCPlanner:
         ui = self._ui
         lbx[ui[:, 1]] = np.maximum(lbx[ui[:, 1]], -d_max)
         ubx[ui[:, 1]] = np.minimum(ubx[ui[:, 1]], d_max)
-        rows = self._acc_rows - 1  # the rate rows of delta
+        rows = self._rate_delta_rows
         lbg[rows] = np.maximum(lbg[rows], -rate)
         ubg[rows] = np.minimum(ubg[rows], rate)
 

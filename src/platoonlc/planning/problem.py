@@ -132,7 +132,7 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
     def stopping(v, a):
         """The CAV's stopping distance [m]: at b_term, built up at planner.brake_jerk, or
         by the RSS rule (planner.safe_distance = "rss")."""
-        if pp.safe_distance == "rss":
+        if pp.rss:
             return rss_stopping_distance(v, a, pp.response_time, pp.rss_brake, lib=ca)
         return stopping_distance(v, a, pp.terminal_brake, pp.brake_jerk, lib=ca)
     for k in range(n + 1):
@@ -186,14 +186,13 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
             # that must slow faster than its jerk bound allows would otherwise "brake" by
             # weaving (progress is v cos e_psi, the stopping distance counts v); sigma >= s
             # driving along the lane, so the row is the same straight ahead and no looser.
-            g.append(x[6] + stopping(x[3], u[0]) - u[2] if pp.safe_distance == "rss"
-                     else x[0] - u[2])
+            g.append(x[6] + stopping(x[3], u[0]) - u[2] if pp.rss else x[0] - u[2])
         elif pp.safe_stop_terminal:
             # Terminal safe-stopping condition on the plan's last state x_N = F(x_{N-1},
             # u_{N-1}) (stage-local through F): own braking distance counted in. Its slack
             # is scaled so that one metre of it costs c_s_terminal while the cost gradient
             # stays c_s (a 40x larger linear cost doubled the QP time).
-            s_end = sigma_next if pp.safe_distance == "rss" else z_next[0]
+            s_end = sigma_next if pp.rss else z_next[0]
             g.append(s_end + stopping(z_next[3], u[0])
                      - u[2] * (pp.c_s / pp.c_s_terminal))
         else:

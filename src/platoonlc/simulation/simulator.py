@@ -120,8 +120,7 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     curvature = road.curvature
     # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
     rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
-                 np.where(is_cav, cfg.aeb.decel, sim.npc_max_brake))
-                if cfg.planner.safe_distance == "rss" else None)
+                 cfg.worst_case_brake(is_cav)) if cfg.planner.rss else None)
     wall0 = time.perf_counter()
     end_step = n_steps
     for step in range(n_steps):
