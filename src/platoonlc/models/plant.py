@@ -39,6 +39,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
+from vehiclemodels.utils.steering_constraints import steering_constraints
+from vehiclemodels.utils.tire_model import formula_lateral
 
 from platoonlc.errors import ConfigError
 
@@ -156,8 +159,6 @@ def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
 def _axle_forces(car: _Car, alpha: float, f_z: float, f_x: float) -> tuple[float, float]:
     """(F_x, F_y) of one axle [N]: the longitudinal force bounded by mu F_z, the Magic
     Formula lateral force reduced to what the friction circle leaves."""
-    from vehiclemodels.utils.tire_model import formula_lateral
-
     cap = car.mu * max(f_z, 0.0)
     f_x = min(max(f_x, -cap), cap)
     f_y0 = formula_lateral(alpha, 0.0, f_z, car.tire)[0] if f_z > 0 else 0.0
@@ -169,9 +170,6 @@ def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
     """Time derivative of one car's plant state ``x`` (see the module docstring) under the
     commands ``a_cmd`` [m/s^2] and ``delta_cmd`` [rad]; ``kappa(s)`` is the road's
     curvature [1/m]."""
-    from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
-    from vehiclemodels.utils.steering_constraints import steering_constraints
-
     v, beta, r, acc, steer = x[V], x[BETA], x[R], x[ACC], x[STEER]
     d_steer = steering_constraints(steer, (delta_cmd - steer) / car.tau_steer, car.steering)
     d_acc = (a_cmd - acc) / car.tau_accel
@@ -185,7 +183,7 @@ def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
     k = kappa(x[S])
     den = 1.0 - k * x[EY]
     if v > V_BLEND_LO:
-        alpha_f = math.atan((v * math.sin(beta) + r * l_f) / (v * math.cos(beta))) - steer
+        alpha_f = front_slip_angle(x, car)
         alpha_r = math.atan((v * math.sin(beta) - r * l_r) / (v * math.cos(beta)))
         f_xf, f_yf = _axle_forces(car, alpha_f, f_zf, f_xf_dem)
         f_xr, f_yr = _axle_forces(car, alpha_r, f_zr, f_xr_dem)
