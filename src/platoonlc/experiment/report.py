@@ -161,6 +161,12 @@ def _paired_figures(df: pd.DataFrame, strategies: list[str], out: dict) -> None:
                     float((both[s] - both["base"]).mean()), 3)
 
 
+def _quantiles(column: pd.Series) -> dict:
+    """{median, p90, max} (COMFORT_QUANTILES) of a column over the runs that have it."""
+    x = column.dropna().astype(float).to_numpy()
+    return {q: round(float(np.percentile(x, p)), 3) for q, p in COMFORT_QUANTILES.items()}
+
+
 def comfort_distribution(runs: pd.DataFrame) -> dict:
     """{figure: {median, p90, max}} of the comfort figures over ``runs`` (empty if the runs
     carry none, e.g. a store written before comfort was measured)."""
@@ -169,9 +175,7 @@ def comfort_distribution(runs: pd.DataFrame) -> dict:
         col = f"comfort_{name}"
         if col not in runs or runs[col].isna().all():
             continue
-        x = runs[col].dropna().astype(float).to_numpy()
-        out[name] = {q: round(float(np.percentile(x, p)), 3)
-                     for q, p in COMFORT_QUANTILES.items()}
+        out[name] = _quantiles(runs[col])
     return out
 
 
@@ -183,9 +187,7 @@ def motion_distribution(runs: pd.DataFrame) -> dict:
         return {}
     out = {}
     for name in MOTION_FIGURES:
-        x = runs[f"motion_{name}"].dropna().astype(float).to_numpy()
-        out[name] = {q: round(float(np.percentile(x, p)), 3)
-                     for q, p in COMFORT_QUANTILES.items()}
+        out[name] = _quantiles(runs[f"motion_{name}"])
     lcs = [d for cell in runs["motion_lane_change_s"].dropna()
            for d in json.loads(cell) if d is not None]
     out["lane_changes"] = len(lcs)
