@@ -157,7 +157,7 @@ def test_the_qp_rescue_option_reaches_ipopt_only_for_lk_and_gr():
     p.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LK, 0.0, 10.0))
     p.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LC, 3.8, 10.0), commit=False)
     assert seen == [(Mode.LK, True), (Mode.LC, False)]
-    off = MPCPlanner(PHYS.planner, PHYS.vehicle)
+    off = MPCPlanner(dataclasses.replace(PHYS.planner, rti_rescue_qp=False), PHYS.vehicle)
     off.recorder = lambda mode, data: seen.append((mode, data.rescue_qp))
     off.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LK, 0.0, 10.0))
     assert seen[-1] == (Mode.LK, False)

@@ -95,6 +95,8 @@ class CAVAgent:
         self.aborted_at: int | None = None  #: step of the last aborted lane change
         #: (step, e_y [m]) where the current lane change started (None outside LC mode)
         self.lc_start: tuple[int, float] | None = None
+        #: the steering change it commanded last step [rad] (vehicle.steer_accel_max)
+        self.steer_change = 0.0
 
     def record(self, res: PlanResult) -> None:
         if res.status != "infeasible_bounds":
@@ -266,6 +268,7 @@ class Coordinator:
         n = self.n
         z0 = np.array([snap.s[r], snap.e_y[r], snap.e_psi[r], snap.v[r]])
         u_prev = np.array([snap.a[r], snap.delta[r]])
+        ddelta_prev = a.steer_change
         kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
         d_gap = cfg.planner.d_gap
         co = cfg.coordination
@@ -294,7 +297,8 @@ class Coordinator:
                 # A follower merging into the facilitator's gap keeps the formation's speed.
                 v_des = float(min(pred.v[f.row, 0], self.v_des))
             y_ref, psi_ref = self._lc_path(a, snap)
-            return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=self.tl,
+            return PlanRequest(z0=z0, u_prev=u_prev, ddelta_prev=ddelta_prev, mode=mode,
+                               y_des=self.tl,
                                y_ref=y_ref, psi_ref=psi_ref,
                                v_des=v_des, kappa=kappa, front_ub=front,
                                tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
@@ -326,7 +330,8 @@ class Coordinator:
             # Back from an aborted lane change while a car is alongside in the lane to
             # return to: hold the lateral position until it is clear.
             y_des = float(snap.e_y[r])
-        return PlanRequest(z0=z0, u_prev=u_prev, mode=mode, y_des=y_des, v_des=v_des,
+        return PlanRequest(z0=z0, u_prev=u_prev, ddelta_prev=ddelta_prev, mode=mode,
+                           y_des=y_des, v_des=v_des,
                            kappa=kappa, front_ub=front, s_ref=s_ref, d_des=d_des,
                            ey_lb=lo + half, ey_ub=hi - half)
 
@@ -555,6 +560,7 @@ class Coordinator:
             else:
                 a.stats.failures += 1
                 u[a.index - 1] = self._fallback(a, snap, step)
+            a.steer_change = float(u[a.index - 1, 1] - snap.delta[a.row])
         return u
 
     def _end_lane_change(self, a: CAVAgent, done: bool) -> None:
@@ -574,6 +580,9 @@ class Coordinator:
         veh, dt = self.cfg.vehicle, self.cfg.planner.dt
         r = a.row
         da_lo, da_hi, dd_lo, dd_hi = veh.step_rate_bounds(dt)
+        if veh.steer_accel_limited:
+            q = veh.steer_accel_step(dt)
+            dd_lo, dd_hi = max(dd_lo, a.steer_change - q), min(dd_hi, a.steer_change + q)
         if a.last_plan is not None and a.plan_age + 1 < self.n:
             a.plan_age += 1
             self.bus.publish(a.index, step, a.last_plan.states[a.plan_age:])

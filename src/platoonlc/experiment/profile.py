@@ -81,7 +81,8 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
     """Run ``strategy`` on ``k_scenes`` fixed scenes under cProfile; the parts of the time."""
     cfg = cfg or Config()
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
-    make_backend(cfg.planner)  # built once per process, outside the profile
+    # built once per process, outside the profile
+    make_backend(cfg.planner, steer_accel=cfg.vehicle.steer_accel_limited)
     prof = cProfile.Profile()
     solves = 0
     wall0 = time.perf_counter()

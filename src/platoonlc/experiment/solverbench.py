@@ -69,9 +69,10 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
                          "ipopt_comfort": ref.comfort.to_dict(),
                          "fast_comfort": fast.comfort.to_dict()})
     bar.close()
-    backends = {"ipopt": make_backend(ipopt_cfg.planner, "ipopt"),
-                "fast": make_backend(fast_cfg.planner, "fast")}
-    u0 = Layout(cfg.planner.horizon).u_idx(0)
+    accel = cfg.vehicle.steer_accel_limited
+    backends = {"ipopt": make_backend(ipopt_cfg.planner, "ipopt", accel),
+                "fast": make_backend(fast_cfg.planner, "fast", accel)}
+    u0 = Layout(cfg.planner.horizon, accel).u_idx(0)
     times = {b: defaultdict(list) for b in backends}
     fails = {b: defaultdict(int) for b in backends}
     du, gap = defaultdict(list), defaultdict(list)

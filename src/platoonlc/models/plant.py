@@ -80,8 +80,13 @@ class PlantParams:
         accel_feedforward: the CAV's low-level acceleration controller inverts the known
             first-order lag of the drive/brake actuator over one control step (the input
             held over the step that brings the delivered acceleration to the commanded one
-            at the step's end), bounded by mu g either way; emergency braking bypasses it
-            and acts through the lag. False: the command goes to the actuator as it is.
+            at the step's end), bounded by mu g either way, and makes up for the cornering
+            resistance it measures (the part of dv/dt that the tyres' side forces take,
+            dv/dt - a at the step's start), as a controller that tracks the measured
+            acceleration does: without it the speed lags the plan in a lane change and
+            catches up after it at 2.8 m/s^3 with the plan at 2. Emergency braking
+            bypasses it and acts through the lag. False: the command goes to the actuator
+            as it is.
         steer_feedforward: the same for the steering actuator's lag (the steering rate
             stays bounded by the parameter set's own limit). Off: it sharpens every reversal
             of the steering rate, and the side slip turns that into lateral jerk (12 m/s^3
@@ -284,8 +289,10 @@ class Plant:
         for i, car in enumerate(self.cars):
             a_cmd = float(u[0, i])
             if self.params.accel_feedforward and not (direct is not None and direct[i]):
-                a_cmd = lag_feedforward(a_cmd, self.x[i][ACC], car.tau_accel, dt,
-                                        car.mu * G)
+                resistance = rhs(self.x[i], a_cmd, float(u[1, i]), car, kappa)[V] \
+                    - self.x[i][ACC]
+                a_cmd = lag_feedforward(a_cmd - resistance, self.x[i][ACC], car.tau_accel,
+                                        dt, car.mu * G)
             d_cmd = float(u[1, i])
             if self.params.steer_feedforward:
                 d_cmd = lag_feedforward(d_cmd, self.x[i][STEER], car.tau_steer, dt,

@@ -63,6 +63,12 @@ class VehicleParams:
             L = 4.47 m.
         v_lat_floor: speed below which the lateral limits no longer loosen the steering
             bounds [m/s] (at a standstill they would allow any steering).
+        steer_accel_max: largest steering acceleration of a plan, |d^2 delta/dt^2| (road
+            wheel) [rad/s^2]; inf: none (the paper). At the centre of gravity the lateral
+            acceleration has the side-slip term v d(beta)/dt, beta ~ l_r delta / L, so a
+            steering rate that reverses within a step is a step of v (l_r / L) 2 d delta/dt
+            in lateral acceleration: the lateral jerk bound above, on v^2 d delta/dt / L,
+            cannot see it (docs/deviations.md 51).
     """
 
     l_f: float = 2.235
@@ -82,6 +88,7 @@ class VehicleParams:
     lat_accel_max: float = math.inf
     lat_jerk_max: float = math.inf
     v_lat_floor: float = 2.0
+    steer_accel_max: float = math.inf
 
     def __post_init__(self) -> None:
         if self.rate_bounds not in RATE_BOUND_READINGS:
@@ -99,7 +106,7 @@ class VehicleParams:
                     f"vehicle.{lo} ({getattr(self, lo)!r}) must be below "
                     f"vehicle.{hi} ({getattr(self, hi)!r})"
                 )
-        for f in ("lat_accel_max", "lat_jerk_max", "v_lat_floor"):
+        for f in ("lat_accel_max", "lat_jerk_max", "v_lat_floor", "steer_accel_max"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"vehicle.{f} must be > 0, got {getattr(self, f)!r}")
         if self.l_f <= 0 or self.l_r <= 0 or self.width <= 0:
@@ -111,21 +118,46 @@ class VehicleParams:
         f = dt if self.rate_bounds == "per_second" else 1.0
         return self.da_min * f, self.da_max * f, self.ddelta_min * f, self.ddelta_max * f
 
-    def steer_limits(self, v, dt: float, delta_now: float | None = None):
+    def steer_limits(self, v, dt: float, delta_now: float | None = None,
+                     ddelta_now: float | None = None):
         """(bound on |delta| [rad], bound on |delta_k - delta_{k-1}| [rad per step of
         ``dt`` s]) at speed ``v`` [m/s] (array over the next steps, or float): Table 2's
         limits, tightened by the lateral acceleration and lateral jerk limits at that
         speed. With ``delta_now`` [rad] the bound on |delta| of step k is never tighter
-        than where the steering can get to from ``delta_now`` at the rate bound."""
+        than where the steering can get to from ``delta_now`` at the rate bound; with a
+        steering-acceleration bound and ``ddelta_now`` (the last steering change [rad per
+        step]) neither bound is tighter than where a steering that is still turning at
+        ``ddelta_now`` can get to (:func:`steer_toward`)."""
         v2 = np.maximum(np.asarray(v, float), self.v_lat_floor) ** 2
         wb = self.wheelbase
         d_max = np.minimum(np.arctan(self.lat_accel_max * wb / v2),
                            min(-self.delta_min, self.delta_max))
         _, _, dd_lo, dd_hi = self.step_rate_bounds(dt)
         rate = np.minimum(dt * self.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
-        if delta_now is not None:
-            d_max = np.maximum(d_max, abs(float(delta_now)) - np.cumsum(rate))
-        return d_max, rate
+        if delta_now is None:
+            return d_max, rate
+        if not (self.steer_accel_limited and ddelta_now is not None):
+            return np.maximum(d_max, abs(float(delta_now)) - np.cumsum(rate)), rate
+        q = self.steer_accel_step(dt)
+        rate = np.atleast_1d(rate)
+        rate = np.maximum(rate, abs(float(ddelta_now)) - q * np.arange(1, rate.size + 1))
+        path = np.empty(rate.size)
+        delta, change = float(delta_now), float(ddelta_now)
+        for k, r in enumerate(rate):  # the steering back to 0 as fast as it may go
+            delta, change = steer_toward(delta, change, 0.0, -r, r, q)
+            path[k] = delta
+        return np.maximum(d_max, np.abs(path)), rate
+
+    @property
+    def steer_accel_limited(self) -> bool:
+        """Whether the steering acceleration is bounded (the plan then carries its last
+        steering change as a state, :class:`~platoonlc.planning.problem.Layout`)."""
+        return math.isfinite(self.steer_accel_max)
+
+    def steer_accel_step(self, dt: float) -> float:
+        """Bound on the change of the steering change between steps of ``dt`` [s],
+        |(delta_k - delta_{k-1}) - (delta_{k-1} - delta_{k-2})| [rad]."""
+        return self.steer_accel_max * dt * dt
 
     @property
     def lateral_limited(self) -> bool:
@@ -172,6 +204,19 @@ def bicycle_rhs(z, u, kappa, l_f, l_r, lib=np):
     if lib is math:
         return (ds, dey, depsi, dv)
     return lib.vertcat(ds, dey, depsi, dv)
+
+
+def steer_toward(delta: float, change: float, target: float, rate_lo: float,
+                 rate_hi: float, accel: float) -> tuple[float, float]:
+    """One step of a steering that turns from ``delta`` [rad], last changed by ``change``
+    [rad per step], towards ``target`` [rad] as fast as the rate bounds [rate_lo, rate_hi]
+    and the bound ``accel`` on the change of the change [rad per step^2] allow, easing off
+    in time not to overshoot (the braking curve sqrt(2 accel |error|)). Returns (new delta,
+    new change)."""
+    err = target - delta
+    want = math.copysign(min(abs(err), math.sqrt(2.0 * accel * abs(err))), err)
+    new = min(max(want, change - accel, rate_lo), change + accel, rate_hi)
+    return delta + new, new
 
 
 def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):

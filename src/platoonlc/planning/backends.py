@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.planning.problem import NG_PATH, NU, NX, Layout, symbolic_problem
+from platoonlc.planning.problem import NU, Layout, symbolic_problem
 
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
 IPOPT_FEASIBILITY_TOL = 1e-4
@@ -139,8 +139,8 @@ class IpoptBackend:
     name = "ipopt"
     feasibility_tol = IPOPT_FEASIBILITY_TOL
 
-    def __init__(self, pp: PlannerParams):
-        prob = symbolic_problem(pp)
+    def __init__(self, pp: PlannerParams, steer_accel: bool = False):
+        prob = symbolic_problem(pp, steer_accel)
         opts = {
             "expand": True,
             "print_time": False,
@@ -201,13 +201,14 @@ class RTIBackend:
 
     name = "fast"
 
-    def __init__(self, pp: PlannerParams):
+    def __init__(self, pp: PlannerParams, steer_accel: bool = False):
         self.feasibility_tol = pp.rti_tol
         self.max_iter = pp.rti_max_iter
         self._pp = pp
+        self._steer_accel = steer_accel
         n = pp.horizon
-        lay = Layout(n)
-        prob = symbolic_problem(pp)
+        lay = Layout(n, steer_accel)
+        prob = symbolic_problem(pp, steer_accel)
         w, p, g = prob.w, prob.p, prob.g
         lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
         lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
@@ -221,8 +222,8 @@ class RTIBackend:
         qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
                               [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
-        structure = {"N": n, "nx": [NX] * (n + 1), "nu": [NU] * n + [0],
-                     "ng": [NG_PATH] * n + [0]}
+        structure = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
+                     "ng": [lay.n_path] * n + [0]}
         self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
                             {**structure, "error_on_fail": False,
                              "hpipm": dict(HPIPM_OPTIONS)})
@@ -313,7 +314,7 @@ class RTIBackend:
         f = float(self._fg.outputs[0][0])
         if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
                 and self._pp.rti_rescue:
-            ref = make_backend(self._pp, "ipopt").solve(
+            ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))
             w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
@@ -328,10 +329,12 @@ BACKENDS = {"ipopt": IpoptBackend, "fast": RTIBackend}
 
 
 @lru_cache(maxsize=8)
-def make_backend(pp: PlannerParams, name: str | None = None) -> Backend:
-    """The backend ``name`` (default ``pp.solver``), built once per parameter set.
+def make_backend(pp: PlannerParams, name: str | None = None,
+                 steer_accel: bool = False) -> Backend:
+    """The backend ``name`` (default ``pp.solver``), built once per parameter set and
+    layout (``steer_accel``: with the rows of a steering-acceleration bound).
 
     One instance is shared by all planners of a process (solves are sequential), whatever
     their vehicles: the axle distances are parameters of the problem.
     """
-    return BACKENDS[name or pp.solver](pp)
+    return BACKENDS[name or pp.solver](pp, steer_accel)

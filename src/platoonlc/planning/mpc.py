@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams, euler_step
+from platoonlc.models.vehicle import VehicleParams, euler_step, steer_toward
 from platoonlc.planning.backends import NLPData, make_backend
-from platoonlc.planning.problem import NG_STAGE, NU, NX, Layout
+from platoonlc.planning.problem import DDELTA_PREV, NU, NX, Layout
 
 #: An LC solve whose warm start ends farther than this from the TL centre starts from a
 #: quintic lane-change guess instead [m].
@@ -65,6 +65,8 @@ class PlanRequest:
     Attributes:
         z0: current state [s, e_y, e_psi, v] (SI units).
         u_prev: input applied in the previous step [a, delta] (m/s^2, rad).
+        ddelta_prev: the steering change of the previous step, delta_{-1} - delta_{-2}
+            [rad] (read with a steering-acceleration bound, vehicle.steer_accel_max).
         mode: planner mode.
         y_des: desired lateral position e_y [m] (TL centre in LC, the current lane otherwise).
         v_des: desired speed [m/s].
@@ -101,6 +103,7 @@ class PlanRequest:
     ey_ub: float = np.inf
     y_ref: np.ndarray | None = None
     psi_ref: np.ndarray | None = None
+    ddelta_prev: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -143,18 +146,19 @@ class MPCPlanner:
         self.pp = planner
         self.vp = vehicle
         self.n = planner.horizon
-        self._lay = Layout(self.n)
+        self._accel = vehicle.steer_accel_limited
+        self._lay = Layout(self.n, self._accel)
         self._xi = self._lay.x_rows()
         self._ui = self._lay.u_rows()
-        self._backend = make_backend(planner)
+        self._backend = make_backend(planner, steer_accel=self._accel)
         self._w_prev: np.ndarray | None = None
         #: called as ``recorder(mode, nlp_data)`` before every solve (``bench-solver``)
         self.recorder: Callable[[Mode, NLPData], None] | None = None
         self._lbx_base, self._ubx_base = self._base_bounds()
-        ng = self.n * NG_STAGE
-        self._lbg_base = np.zeros(ng)
-        self._ubg_base = np.zeros(ng)
-        rows = np.arange(self.n) * NG_STAGE + NX
+        lay = self._lay
+        self._lbg_base = np.zeros(lay.ng)
+        self._ubg_base = np.zeros(lay.ng)
+        rows = np.arange(self.n) * lay.ng_stage + lay.nx
         da_lo, da_hi, dd_lo, dd_hi = vehicle.step_rate_bounds(planner.dt)
         self._lbg_base[rows] = da_lo
         self._ubg_base[rows] = da_hi
@@ -163,6 +167,9 @@ class MPCPlanner:
         self._lbg_base[rows + 2] = -np.inf
         self._ubg_base[rows + 2] = np.inf
         self._acc_rows = rows + 2
+        if self._accel:
+            q = vehicle.steer_accel_step(planner.dt)
+            self._lbg_base[rows + 3], self._ubg_base[rows + 3] = -q, q
         #: the rate rows of a and of delta
         self._rate_a_rows, self._rate_delta_rows = rows, rows + 1
         #: the front_ub entry of each ACC row
@@ -197,6 +204,8 @@ class MPCPlanner:
         k = np.arange(self.n + 1)
         xs = np.tile(x0, (self.n + 1, 1))
         xs[:, 0] = xs[:, SIGMA] = x0[0] + k * self.pp.dt * x0[3]
+        if self._accel:
+            xs[1:, DDELTA_PREV] = 0.0
         w[self._xi] = xs
         us = np.zeros((self.n, NU))
         us[:, 0], us[:, 1] = x0[4], x0[5]
@@ -242,11 +251,13 @@ class MPCPlanner:
         vp, pp, n = self.vp, self.pp, self.n
         dt, wb = pp.dt, vp.wheelbase
         da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
-        xs = np.empty((n + 1, NX))
+        xs = np.empty((n + 1, self._lay.nx))
         us = np.zeros((n, NU))
         xs[0] = x0
         z = (float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]))
         acc, delta = float(x0[4]), float(x0[5])
+        q = vp.steer_accel_step(dt)
+        change = float(x0[DDELTA_PREV]) if self._accel else 0.0
         for k in range(n):
             kap = float(kappa[k])
             _, y, h, v = z
@@ -260,7 +271,12 @@ class MPCPlanner:
                 d_cap, r_cap = float(lat[0][k]), float(lat[1][k])
                 d_lo, d_hi = max(d_lo, -d_cap), min(d_hi, d_cap)
                 r_lo, r_hi = max(r_lo, -r_cap), min(r_hi, r_cap)
-            delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
+            if self._accel:
+                # at the steering-acceleration bound too, easing off not to overshoot
+                delta, change = steer_toward(delta, change, min(max(target, d_lo), d_hi),
+                                             r_lo, r_hi, q)
+            else:
+                delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
             acc = max(acc + da_lo, vp.a_min)
             if v + acc * dt < vp.v_min:
                 acc = min((vp.v_min - v) / dt, 0.0)
@@ -268,6 +284,8 @@ class MPCPlanner:
             us[k, 0], us[k, 1] = acc, delta
             xs[k + 1, :4] = z
             xs[k + 1, 4], xs[k + 1, 5], xs[k + 1, SIGMA] = acc, delta, z[0]
+            if self._accel:
+                xs[k + 1, DDELTA_PREV] = change
             if settled is not None and delta == target and abs(z[2]) <= settled:
                 xs[k + 2:] = xs[k + 1]
                 us[k + 1:] = us[k]
@@ -304,6 +322,8 @@ class MPCPlanner:
         w[xi[1:, 2]] = psi[1:]
         w[ui[:, 1]] = delta
         w[xi[1:, 5]] = delta
+        if self._accel:
+            w[xi[1:, DDELTA_PREV]] = np.diff(np.r_[x0[5], delta])
 
     def solve(self, req: PlanRequest, commit: bool = True) -> PlanResult:
         """Solve eq. (6) for ``req``.
@@ -316,7 +336,8 @@ class MPCPlanner:
         n = self.n
         # Work relative to the current position: s is shifted by s0 in and out.
         s0 = float(req.z0[0])
-        x0 = np.concatenate([np.asarray(req.z0, float), np.asarray(req.u_prev, float), [0.0]])
+        x0 = np.concatenate([np.asarray(req.z0, float), np.asarray(req.u_prev, float), [0.0],
+                             [req.ddelta_prev] if self._accel else []])
         x0[0] = 0.0
         lbx, ubx = self._lbx_base.copy(), self._ubx_base.copy()
         xi = self._xi
@@ -335,7 +356,8 @@ class MPCPlanner:
         # the current speed where it is higher (a plan rarely speeds up much faster than
         # the previous one did).
         v_stage = np.maximum(w0[xi[:-1, 3]], x0[3])
-        steer_lim = self._lateral_arrays(x0, v_stage) if self.vp.lateral_limited else None
+        steer_lim = (self._lateral_arrays(x0, v_stage)
+                     if self.vp.lateral_limited or self._accel else None)
         if req.mode is not Mode.LC:
             psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
                                                                    req.ey_ub, steer_lim)
@@ -421,7 +443,8 @@ class MPCPlanner:
         wheels turned straightens them as fast as it may. The funnel's rollouts keep the
         same bounds, so the funnel stays within the plan's reach.
         """
-        return self.vp.steer_limits(v_stage, self.pp.dt, delta_now=x0[5])
+        return self.vp.steer_limits(v_stage, self.pp.dt, delta_now=x0[5],
+                                    ddelta_now=x0[DDELTA_PREV] if self._accel else None)
 
     def _stop_release(self, x0: np.ndarray, ubg: np.ndarray) -> None:
         """Let a CAV that brakes too hard for its speed release the brake faster than the

@@ -7,7 +7,11 @@ Decision vector, stage-wise: ``w = x0 u0 x1 u1 ... x_{N-1} u_{N-1} xN`` with
   sigma, the distance driven measured along the lane being tracked
   (``sigma_{k+1} = sigma_k + dt v_k / (1 - kappa_k y_des)``, ``sigma_0 = s_0``), which the
   gap term of GR mode uses in place of s (see :func:`symbolic_problem`);
-* input ``u = [a, delta, eps]``: acceleration, steering and the ACC slack eps of (6i)-(6j).
+* input ``u = [a, delta, eps]``: acceleration, steering and the ACC slack eps of (6i)-(6j);
+* with a steering-acceleration bound (``vehicle.steer_accel_max``), one more state,
+  ``ddelta_prev``, the last steering change ``delta_{k-1} - delta_{k-2}``, and one more row
+  per stage, the change of the steering change ``(delta_k - delta_{k-1}) - ddelta_prev``
+  (:class:`Layout` ``steer_accel``).
 
 Constraint rows per stage k < N: dynamics (6b) ``x_{k+1} - F(x_k, u_k)`` (NX rows, forward
 Euler of eq. (1) from :mod:`platoonlc.models.vehicle`), the rate of a, the rate of delta, and
@@ -48,23 +52,42 @@ NU = 3  #: planner input size [a, delta, eps]
 NP_FIXED = 6  #: fixed parameters [v_des, y_des, q_d, d_des, l_f, l_r]
 NG_STAGE = NX + 3  #: constraint rows per stage k < N: dynamics, rate a, rate delta, ACC
 NG_PATH = 3  #: the non-dynamics rows of a stage
+DDELTA_PREV = NX  #: index of the last steering change, the state of a steering-acceleration bound
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Index bookkeeping of the stage-wise decision vector for horizon ``n``."""
+    """Index bookkeeping of the stage-wise decision vector for horizon ``n``; with
+    ``steer_accel`` the state has ``ddelta_prev`` (index DDELTA_PREV) and each stage a row
+    on the change of the steering change, after its ACC row."""
 
     n: int
+    steer_accel: bool = False
+
+    @property
+    def nx(self) -> int:
+        """State size."""
+        return NX + int(self.steer_accel)
+
+    @property
+    def n_path(self) -> int:
+        """Non-dynamics rows per stage."""
+        return NG_PATH + int(self.steer_accel)
+
+    @property
+    def ng_stage(self) -> int:
+        """Constraint rows per stage k < N."""
+        return self.nx + self.n_path
 
     @property
     def nw(self) -> int:
         """Number of decision variables."""
-        return (self.n + 1) * NX + self.n * NU
+        return (self.n + 1) * self.nx + self.n * NU
 
     @property
     def ng(self) -> int:
         """Number of constraint rows."""
-        return self.n * NG_STAGE
+        return self.n * self.ng_stage
 
     @property
     def np(self) -> int:
@@ -72,15 +95,15 @@ class Layout:
         return NP_FIXED + self.n + 3 * (self.n + 1)
 
     def x_idx(self, k: int) -> slice:
-        start = k * (NX + NU)
-        return slice(start, start + NX)
+        start = k * (self.nx + NU)
+        return slice(start, start + self.nx)
 
     def u_idx(self, k: int) -> slice:
-        start = k * (NX + NU) + NX
+        start = k * (self.nx + NU) + self.nx
         return slice(start, start + NU)
 
     def x_rows(self) -> np.ndarray:
-        """Indices into w of every state, shape (N+1, NX)."""
+        """Indices into w of every state, shape (N+1, nx)."""
         return np.array([np.arange(self.x_idx(k).start, self.x_idx(k).stop)
                          for k in range(self.n + 1)])
 
@@ -90,8 +113,9 @@ class Layout:
                          for k in range(self.n)])
 
     def dynamics_rows(self) -> np.ndarray:
-        """Indices into g of the dynamics rows (6b), shape (N * NX,)."""
-        return (np.arange(self.n)[:, None] * NG_STAGE + np.arange(NX)[None, :]).ravel()
+        """Indices into g of the dynamics rows (6b), shape (N * nx,)."""
+        return (np.arange(self.n)[:, None] * self.ng_stage
+                + np.arange(self.nx)[None, :]).ravel()
 
 
 @dataclass(frozen=True)
@@ -112,10 +136,11 @@ class SymbolicProblem:
         return ca.dot(self.residual, self.residual) + self.linear_cost
 
 
-def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
-    """Build eq. (6) for the planner parameters (the vehicle's axles are in ``p``)."""
+def symbolic_problem(pp: PlannerParams, steer_accel: bool = False) -> SymbolicProblem:
+    """Build eq. (6) for the planner parameters (the vehicle's axles are in ``p``); with
+    ``steer_accel`` the rows of a steering-acceleration bound (:class:`Layout`)."""
     n = pp.horizon
-    lay = Layout(n)
+    lay = Layout(n, steer_accel)
     w = ca.SX.sym("w", lay.nw)
     p = ca.SX.sym("p", lay.np)
     v_des, y_des, q_d, d_des, l_f, l_r = (p[i] for i in range(NP_FIXED))
@@ -171,7 +196,8 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
         z_next = euler_step(x[:4], u[:2], kappa[k], pp.dt, l_f, l_r, lib=ca)
         x_next = w[lay.x_idx(k + 1)]
         sigma_next = x[6] + pp.dt * x[3] / (1 - kappa[k] * y_des)
-        g.append(x_next - ca.vertcat(z_next, u[0], u[1], sigma_next))
+        carried = [u[1] - x[5]] if steer_accel else []
+        g.append(x_next - ca.vertcat(z_next, u[0], u[1], sigma_next, *carried))
         g.append(u[0] - x[4])
         g.append(u[1] - x[5])
         if k == 0:
@@ -197,5 +223,7 @@ def symbolic_problem(pp: PlannerParams) -> SymbolicProblem:
                      - u[2] * (pp.c_s / pp.c_s_terminal))
         else:
             g.append(z_next[0] - u[2])  # the paper's ACC row, on s_N
+        if steer_accel:
+            g.append(u[1] - x[5] - x[DDELTA_PREV])  # the change of the steering change
     return SymbolicProblem(w=w, p=p, residual=ca.vertcat(*res), linear_cost=lin,
                            g=ca.vertcat(*g), curvature=curv)
