@@ -108,7 +108,7 @@ def test_config_prints_the_effective_configuration_as_toml(tmp_path):
 
     from platoonlc.config import apply_overrides, preset_config
 
-    for preset in ("default", "paper", "realistic"):
+    for preset in ("default", "per-step", "paper", "realistic"):
         r = run("config", "--preset", preset)
         assert r.returncode == 0, r.stderr
         printed = tomllib.loads(r.stdout)
@@ -472,7 +472,7 @@ def test_more_bad_cli_values(tmp_path):
 def test_bad_physical_fields_are_one_line_and_exit_2(tmp_path, text, field):
     cfg = tmp_path / "c.toml"
     cfg.write_text(text)
-    r = run("simulate", "--strategy", "passive", "--preset", "physical", "--out",
+    r = run("simulate", "--strategy", "passive", "--preset", "default", "--out",
             str(tmp_path / "o"), "--config", str(cfg))
     assert r.returncode == 2 and field in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
@@ -481,7 +481,7 @@ def test_bad_physical_fields_are_one_line_and_exit_2(tmp_path, text, field):
 
 def test_the_physical_preset_runs_and_reports_its_motion(tmp_path):
     out = tmp_path / "run"
-    r = run("simulate", "--strategy", "facilitator", "--preset", "physical", "--duration",
+    r = run("simulate", "--strategy", "facilitator", "--preset", "default", "--duration",
             "2.0", "--out", str(out))
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())

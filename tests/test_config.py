@@ -55,8 +55,9 @@ def test_dt_mismatch():
 def test_presets_load_and_the_paper_preset_sets_the_papers_values():
     from platoonlc.config import PRESETS, preset_config
 
-    assert set(PRESETS) == {"default", "paper", "realistic", "physical"}
-    assert preset_config("default") == Config()
+    assert set(PRESETS) == {"default", "per-step", "paper", "realistic"}
+    assert preset_config("per-step") == Config()
+    assert preset_config() == preset_config("default") != Config()
     paper = preset_config("paper")
     assert paper.planner.c_s == 20.0 and paper.planner.c_s_quad == 0.0
     assert paper.vehicle.v_min == 1.0 and paper.vehicle.rate_bounds == "per_second"
@@ -69,9 +70,10 @@ def test_presets_load_and_the_paper_preset_sets_the_papers_values():
     assert not paper.coordination.simultaneous_followers
     for name in PRESETS:
         preset_config(name)
-    physical = preset_config("physical")
-    assert physical.plant.model == "single_track" and physical.aeb.enabled
-    assert physical.planner.safe_distance == "rss" and physical.vehicle.lateral_limited
+    default = preset_config("default")
+    assert default.plant.model == "single_track" and default.aeb.enabled
+    assert default.planner.safe_distance == "rss" and default.vehicle.lateral_limited
+    assert default.vehicle.steer_accel_limited and default.planner.rti_rescue_qp
     with pytest.raises(ConfigError, match="unknown preset"):
         preset_config("nonsense")
 

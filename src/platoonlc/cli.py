@@ -68,9 +68,10 @@ def _config_options(fn):
                       default=None, help="TOML file overriding parameters of the preset.")(fn)
     return click.option("--preset", type=click.Choice(PRESETS), default="default",
                         show_default=True,
-                        help="Shipped configuration: the defaults, the paper's, realistic "
-                             "rate bounds, or the physical car (platoonlc config --preset "
-                             "NAME shows it).")(fn)
+                        help="Shipped configuration: the default car (comfort limits, RSS, "
+                             "a tyre-model plant), per-step (Table 2's rate bounds read per "
+                             "step, the former default), the paper's, or realistic "
+                             "(platoonlc config --preset NAME shows it).")(fn)
 
 
 def _load(preset: str, config: Path | None) -> Config:

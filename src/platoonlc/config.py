@@ -40,7 +40,8 @@ SLOT_FORMULAS = ("corrected", "printed")
 #: Longest simulated time a run may ask for [s] (a run is about 0.1 s of CPU per second).
 MAX_DURATION_S = 3600.0
 #: Float fields for which +-inf means "no bound" (every other float must be finite).
-INFINITE_OK = {"planner.heading_max", "vehicle.lat_accel_max", "vehicle.lat_jerk_max"}
+INFINITE_OK = {"planner.heading_max", "vehicle.lat_accel_max", "vehicle.lat_jerk_max",
+               "vehicle.steer_accel_max"}
 #: What the safe-stopping rows assume (``planner.safe_distance``).
 SAFE_DISTANCES = ("comfort", "rss")
 #: Speed reference in GR mode (``coordination.gr_speed_ref``).
@@ -565,16 +566,21 @@ def apply_overrides(cfg: Config, data: dict) -> Config:
     return dataclasses.replace(cfg, **sections)
 
 
-#: Shipped presets (``--preset NAME``): ``default`` is :class:`Config` as it is; the others
-#: are TOML files of :mod:`platoonlc.presets` over it.
-PRESETS = ("default", "paper", "realistic", "physical")
+#: Shipped presets (``--preset NAME``), each a TOML file of :mod:`platoonlc.presets` over
+#: :class:`Config`, except ``per-step``, which is :class:`Config` as it is (the base every
+#: preset overlays: Table 2 with its rate bounds read per step, and the project's additions
+#: to the paper). ``default`` is the car a vehicle engineer would accept (docs/presets.md).
+PRESETS = ("default", "per-step", "paper", "realistic")
+#: The preset that is :class:`Config` itself.
+BASE_PRESET = "per-step"
 
 
 def preset_config(name: str = "default") -> Config:
-    """The configuration of the preset ``name`` (see :data:`PRESETS`)."""
+    """The configuration of the preset ``name`` (see :data:`PRESETS`); without a name, the
+    default car."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose from {', '.join(PRESETS)}")
-    if name == "default":
+    if name == BASE_PRESET:
         return Config()
     text = importlib.resources.files("platoonlc.presets").joinpath(f"{name}.toml").read_text(
         encoding="utf-8")

@@ -110,3 +110,19 @@ def test_the_steering_lag_and_its_feedforward():
                       [(L_F, L_R)], np.array([[0.0], [0.0], [0.0], [14.0]]), np.zeros(1))
         plant.step(np.array([[0.0], [0.005]]), straight, DT)
         assert plant.x[0][STEER] == pytest.approx(expected, rel=1e-3)
+
+
+def test_the_drive_controller_makes_up_for_the_cornering_resistance():
+    # A steady turn at 3 m/s^2 commanded at a = 0: the tyres' side forces take speed, which
+    # the low-level controller (accel_feedforward) measures and makes up for; without it
+    # the car slows in the turn.
+    def speed_after_turn(feedforward: bool) -> float:
+        v0 = 12.0
+        plant = Plant(PlantParams(model="single_track", accel_feedforward=feedforward),
+                      [(L_F, L_R)], np.array([[0.0], [0.0], [0.0], [v0]]), np.zeros(1))
+        steer = math.atan((L_F + L_R) * 3.0 / v0**2)
+        for _ in range(60):
+            v = plant.step(np.array([[0.0], [steer]]), straight, DT)[3, 0]
+        return v0 - v
+    assert abs(speed_after_turn(True)) < 0.01
+    assert speed_after_turn(False) > 0.05

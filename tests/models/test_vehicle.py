@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from platoonlc.models.road import Road
-from platoonlc.models.vehicle import VehicleParams, bicycle_rhs, euler_step
+from platoonlc.models.vehicle import VehicleParams, bicycle_rhs, euler_step, steer_toward
 
 LF = LR = 2.235
 DT = 0.05
@@ -106,3 +106,34 @@ def test_rss_stopping_distance_known_answer():
         6.0 + 0.045 + 20.3**2 / 16)
     # Braking already: no acceleration during the response time.
     assert rss_stopping_distance(20.0, -2.0, 0.3, 8.0) == pytest.approx(6.0 + 400 / 16)
+
+
+def test_steering_towards_a_target_eases_off_in_time_and_keeps_its_bounds():
+    # From 0.1 rad turning away at 0.01 rad a step, back to 0 with at most 0.015 rad a step
+    # and 0.0025 rad a step^2: the change never jumps, never exceeds the rate, and the
+    # steering settles at 0 without overshoot.
+    delta, change, q, rate = 0.1, 0.01, 0.0025, 0.015
+    path, changes = [], [change]
+    for _ in range(60):
+        delta, change = steer_toward(delta, change, 0.0, -rate, rate, q)
+        path.append(delta)
+        changes.append(change)
+    steps = np.abs(np.diff(changes))
+    assert steps.max() <= q + 1e-12
+    assert np.abs(changes).max() <= rate + 1e-12
+    assert min(path) > -q  # no overshoot beyond one step's easing
+    assert abs(path[-1]) < 1e-6
+
+
+def test_the_steering_limits_never_cut_off_a_steering_still_turning():
+    # Turning at the rate bound with a steering-acceleration bound: the cap on |delta| and
+    # the rate bound of the next steps leave room for the turn to ease off.
+    vp = VehicleParams(rate_bounds="per_second", lat_accel_max=3.0, lat_jerk_max=3.5,
+                       steer_accel_max=1.0)
+    dt, v = 0.05, np.full(20, 20.0)
+    cap, rate = vp.steer_limits(v, dt)
+    cap2, rate2 = vp.steer_limits(v, dt, delta_now=float(cap[0]), ddelta_now=0.3 * dt)
+    assert rate2[0] >= 0.3 * dt - vp.steer_accel_step(dt) - 1e-12  # above rate[0] here
+    assert rate2[0] > rate[0]
+    assert cap2.max() > cap[0]  # the steering overshoots the cap while it eases off
+    assert np.all(cap2 >= cap - 1e-12)

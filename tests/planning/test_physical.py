@@ -13,7 +13,7 @@ from platoonlc.models.vehicle import euler_step, rss_stopping_distance
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
 from platoonlc.planning.problem import NG_STAGE, NX, Layout, symbolic_problem
 
-PHYS = preset_config("physical")
+PHYS = preset_config("default")
 N = PHYS.planner.horizon
 DT = PHYS.planner.dt
 
@@ -161,3 +161,41 @@ def test_the_qp_rescue_option_reaches_ipopt_only_for_lk_and_gr():
     off.recorder = lambda mode, data: seen.append((mode, data.rescue_qp))
     off.solve(request([0.0, 0.0, 0.0, 10.0], [0.0, 0.0], Mode.LK, 0.0, 10.0))
     assert seen[-1] == (Mode.LK, False)
+
+
+def test_the_steering_acceleration_row_known_answer():
+    # With vehicle.steer_accel_max the state carries the last steering change and each
+    # stage has the row (delta_k - delta_prev_k) - ddelta_prev_k, after its ACC row.
+    pp = PHYS.planner
+    lay = Layout(pp.horizon, steer_accel=True)
+    assert (lay.nx, lay.n_path, lay.ng_stage) == (NX + 1, 4, NX + 5)
+    prob = symbolic_problem(pp, steer_accel=True)
+    w = np.zeros(lay.nw)
+    for k in range(pp.horizon + 1):
+        w[lay.x_idx(k)] = [0.0, 0.0, 0.0, 10.0, 0.0, 0.02, 0.0, 0.01]
+    for k in range(pp.horizon):
+        w[lay.u_idx(k)] = [0.0, 0.05, 0.0]
+    p = np.zeros(lay.np)
+    p[4:6] = 2.235, 2.235
+    g = ca.Function("g", [prob.w, prob.p], [prob.g])(w, p).full().ravel()
+    assert g[2 * lay.ng_stage + lay.nx + 3] == pytest.approx(0.05 - 0.02 - 0.01)
+    # the carried state's dynamics: ddelta_prev_{k+1} = delta_k - delta_prev_k
+    assert g[2 * lay.ng_stage + NX] == pytest.approx(0.01 - (0.05 - 0.02))
+
+
+def test_a_plan_turning_back_eases_its_steering_rate_off():
+    # Steering left at the rate bound (0.3 rad/s) while the lane is to the right: the plan
+    # may not reverse the steering rate at once, its steering acceleration stays within
+    # vehicle.steer_accel_max from the last steering change on; without the bound it does.
+    def second_differences(**vehicle):
+        p = planner(**vehicle)
+        change = 0.3 * DT
+        res = p.solve(request([0.0, 0.3, 0.02, 8.0], [0.0, 0.05], Mode.LK, 0.0, 8.0,
+                              ddelta_prev=change))
+        assert res.success, res.status
+        delta = np.r_[0.05 - change, 0.05, res.inputs[:, 1]]
+        return np.abs(np.diff(delta, 2))
+    q = PHYS.vehicle.steer_accel_step(DT)
+    assert PHYS.vehicle.steer_accel_max == 1.0
+    assert second_differences().max() <= q * (1 + 1e-3)
+    assert second_differences(steer_accel_max=np.inf).max() > 3 * q

@@ -12,7 +12,7 @@ from platoonlc.simulation.simulator import simulate
 
 @pytest.fixture(scope="module")
 def run():
-    cfg = preset_config("physical")
+    cfg = preset_config("default")
     cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=13.0))
     return simulate(builtin_scene(), "facilitator", cfg)
 

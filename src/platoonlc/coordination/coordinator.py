@@ -31,7 +31,7 @@ from platoonlc.coordination.strategies import make_strategy
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
-from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult
+from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult, release_step
 
 #: brake-now slack [m] up to which a trial plan counts as able to stop
 #: (coordination.lc_start_stop_safe): the solvers' feasibility tolerance, with margin
@@ -589,13 +589,23 @@ class Coordinator:
             # The old plan's input, within the rate bounds of the input applied last (an
             # emergency braking may have acted since that plan was made).
             acc, steer = a.last_plan.inputs[a.plan_age]
-            return np.array([np.clip(acc, snap.a[r] + da_lo, snap.a[r] + da_hi),
+            acc = np.clip(acc, snap.a[r] + da_lo, snap.a[r] + da_hi)
+            if self.cfg.planner.smooth_stop:
+                # The planner's smooth stop (planner.smooth_stop) holds for the old plan
+                # too: the speeds it was made for are not the CAV's any more.
+                up = release_step(float(snap.a[r]), float(snap.v[r]) - veh.v_min, dt, da_hi)
+                floor = -(da_hi / dt) * max(float(snap.v[r]) - veh.v_min, 0.0) / -veh.a_min
+                acc = max(acc, min(floor, snap.a[r] + up))
+            return np.array([acc,
                              np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)])
         sim = self.cfg.simulation
         lane = self.tl if a.in_tl else 0.0
         # The strongest braking from which the CAV can still come to a smooth stop at its
-        # jerk bound: |a| <= sqrt(2 j v).
-        smooth = -np.sqrt(2.0 * (da_hi / dt) * max(float(snap.v[r]), 0.0))
+        # jerk bound: |a| <= sqrt(2 j v), or the planner's own stop, |a| <= v j / |a_min|
+        # (planner.smooth_stop; the square root leaves a last step of jerk at 20 Hz).
+        jerk, v_now = da_hi / dt, max(float(snap.v[r]), 0.0)
+        smooth = (-jerk * v_now / -veh.a_min if self.cfg.planner.smooth_stop
+                  else -np.sqrt(2.0 * jerk * v_now))
         acc = max(veh.a_min, snap.a[r] + da_lo, min(smooth, snap.a[r] + da_hi))
         steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
                  - sim.npc_heading_gain * snap.e_psi[r])

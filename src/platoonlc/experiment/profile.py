@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from platoonlc import progress
-from platoonlc.config import Config
+from platoonlc.config import Config, preset_config
 from platoonlc.planning.backends import make_backend
 from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.simulator import simulate
@@ -79,7 +79,7 @@ def _cumulative(stats: pstats.Stats, funcs) -> tuple[float, int]:
 def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
                  show_progress: bool = True) -> dict:
     """Run ``strategy`` on ``k_scenes`` fixed scenes under cProfile; the parts of the time."""
-    cfg = cfg or Config()
+    cfg = cfg or preset_config()
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
     # built once per process, outside the profile
     make_backend(cfg.planner, steer_accel=cfg.vehicle.steer_accel_limited)

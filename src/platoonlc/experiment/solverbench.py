@@ -21,7 +21,7 @@ from collections import defaultdict
 import numpy as np
 
 from platoonlc import progress
-from platoonlc.config import Config
+from platoonlc.config import Config, preset_config
 from platoonlc.experiment.report import COMFORT_FIGURES
 from platoonlc.planning.backends import make_backend
 from platoonlc.planning.problem import Layout
@@ -43,7 +43,7 @@ def _stats(ms: list[float], failures: int) -> dict:
 
 def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool = True) -> dict:
     """Run the three parts of the module docstring; returns the report as a dict."""
-    cfg = cfg or Config()
+    cfg = cfg or preset_config()
     ipopt_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="ipopt"))
     fast_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="fast"))
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)

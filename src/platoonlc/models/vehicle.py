@@ -211,10 +211,14 @@ def steer_toward(delta: float, change: float, target: float, rate_lo: float,
     """One step of a steering that turns from ``delta`` [rad], last changed by ``change``
     [rad per step], towards ``target`` [rad] as fast as the rate bounds [rate_lo, rate_hi]
     and the bound ``accel`` on the change of the change [rad per step^2] allow, easing off
-    in time not to overshoot (the braking curve sqrt(2 accel |error|)). Returns (new delta,
-    new change)."""
+    in time not to overshoot: a change c then c - accel, c - 2 accel, ... covers about
+    c^2 / (2 accel) + c / 2, so c is at most the root of that at the error. Returns (new
+    delta, new change)."""
     err = target - delta
-    want = math.copysign(min(abs(err), math.sqrt(2.0 * accel * abs(err))), err)
+    reach = abs(err)
+    if math.isfinite(accel):
+        reach = min(reach, accel * (math.sqrt(0.25 + 2.0 * abs(err) / accel) - 0.5))
+    want = math.copysign(reach, err)
     new = min(max(want, change - accel, rate_lo), change + accel, rate_hi)
     return delta + new, new
 

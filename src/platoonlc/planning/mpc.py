@@ -133,6 +133,22 @@ class PlanResult:
     w: np.ndarray | None = field(default=None, repr=False, compare=False)
 
 
+def release_step(a0: float, v0: float, dt: float, da_hi: float) -> float:
+    """The bound on the increase of a per step [m/s^2] for a car braking at ``a0`` [m/s^2]
+    at ``v0`` [m/s] above the lowest speed: from a < 0 at jerk j the car loses a^2 / (2 j)
+    of speed before a reaches 0, so below v = a^2 / (2 j) it could not stay at v >= v_min
+    (a car coming to a stop releases its brakes at once). ``da_hi`` [m/s^2 per step],
+    widened to the jerk that just avoids it, with STOP_RELEASE_MARGIN, where needed."""
+    if a0 >= 0 or not np.isfinite(da_hi):
+        return da_hi
+    if v0 <= 0:
+        need = -a0
+    else:
+        # speed lost while a climbs from a0 at the bound: a0^2 dt / (2 da) (+ one step)
+        need = a0 * a0 * dt / (2.0 * max(v0 + a0 * dt, 1e-3))
+    return STOP_RELEASE_MARGIN * need if need > da_hi else da_hi
+
+
 class MPCPlanner:
     """One CAV's MPC path planner: holds the warm start, calls the shared solver.
 
@@ -448,24 +464,12 @@ class MPCPlanner:
 
     def _stop_release(self, x0: np.ndarray, ubg: np.ndarray) -> None:
         """Let a CAV that brakes too hard for its speed release the brake faster than the
-        jerk bound: from a < 0 at jerk j the car loses a^2 / (2 j) of speed before a
-        reaches 0, so below v = a^2 / (2 j) it could not stay at v >= v_min (a car coming
-        to a stop releases its brakes at once). The rate bound on the increase of a is
-        widened to the jerk that just avoids it, with STOP_RELEASE_MARGIN; otherwise it
-        stays as it is."""
-        a0, v0 = float(x0[4]), float(x0[3]) - self.vp.v_min
+        jerk bound (:func:`release_step`)."""
         rows = self._rate_a_rows
         da_hi = self._ubg_base[rows[0]]
-        if a0 >= 0 or not np.isfinite(da_hi):
-            return
-        dt = self.pp.dt
-        if v0 <= 0:
-            need = -a0
-        else:
-            # speed lost while a climbs from a0 at the bound: a0^2 dt / (2 da) (+ one step)
-            need = a0 * a0 * dt / (2.0 * max(v0 + a0 * dt, 1e-3))
+        need = release_step(float(x0[4]), float(x0[3]) - self.vp.v_min, self.pp.dt, da_hi)
         if need > da_hi:
-            ubg[rows] = np.maximum(ubg[rows], STOP_RELEASE_MARGIN * need)
+            ubg[rows] = np.maximum(ubg[rows], need)
 
     def _smooth_stop(self, x0: np.ndarray, v_stage: np.ndarray, lbx: np.ndarray,
                      ubg: np.ndarray) -> None:

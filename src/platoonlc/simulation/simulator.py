@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from platoonlc.config import Config, FaultParams
+from platoonlc.config import Config, FaultParams, preset_config
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
 from platoonlc.models import geometry
@@ -56,13 +56,13 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     Args:
         scene: initial condition.
         strategy: ``facilitator`` or ``passive``.
-        cfg: parameters (default: the paper's).
+        cfg: parameters (default: the default preset, :func:`~platoonlc.config.preset_config`).
         progress: called as ``progress(step, n_steps)`` after every step.
         recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
             (``bench-solver`` replays them).
         record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
-    cfg = cfg or Config()
+    cfg = cfg or preset_config()
     cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
     sim = cfg.simulation
     rng = np.random.default_rng(sim.seed)
