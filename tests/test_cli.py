@@ -488,3 +488,18 @@ def test_the_physical_preset_runs_and_reports_its_motion(tmp_path):
     assert set(summary["motion"]) >= {"max_long_jerk", "max_lat_accel", "max_lat_jerk",
                                       "lane_change_s", "emergency_steps"}
     assert summary["first_collision"] is None
+
+
+def test_demo_runs_both_strategies_and_a_config_files_duration_wins(tmp_path):
+    # --duration, else the config file's simulation.duration, else the demo's own 40 s.
+    conf = tmp_path / "c.toml"
+    conf.write_text("[simulation]\nduration = 0.5\n")
+    for args in (["--duration", "0.5"], ["--config", str(conf)]):
+        out = tmp_path / args[0].strip("-")
+        r = run("demo", "--out", str(out), *args)
+        assert r.returncode == 0, r.stderr
+        assert "| facilitator |" in (out / "comparison.md").read_text()
+        for strategy in ("facilitator", "passive"):
+            summary = json.loads((out / strategy / "summary.json").read_text())
+            assert summary["config"]["simulation"]["duration"] == 0.5
+            assert summary["config"]["plant"]["model"] == "single_track"  # the default car

@@ -162,11 +162,18 @@ STRATEGY_HELP = (f"{', '.join(STRATEGIES)}, or facilitator:K (CAV K as the facil
                  "docs/strategies.md.")
 
 
+#: Simulated time of the demo [s] unless --duration or the config file says otherwise: the
+#: default car's platoon lane change on the built-in scene takes about 27 s (three lane
+#: changes of 3-4 s and the gaps between them), beyond the paper's 25 s of Table 3.
+DEMO_DURATION_S = 40.0
+
+
 @cli.command()
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
               default=Path("out/demo"), show_default=True, help="Output folder.")
 @_config_options
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@click.option("--duration", type=float, default=None,
+              help=f"Simulated time [s] (default {DEMO_DURATION_S:g}, or the config file's).")
 @_solver_option
 @_force_option
 def demo(out: Path, preset: str, config: Path | None, duration: float | None,
@@ -174,7 +181,10 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
     """Run the built-in dense scene with both strategies and compare them."""
     _claim(out, force, ["comparison.md", *(f"{s}/summary.json" for s in ("facilitator",
                                                                         "passive"))])
-    cfg = _with_options(_load(preset, config), duration, solver)
+    cfg = _load(preset, config)
+    if duration is None and cfg.simulation.duration == preset_config(preset).simulation.duration:
+        duration = DEMO_DURATION_S
+    cfg = _with_options(cfg, duration, solver)
     scene = builtin_scene(cfg.coordination.n_cavs)
     results = {}
     for strategy in ("facilitator", "passive"):
