@@ -106,3 +106,15 @@ def test_inf_is_allowed_where_it_means_no_bound(tmp_path):
     p = tmp_path / "c.toml"
     p.write_text("[planner]\nheading_max = inf\n")
     assert load_config(p).planner.heading_max == float("inf")
+
+
+def test_the_presets_doc_lists_every_field_each_preset_sets():
+    # docs/presets.md is written by scripts/presets_table.py from the shipped presets; a
+    # preset changed without it is out of date.
+    import runpy
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    script = runpy.run_path(str(root / "scripts" / "presets_table.py"))
+    assert (root / "docs" / "presets.md").read_text(encoding="utf-8") == script["table"]()
+    assert "| `vehicle.steer_accel_max` | inf | 1.0 |" in script["table"]()
