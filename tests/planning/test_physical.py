@@ -199,3 +199,16 @@ def test_a_plan_turning_back_eases_its_steering_rate_off():
     assert PHYS.vehicle.steer_accel_max == 1.0
     assert second_differences().max() <= q * (1 + 1e-3)
     assert second_differences(steer_accel_max=np.inf).max() > 3 * q
+
+
+def test_the_brake_release_known_answer():
+    # Braking at -2 m/s^2 at 0.5 m/s with 0.1 m/s^2 a step (2 m/s^3 at 20 Hz): releasing at
+    # the bound loses a^2 / (2 j) = 1 m/s, more speed than the car has, so the bound widens
+    # to 1.5 a^2 dt / (2 (v + a dt)) a step; at 5 m/s it stays; standing, it is |a|.
+    from platoonlc.planning.mpc import STOP_RELEASE_MARGIN, release_step
+
+    need = 4.0 * DT / (2.0 * (0.5 - 2.0 * DT))
+    assert release_step(-2.0, 0.5, DT, 0.1) == pytest.approx(STOP_RELEASE_MARGIN * need)
+    assert release_step(-2.0, 5.0, DT, 0.1) == 0.1
+    assert release_step(0.5, 0.1, DT, 0.1) == 0.1  # not braking
+    assert release_step(-1.0, 0.0, DT, 0.1) == pytest.approx(STOP_RELEASE_MARGIN * 1.0)
