@@ -277,6 +277,10 @@ class CoordinationParams:
         restart_after_s: after an aborted lane change a CAV makes no LC_feasible trial for
             this long, so that the plans of the others, which reacted over V2V to its lane
             change, have reacted to its abort too [s]; 0: at once (the paper).
+        drop_plan_on_abort: an aborted lane change's plan is not the fallback: until a solve
+            succeeds again, a CAV whose lane change was aborted holds its lane and brakes
+            (the fallback without a plan) instead of driving on along the plan into the TL
+            (on in the default preset; docs/deviations.md 53).
     """
 
     n_cavs: int = 3
@@ -298,6 +302,7 @@ class CoordinationParams:
     restart_after_s: float = 0.25
     lc_start_stop_safe: bool = False
     lc_duration_s: float = 0.0
+    drop_plan_on_abort: bool = False
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:

@@ -571,6 +571,8 @@ class Coordinator:
         else:
             a.stats.aborts += 1
             a.aborted_at = self._step
+            if self.cfg.coordination.drop_plan_on_abort:
+                a.last_plan = None  # its fallback turns back and brakes, not on into the TL
         a.mode = self.policy.end_lane_change(self, a, done)
 
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
