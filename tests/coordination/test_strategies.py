@@ -265,3 +265,36 @@ def test_a_lane_change_that_cannot_stop_behind_the_ol_leader_does_not_start(stop
         assert f.mode is Mode.LK and f.stats.stop_unsafe >= 1
     else:
         assert f.mode is Mode.LC and f.stats.stop_unsafe == 0
+
+
+def test_after_an_abort_the_fallback_turns_back_instead_of_driving_the_aborted_plan():
+    # CAV 1 half a metre into its lane change, heading for the TL, its LC plan steering on
+    # into it; the lane change is aborted and the next solve fails. With
+    # coordination.drop_plan_on_abort (the default preset) the fallback holds the lane:
+    # it steers back and brakes; without it, it drives the aborted plan on.
+    import dataclasses
+
+    from platoonlc.config import preset_config
+    from platoonlc.planning.mpc import PlanResult
+
+    def fallback(cfg):
+        n = cfg.planner.horizon
+        coord = Coordinator("facilitator", cfg, [0, 1, 2], 15.0)
+        a = coord.agents[0]
+        snap = snapshot([(100.0, 0.5, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)], [])
+        snap = dataclasses.replace(snap, e_psi=np.array([0.1, 0.0, 0.0]),
+                                   delta=np.array([0.01, 0.0, 0.0]))
+        plan = PlanResult(True, np.zeros((n + 1, 4)), np.tile([0.5, 0.02], (n, 1)),
+                          np.zeros(n), 0.0, 0.0, "ok", 1)
+        a.mode, a.last_plan, a.plan_age = Mode.LC, plan, 0
+        coord._end_lane_change(a, done=False)
+        return coord._fallback(a, snap, 1)
+
+    default = preset_config("default")
+    assert default.coordination.drop_plan_on_abort
+    acc, steer = fallback(default)
+    assert steer < 0.01 and acc < 0.0  # turning back from 0.01 rad, braking
+    off = default.replace(coordination=dataclasses.replace(default.coordination,
+                                                           drop_plan_on_abort=False))
+    acc, steer = fallback(off)
+    assert steer > 0.01 and acc > 0.0  # on along the aborted plan
