@@ -363,7 +363,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
         store.close()
     click.echo((out / "summary.md").read_text(encoding="utf-8"))
     click.echo(f"{summary['scenes']} scenes x {len(names)} strategies in "
-               f"{time.perf_counter() - t0:.0f} s wall ({workers} {backend} workers); "
+               f"{time.perf_counter() - t0:.0f} s wall ({workers} {backend} "
+               f"worker{'' if workers == 1 else 's'}); "
                f"wrote {out}/results.csv, summary.json, summary.md, completion_times.png")
     if summary["errors"]:
         click.echo(f"platoonlc: {len(summary['errors'])} runs failed with an error (listed "

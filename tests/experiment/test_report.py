@@ -50,3 +50,31 @@ def test_the_report_has_the_motion_of_the_runs():
     assert m["lane_change_min_s"] == 3.0 and m["runs_with_emergency"] == 1
     md = summary_markdown(s, "t", "synthetic")
     assert "| lane change, 10-90 % [s]: median / shortest (count) | 4.00 / 3.00 (3) |" in md
+
+
+def test_results_csv_has_the_facilitator_as_a_whole_number_and_the_figure_whole_ticks():
+    from platoonlc.experiment.report import completion_figure, results_frame
+
+    def summary(done, fac):
+        return {"completed": done, "completion_time_s": 12.0 if done else None,
+                "collisions": 0, "facilitator": fac,
+                "solver": {"failures": 0, "solves": 10, "median_ms": 1.0}}
+    rows = [(0, "a", "facilitator", summary(True, 1)), (0, "a", "passive", summary(False, None)),
+            (1, "b", "facilitator", summary(True, 2)), (1, "b", "passive", summary(True, None))]
+    df = results_frame(rows)
+    csv = df.to_csv(index=False).splitlines()
+    col = csv[0].split(",").index("facilitator")
+    assert sorted(line.split(",")[col] for line in csv[1:]) == ["", "", "1", "2"]
+    fig = completion_figure(df, ["passive", "facilitator"], "t")
+    counts, ecdf = fig.axes
+    assert all(float(t).is_integer() for t in counts.get_yticks())
+    assert ecdf.get_ylim() == (0.0, 1.0)
+
+
+def test_the_benchmark_line_counts_its_workers_in_good_english(tmp_path):
+    from tests.test_cli import run
+
+    r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+            "--workers", "1", "--preset", "per-step", "--out", str(tmp_path / "b"))
+    assert r.returncode == 0, r.stderr
+    assert "(1 local worker)" in r.stdout

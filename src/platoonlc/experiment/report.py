@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 
@@ -89,6 +90,8 @@ def results_frame(rows: list[tuple[int, str, str, dict]]) -> pd.DataFrame:
     if not recs:  # every run failed: the columns the report reads, no rows
         return pd.DataFrame(columns=EMPTY_COLUMNS)
     df = pd.DataFrame(recs)
+    if "facilitator" in df:  # the facilitator's CAV index, empty without one: not 1.0
+        df["facilitator"] = df["facilitator"].astype("Int64")
     return df.sort_values(["scene_index", "strategy"], kind="stable").reset_index(drop=True)
 
 
@@ -281,6 +284,14 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
 def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
                           title: str) -> None:
     """Completions per strategy and the distribution of completion times."""
+    fig = completion_figure(df, strategies, title)
+    savefig_atomic(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def completion_figure(df: pd.DataFrame, strategies: list[str], title: str):
+    """The figure of :func:`plot_completion_times`: completions (a count: whole ticks) and
+    the share of runs completed by each time (from 0)."""
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4))
     fixed = {"passive": "tab:gray", "facilitator": "tab:orange"}
     cycle = iter(c for c in STRATEGY_COLOURS if c not in fixed.values())
@@ -302,10 +313,11 @@ def plot_completion_times(df: pd.DataFrame, strategies: list[str], path: Path,
     if ax1.get_legend_handles_labels()[0]:
         ax1.legend(loc="upper left")
     ax1.grid(alpha=0.3)
+    ax0.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax1.set_ylim(0.0, 1.0)
     fig.suptitle(title)
     fig.tight_layout()
-    savefig_atomic(fig, path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def write_report(rows, strategies: list[str], out: Path, title: str, source: str,
