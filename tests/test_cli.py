@@ -430,7 +430,7 @@ def _scene_files(tmp_path):
     cases.append((str(deep), "nested too deeply"))
     lines = tmp_path / "s.jsonl"
     lines.write_text(json.dumps(good) + "\n")
-    cases.append((f"{lines}:²", "cannot read scene file"))  # not an index: a file name
+    cases.append((f"{lines}:²", "no scene with id"))  # not an index: a scene id (none such)
     rep = json.loads(json.dumps(good))
     rep["vehicles"][1]["id"] = rep["vehicles"][0]["id"]
     (tmp_path / "rep.json").write_text(json.dumps(rep))

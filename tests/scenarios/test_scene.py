@@ -93,3 +93,21 @@ def test_malformed_scene_files_are_scene_errors(tmp_path):
         load_scene(_write(tmp_path, frac))
     frac["vehicles"][4]["id"] = 4321.0  # an integral float is an integer
     assert load_scene(_write(tmp_path, frac)).vehicles[4].id == 4321
+
+
+def test_a_scene_of_a_jsonl_file_by_index_or_id_and_a_clear_line_without_either(tmp_path):
+    import dataclasses
+
+    a = builtin_scene()
+    b = dataclasses.replace(a, id="other-scene")
+    p = tmp_path / "scenes.jsonl"
+    p.write_text(json.dumps(a.to_dict()) + "\n" + json.dumps(b.to_dict()) + "\n")
+    assert load_scene(f"{p}:1") == b
+    assert load_scene(f"{p}:other-scene") == b  # the id a benchmark's run names
+    with pytest.raises(SceneError, match="holds 2 scenes: name one"):
+        load_scene(str(p))
+    with pytest.raises(SceneError, match="no scene with id 'nope'"):
+        load_scene(f"{p}:nope")
+    one = tmp_path / "one.jsonl"
+    one.write_text(json.dumps(a.to_dict()) + "\n")
+    assert load_scene(str(one)) == a

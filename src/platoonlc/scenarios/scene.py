@@ -200,11 +200,24 @@ def validate_scene(scene: Scene) -> None:
         raise SceneError(f"scene {scene.id}: cav_index must increase from front to back")
 
 
+def _line_id(line: str) -> str | None:
+    """The ``id`` of the scene on one line of a .jsonl file (None if it has none)."""
+    try:
+        data = json.loads(line)
+    except (json.JSONDecodeError, RecursionError):
+        return None
+    return str(data.get("id")) if isinstance(data, dict) else None
+
+
 def load_scene(spec: str) -> Scene:
-    """Load ``FILE.jsonl:INDEX`` (0-based line) or ``FILE.json`` into a :class:`Scene`."""
-    last = spec.rsplit(":", 1)[-1]
-    path, _, index = spec.rpartition(":") if (last.isascii() and last.isdigit()) else (
-        spec, "", "")
+    """Load ``FILE.jsonl:INDEX`` (0-based line), ``FILE.jsonl:SCENE_ID`` (the scene of that
+    id, as ``benchmark`` names its runs), or ``FILE.json`` (or a one-scene ``.jsonl``) into
+    a :class:`Scene`."""
+    head, sep, last = spec.rpartition(":")
+    if sep and not Path(spec).exists() and Path(head).is_file():
+        path, key = head, last
+    else:
+        path, key = spec, ""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -213,12 +226,20 @@ def load_scene(spec: str) -> Scene:
     except UnicodeDecodeError as exc:
         raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
                          f"{exc.start})") from None
-    if index:
-        lines = [ln for ln in text.splitlines() if ln.strip()]
-        i = int(index)
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if key.isascii() and key.isdigit():
+        i = int(key)
         if i >= len(lines):
             raise SceneError(f"{p} has {len(lines)} scenes, no index {i}")
         raw, where = lines[i], f"{p}:{i}"
+    elif key:
+        found = [ln for ln in lines if _line_id(ln) == key]
+        if not found:
+            raise SceneError(f"{p} has no scene with id {key!r}")
+        raw, where = found[0], f"{p}:{key}"
+    elif len(lines) > 1 and p.suffix == ".jsonl":
+        raise SceneError(f"{p} holds {len(lines)} scenes: name one, {p}:INDEX (0-based) "
+                         f"or {p}:SCENE_ID")
     else:
         raw, where = text, str(p)
     try:
