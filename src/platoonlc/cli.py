@@ -202,7 +202,8 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_config_options
 @click.option("--scene", "scene_spec", default=None,
-              help="Scene FILE.jsonl:INDEX or FILE.json (default: the built-in scene).")
+              help="Scene FILE.jsonl:INDEX (0-based), FILE.jsonl:SCENE_ID or FILE.json "
+                   "(default: the built-in scene).")
 @_solver_option
 @_force_option
 def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
