@@ -128,8 +128,8 @@ class PlannerParams:
         rti_rescue_qp: ``fast``: an LK or GR solve whose QP failed goes to the IPOPT rescue
             too (with rti_rescue): linearised at a lane change's warm start, an LK plan
             right after an abort can be infeasible in the QP and feasible in the NLP, and
-            the CAV then drove its old, accelerating plan (synthetic-0022 of the physical
-            preset's hard-braking row). Off in every preset (measured as an option).
+            the CAV then drove its old, accelerating plan (synthetic-0022 of the
+            hard-braking row). On in the default preset, off in the others.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).

@@ -575,6 +575,12 @@ class Coordinator:
                 a.last_plan = None  # its fallback turns back and brakes, not on into the TL
         a.mode = self.policy.end_lane_change(self, a, done)
 
+    def _stop_floor(self, v_above: float, jerk: float) -> float:
+        """The planner's smooth stop (planner.smooth_stop) for the fallback: the hardest
+        braking [m/s^2] at ``v_above`` [m/s] above the lowest speed, -v j / |a_min| at the
+        jerk bound ``jerk`` [m/s^3]."""
+        return -jerk * max(v_above, 0.0) / -self.cfg.vehicle.a_min
+
     def _fallback(self, a: CAVAgent, snap: Snapshot, step: int) -> np.ndarray:
         """Safe action after a failed solve: the previous plan shifted, else the strongest
         allowed braking (rate-limited) while holding the lane."""
@@ -596,7 +602,7 @@ class Coordinator:
                 # The planner's smooth stop (planner.smooth_stop) holds for the old plan
                 # too: the speeds it was made for are not the CAV's any more.
                 up = release_step(float(snap.a[r]), float(snap.v[r]) - veh.v_min, dt, da_hi)
-                floor = -(da_hi / dt) * max(float(snap.v[r]) - veh.v_min, 0.0) / -veh.a_min
+                floor = self._stop_floor(float(snap.v[r]) - veh.v_min, da_hi / dt)
                 acc = max(acc, min(floor, snap.a[r] + up))
             return np.array([acc,
                              np.clip(steer, snap.delta[r] + dd_lo, snap.delta[r] + dd_hi)])
@@ -606,7 +612,7 @@ class Coordinator:
         # jerk bound: |a| <= sqrt(2 j v), or the planner's own stop, |a| <= v j / |a_min|
         # (planner.smooth_stop; the square root leaves a last step of jerk at 20 Hz).
         jerk, v_now = da_hi / dt, max(float(snap.v[r]), 0.0)
-        smooth = (-jerk * v_now / -veh.a_min if self.cfg.planner.smooth_stop
+        smooth = (self._stop_floor(v_now, jerk) if self.cfg.planner.smooth_stop
                   else -np.sqrt(2.0 * jerk * v_now))
         acc = max(veh.a_min, snap.a[r] + da_lo, min(smooth, snap.a[r] + da_hi))
         steer = (-sim.npc_lateral_gain * (snap.e_y[r] - lane)
