@@ -281,6 +281,17 @@ class CoordinationParams:
             succeeds again, a CAV whose lane change was aborted holds its lane and brakes
             (the fallback without a plan) instead of driving on along the plan into the TL
             (on in the default preset; docs/deviations.md 53).
+        lc_keeps_slot: in the facilitator strategy a follower keeps regulating its slot
+            (the GR mode's gap term, q_d) during its own lane change, so that it merges
+            where its slot is (on in the default preset; docs/deviations.md 54). False: the
+            LC mode tracks a speed only, as in the paper.
+        sequence_from_crossing: in the facilitator strategy the sequence goes on as soon as
+            the facilitator's centre has crossed into the TL, where keep_tl_after_crossing
+            commits its lane change: the followers form up (LK -> GR, LC_complete^1 read as
+            "committed") and the facilitator regulates its gap (the GR mode's gap term and
+            speed reference) while it finishes its lateral move (on in the default preset;
+            docs/deviations.md 54). False: only once its lane change is complete, as in the
+            paper.
     """
 
     n_cavs: int = 3
@@ -303,6 +314,8 @@ class CoordinationParams:
     lc_start_stop_safe: bool = False
     lc_duration_s: float = 0.0
     drop_plan_on_abort: bool = False
+    lc_keeps_slot: bool = False
+    sequence_from_crossing: bool = False
 
     def __post_init__(self) -> None:
         if self.n_cavs < 1:

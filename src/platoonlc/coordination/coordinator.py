@@ -211,6 +211,18 @@ class Coordinator:
                     and abs(snap.e_psi[r]) < co.complete_tol_psi
                     and abs(snap.v[r] * np.sin(snap.e_psi[r])) < co.complete_tol_v_lat)
 
+    def crossed(self, a: CAVAgent, snap: Snapshot) -> bool:
+        """CAV ``a`` is in LC mode with its centre in the TL, where
+        coordination.keep_tl_after_crossing commits its lane change."""
+        return bool(self.cfg.coordination.keep_tl_after_crossing and a.mode is Mode.LC
+                    and abs(snap.e_y[a.row] - self.tl) < 0.5 * self.cfg.road.lane_width)
+
+    def committed(self, a: CAVAgent, snap: Snapshot) -> bool:
+        """The facilitator strategy's LC_complete^1 for the followers: ``a`` is in the TL,
+        or (coordination.sequence_from_crossing) its lane change is committed."""
+        return a.in_tl or (self.cfg.coordination.sequence_from_crossing
+                           and self.crossed(a, snap))
+
     def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
         """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
 
@@ -292,14 +304,27 @@ class Coordinator:
             half = 0.5 * snap.width[r]
             v_des = self.v_des
             f = self.fac
-            if (f is not None and a is not f and f.in_tl
-                    and co.gr_speed_ref == "reference"):
-                # A follower merging into the facilitator's gap keeps the formation's speed.
-                v_des = float(min(pred.v[f.row, 0], self.v_des))
+            s_ref, d_des = None, 0.0
+            if f is not None and a is not f and self.committed(f, snap):
+                if co.gr_speed_ref == "reference":
+                    # A follower merging into the facilitator's gap keeps the formation's
+                    # speed.
+                    v_des = float(min(pred.v[f.row, 0], self.v_des))
+                if co.lc_keeps_slot:
+                    # ... and its slot ahead of the facilitator.
+                    s_ref, d_des = pred.s[f.row], self.slot_offset[a.index]
+            elif a is f and co.sequence_from_crossing and self.crossed(a, snap):
+                # The facilitator, committed to the TL, opens its gap while it finishes the
+                # lateral move (the GR mode's longitudinal objective).
+                ref, gap = self.gap_target(a, snap, pred)
+                if ref >= 0:
+                    s_ref, d_des = pred.s[ref], gap
+                    if co.gr_speed_ref == "reference":
+                        v_des = float(min(pred.v[ref, 0], self.v_des))
             y_ref, psi_ref = self._lc_path(a, snap)
             return PlanRequest(z0=z0, u_prev=u_prev, ddelta_prev=ddelta_prev, mode=mode,
                                y_des=self.tl,
-                               y_ref=y_ref, psi_ref=psi_ref,
+                               y_ref=y_ref, psi_ref=psi_ref, s_ref=s_ref, d_des=d_des,
                                v_des=v_des, kappa=kappa, front_ub=front,
                                tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
                                tl_ub=front_bound(r, occupants, snap, pred, d_gap),

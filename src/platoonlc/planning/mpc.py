@@ -79,8 +79,9 @@ class PlanRequest:
         tl_lb, tl_ub: hard bounds on s_k from the TL rear and front vehicles (6h) [m],
             shape (N+1,); -inf / +inf where there is none. Used in LC mode only.
         s_ref: reference positions for the gap d_k = s_ref_k - sigma_k (sigma: the distance
-            driven, or s with planner.gap_on_distance_driven = False) [m], shape (N+1,) (GR).
-        d_des: desired gap d^i_des [m] (GR).
+            driven, or s with planner.gap_on_distance_driven = False) [m], shape (N+1,) (GR,
+            and LC of a follower that keeps its slot, coordination.lc_keeps_slot).
+        d_des: desired gap d^i_des [m] (where s_ref is given).
         ey_lb, ey_ub: lateral bounds on e_y_k, k >= 1 [m] (the set Z): the road in LC mode,
             the CAV's own lane in LK and GR mode; both already shrunk by half the width.
         y_ref, psi_ref: lateral position [m] and heading [rad] tracked at each stage, shape
@@ -395,7 +396,7 @@ class MPCPlanner:
                 ubx[xi[1:, 0]] = req.tl_ub[1:] - s0
         if np.any(lbx > ubx):
             return self._failure("infeasible_bounds")
-        if req.mode is Mode.GR and req.s_ref is not None:
+        if req.mode is not Mode.LK and req.s_ref is not None:
             q_d, s_ref = self.pp.q_d, np.asarray(req.s_ref, float) - s0
         else:
             q_d, s_ref = 0.0, np.zeros(n + 1)

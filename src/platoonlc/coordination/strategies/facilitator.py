@@ -66,9 +66,12 @@ class FacilitatorStrategy(Strategy):
         f.mode = facilitator_transition(f.mode, lc_feasible=f.mode is Mode.LC,
                                         lc_complete=f.in_tl, lc_complete_p=lc_p,
                                         in_target_lane=f.in_tl)
+        # LC_complete^1 as the followers read it (coordination.sequence_from_crossing: the
+        # facilitator's lane change is committed).
+        lc_1 = coord.committed(f, snap)
         for b in others:
             b.mode = follower_transition(b.mode, lc_feasible=b.mode is Mode.LC,
-                                         lc_complete=b.in_tl, lc_complete_1=f.in_tl,
+                                         lc_complete=b.in_tl, lc_complete_1=lc_1,
                                          lc_complete_p=lc_p, r_satisfied=False,
                                          in_target_lane=b.in_tl,
                                          hold_slot=co.hold_slot_after_merge)
@@ -100,7 +103,7 @@ class FacilitatorStrategy(Strategy):
             trials, _ = coord.group_trial(ready, snap, pred, all_or_nothing=False)
             for b in ready:
                 b.mode = follower_transition(b.mode, lc_feasible=trials[b.index] is not None,
-                                             lc_complete=False, lc_complete_1=f.in_tl,
+                                             lc_complete=False, lc_complete_1=lc_1,
                                              lc_complete_p=lc_p, r_satisfied=True,
                                              in_target_lane=b.in_tl)
                 if trials[b.index] is not None:
