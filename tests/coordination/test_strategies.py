@@ -298,3 +298,67 @@ def test_after_an_abort_the_fallback_turns_back_instead_of_driving_the_aborted_p
                                                            drop_plan_on_abort=False))
     acc, steer = fallback(off)
     assert steer > 0.01 and acc > 0.0  # on along the aborted plan
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_a_merging_follower_keeps_its_slot_only_with_lc_keeps_slot(keep):
+    # The facilitator is in the TL; CAV 2 changes lanes into its slot. With lc_keeps_slot
+    # its LC request carries the GR gap term to its slot (s_ref: the facilitator's
+    # prediction), and its plan regulates the gap; without it the LC request has none.
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
+                                                       lc_keeps_slot=keep))
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    f, c2 = coord.agents[0], coord.agents[1]
+    f.mode, f.in_tl = Mode.GR, True
+    c2.mode = Mode.LC
+    snap = snapshot([(100.0, TL, 10.0), (120.0, 0.0, 10.0), (80.0, 0.0, 10.0)], [])
+    pred = prediction(coord, snap)
+    req = coord._request(c2, Mode.LC, snap, pred)
+    if keep:
+        np.testing.assert_allclose(req.s_ref, pred.s[0])
+        assert req.d_des == coord.slot_offset[2] < 0
+    else:
+        assert req.s_ref is None and req.d_des == 0.0
+    # The facilitator is not in the TL yet: nobody's slot to keep.
+    f.in_tl, f.mode = False, Mode.LK
+    assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
+
+
+@pytest.mark.parametrize("from_crossing", [True, False])
+def test_the_sequence_goes_on_once_the_facilitator_has_crossed(from_crossing):
+    # The facilitator is in LC, its centre 1.2 m from the TL centre (across the lane line,
+    # so keep_tl_after_crossing commits it); a TL car beside CAV 2 keeps the followers from
+    # changing lanes at once. With sequence_from_crossing the followers read
+    # LC_complete^1 as true and form up (LK -> GR), and the facilitator's LC request
+    # carries its GR gap term to the car ahead; without it both wait for LC_complete^1.
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(
+        CFG.coordination, sequence_from_crossing=from_crossing))
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    f = coord.agents[0]
+    f.mode = Mode.LC
+    snap = snapshot([(100.0, TL - 1.2, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)],
+                    [(140.0, TL, 9.0), (92.0, TL, 10.0)])
+    pred = prediction(coord, snap)
+    assert coord.crossed(f, snap)
+    assert coord.committed(f, snap) is from_crossing
+    req = coord._request(f, Mode.LC, snap, pred)
+    if from_crossing:
+        ref, gap = coord.gap_target(f, snap, pred)
+        assert ref == 3
+        np.testing.assert_allclose(req.s_ref, pred.s[3])
+        assert req.d_des == gap and req.v_des == pytest.approx(9.0)
+    else:
+        assert req.s_ref is None and req.v_des == 10.0
+    coord.step(snap, 0, 0.0)
+    assert f.mode is Mode.LC and not f.in_tl
+    expected = Mode.GR if from_crossing else Mode.LK
+    assert [b.mode for b in coord.agents[1:]] == [expected, expected]
+    # Not yet across the lane line: not committed either way.
+    f2 = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
+    f2.agents[0].mode = Mode.LC
+    early = snapshot([(100.0, TL - 2.5, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)], [])
+    assert not f2.crossed(f2.agents[0], early) and not f2.committed(f2.agents[0], early)
