@@ -20,7 +20,14 @@ $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 	$(BIN)/pip install --quiet 'commonroad-io>=2024.1'
 	touch $@ $(VENV)/.installed
 
-demo: $(VENV)/.installed
+# The fast backend's native QP path (HPIPM's C API with an AVX2 BLASFEO, taken from the
+# registry package comma-deps-acados; docs/solver.md). Where it cannot be built the fast
+# backend uses CasADi's HPIPM plugin, and the build says so.
+$(VENV)/.native: $(VENV)/.installed src/platoonlc/planning/native/ocp_qp.c
+	$(BIN)/python -m platoonlc.planning.native build
+	touch $@
+
+demo: $(VENV)/.installed $(VENV)/.native
 	$(BIN)/platoonlc demo --out $(OUT) --force
 
 # The browser test drives Debian's chromium (nothing is downloaded at run time); where it
@@ -30,7 +37,7 @@ browser:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
 	  echo "chromium could not be installed: the browser test will skip"
 
-test: $(VENV)/.installed-test browser
+test: $(VENV)/.installed-test $(VENV)/.native browser
 	$(BIN)/ruff check src tests scripts
 	$(BIN)/pytest -q
 

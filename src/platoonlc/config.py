@@ -32,6 +32,8 @@ from platoonlc.traffic.eidm import EIDMParams
 
 #: Planner backends (see :mod:`platoonlc.planning.backends`).
 SOLVERS = ("fast", "ipopt")
+#: QP solvers of the fast backend (platoonlc.planning.hpipm)
+QP_SOLVERS = ("auto", "native", "casadi")
 #: The state set Z of e_y in LK and GR mode (``planner.lane_set``).
 LANE_SETS = ("lane", "road")
 #: Formation slots (``coordination.slot_formula``): the DESIGN-NOTES reading of eq. (Pi),
@@ -109,6 +111,11 @@ class PlannerParams:
         solver: planner backend: ``fast`` (real-time SQP iterations with HPIPM) or
             ``ipopt`` (the reference, solved to convergence); see
             :mod:`platoonlc.planning.backends`.
+        qp_solver: the QP solver of the ``fast`` backend: ``native`` (HPIPM's C API with a
+            BLASFEO built for AVX2/FMA, :mod:`platoonlc.planning.hpipm`), ``casadi``
+            (CasADi's ``hpipm`` plugin), or ``auto``: native where it is built and the CPU
+            runs it, else the plugin. Both solve the same QP; plans agree within the
+            solver tolerance.
         max_iter: iteration limit of IPOPT [-].
         tol: convergence tolerance of IPOPT [-].
         rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
@@ -170,6 +177,7 @@ class PlannerParams:
     r_ddelta: float = 50.0
     sigma2: float = 0.2
     solver: str = "fast"
+    qp_solver: str = "auto"
     max_iter: int = 100
     tol: float = 1e-6
     rti_max_iter: int = 10
@@ -210,6 +218,9 @@ class PlannerParams:
         if self.solver not in SOLVERS:
             raise ConfigError(f"planner.solver must be one of {', '.join(SOLVERS)}, "
                               f"got {self.solver!r}")
+        if self.qp_solver not in QP_SOLVERS:
+            raise ConfigError(f"planner.qp_solver must be one of {', '.join(QP_SOLVERS)}, "
+                              f"got {self.qp_solver!r}")
         if self.max_iter < 1:
             raise ConfigError(f"planner.max_iter must be >= 1, got {self.max_iter!r}")
         if not self.tol > 0:

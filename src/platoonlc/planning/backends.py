@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
+from platoonlc.planning import hpipm
 from platoonlc.planning.problem import NU, Layout, symbolic_problem
 
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
@@ -49,6 +50,12 @@ IPOPT_FEASIBILITY_TOL = 1e-4
 HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
                  "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
 
+
+#: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
+#: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
+#: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
+NATIVE_QP_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
+                     "cond_stages": 20}
 
 #: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
@@ -224,6 +231,23 @@ class RTIBackend:
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         structure = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
                      "ng": [lay.n_path] * n + [0]}
+        self.qp_solver = resolve_qp_solver(pp.qp_solver)
+        self._native = None
+        if self.qp_solver == "native":
+            # The QP in HPIPM's stage form, from one generated Function: the blocks of
+            # every stage (native/ocp_qp.c), f and g for the merit.
+            blocks = stage_blocks(lay, hess, grad, jg, w, g, lbx, ubx, lbg, ubg)
+            self._native = hpipm.OcpQP(n, lay.nx, NU, lay.n_path, **NATIVE_QP_OPTIONS)
+            self._blocks = _Buffered(ca.Function(
+                "rti_qp_blocks", [w, p, lbx, ubx, lbg, ubg], [blocks, prob.f, g]))
+            self._blocks.outputs[0] = self._native.blocks.reshape(-1)
+            self._blocks.buf, self._blocks._eval = self._blocks._bind()
+            (self._w, self._p, self._lbx, self._ubx, self._lbg,
+             self._ubg) = self._blocks.inputs
+            self._fg = _Buffered(eval_fg, inputs=[self._w, self._p])
+            self._step_to_w = step_permutation(lay)
+            self._dx = np.zeros(lay.nw)
+            return
         self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
                             {**structure, "error_on_fail": False,
                              "hpipm": dict(HPIPM_OPTIONS)})
@@ -239,6 +263,22 @@ class RTIBackend:
         self._qp_outputs = [np.zeros(self._qp.sparsity_out(i).nnz())
                             for i in range(self._qp.n_out())]
         self._qp_x = self._qp_outputs[self._qp.name_out().index("x")]
+
+    def _qp_step(self) -> tuple[bool, np.ndarray, float, tuple]:
+        """Linearise at the current iterate and solve the QP: (success, step dw, largest
+        multiplier of a bound or row, (f, g) at the iterate)."""
+        if self._native is not None:
+            self._blocks()
+            ok = self._native.solve() == 0
+            self._dx[self._step_to_w] = self._native.step
+            return ok, self._dx, float(self._native.info[0]), self._blocks.outputs[1:]
+        self._data()
+        ok = self._solve_qp()
+        lam_a = self._qp_outputs[self._qp.name_out().index("lam_a")]
+        lam_x = self._qp_outputs[self._qp.name_out().index("lam_x")]
+        lam = max(float(np.max(np.abs(lam_a), initial=0.0)),
+                  float(np.max(np.abs(lam_x), initial=0.0)))
+        return ok, self._qp_x, lam, self._data.outputs[-2:]
 
     def _solve_qp(self) -> bool:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
@@ -275,22 +315,19 @@ class RTIBackend:
         self._lbg[:] = data.lbg
         self._ubg[:] = data.ubg
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
-        lam_a = self._qp_outputs[self._qp.name_out().index("lam_a")]
-        lam_x = self._qp_outputs[self._qp.name_out().index("lam_x")]
         while iterations < self.max_iter:
             iterations += 1
-            self._data()
-            if not self._solve_qp():
+            ok, step, lam, fg = self._qp_step()
+            if not ok:
                 status = "qp_failed"
                 break
             # Backtracking on the L1 merit function (weight above the largest multiplier):
             # a full Gauss-Newton step is taken whenever it does not increase the merit,
             # which is almost always; damping stops the rare two-cycles of an undamped
             # iteration on the weakly non-convex parts of the problem.
-            mu = MERIT_MARGIN * max(float(np.max(np.abs(lam_a), initial=0.0)),
-                                    float(np.max(np.abs(lam_x), initial=0.0)), 1.0)
-            phi0, _ = self._merit(data, mu, *self._data.outputs[-2:])
-            dx = self._qp_x.copy()
+            mu = MERIT_MARGIN * max(lam, 1.0)
+            phi0, _ = self._merit(data, mu, *fg)
+            dx = step.copy()
             alpha = 1.0
             self._w += dx
             phi, viol = self._merit(data, mu)
@@ -323,6 +360,71 @@ class RTIBackend:
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
                              status=status, iterations=iterations, solve_ms=solve_ms)
+
+
+def resolve_qp_solver(name: str) -> str:
+    """``native`` or ``casadi`` for planner.qp_solver (``auto``: native where available);
+    ``native`` where it cannot be used raises
+    :class:`~platoonlc.planning.hpipm.NativeUnavailable`."""
+    if name == "casadi":
+        return name
+    reason = hpipm.unavailable_reason()
+    if reason is None:
+        return "native"
+    if name == "native":
+        raise hpipm.NativeUnavailable(f"planner.qp_solver = 'native': the native QP path "
+                                      f"is {reason}")
+    return "casadi"
+
+
+def stage_blocks(lay: Layout, hess, grad, jg, w, g, lbx, ubx, lbg, ubg) -> ca.SX:
+    """The QP of one SQP step in HPIPM's stage form, as one SX column: per stage k = 0..N
+    the record of native/ocp_qp.c (A, B, b, Q, S, R, q, r, C, D, lg, ug, lbx, ubx, lbu, ubu,
+    column-major), zeros where a stage has no such block. Checks that the problem has the
+    stage structure the form assumes: a stage-wise block-diagonal Hessian, dynamics rows
+    ``x_{k+1} - F(x_k, u_k)``, path rows on stage k alone."""
+    n, nx, npath = lay.n, lay.nx, lay.n_path
+    z = lambda r, c: ca.SX.zeros(r, c)  # noqa: E731
+    blk = lambda m, rows, cols: ca.vec(ca.densify(m[rows, cols]))  # noqa: E731
+    lo_g, hi_g, lo_x, hi_x = lbg - g, ubg - g, lbx - w, ubx - w
+    parts, nnz_h, nnz_j = [], 0, 0
+    for k in range(n + 1):
+        xs = list(range(lay.x_idx(k).start, lay.x_idx(k).stop))
+        if k < n:
+            us = list(range(lay.u_idx(k).start, lay.u_idx(k).stop))
+            dyn = list(range(k * lay.ng_stage, k * lay.ng_stage + nx))
+            path = list(range(k * lay.ng_stage + nx, (k + 1) * lay.ng_stage))
+            parts += [-blk(jg, dyn, xs), -blk(jg, dyn, us), lo_g[dyn]]
+            nnz_j += jg[dyn, xs + us].nnz() + jg[path, xs + us].nnz() + nx
+        else:
+            us, path = [], []
+            parts += [z(nx * nx, 1), z(nx * NU, 1), z(nx, 1)]
+        parts += [blk(hess, xs, xs)]
+        nnz_h += hess[xs + us, xs + us].nnz()
+        if k < n:
+            parts += [blk(hess, us, xs), blk(hess, us, us), grad[xs], grad[us],
+                      blk(jg, path, xs), blk(jg, path, us), lo_g[path], hi_g[path],
+                      lo_x[xs], hi_x[xs], lo_x[us], hi_x[us]]
+        else:
+            parts += [z(NU * nx, 1), z(NU * NU, 1), grad[xs], z(NU, 1),
+                      z(npath * nx, 1), z(npath * NU, 1), z(npath, 1), z(npath, 1),
+                      lo_x[xs], hi_x[xs], z(NU, 1), z(NU, 1)]
+    if nnz_h != hess.nnz() or nnz_j != jg.nnz():
+        raise ValueError("the problem does not have the stage structure of HPIPM's form")
+    out = ca.densify(ca.vertcat(*parts))
+    assert out.shape[0] == (n + 1) * hpipm.stage_size(nx, NU, npath)
+    return out
+
+
+def step_permutation(lay: Layout) -> np.ndarray:
+    """Indices into w of HPIPM's step vector ([u_k; x_k] per stage, x_0 left out)."""
+    idx = []
+    for k in range(lay.n + 1):
+        if k < lay.n:
+            idx += range(lay.u_idx(k).start, lay.u_idx(k).stop)
+        if k > 0:
+            idx += range(lay.x_idx(k).start, lay.x_idx(k).stop)
+    return np.array(idx)
 
 
 BACKENDS = {"ipopt": IpoptBackend, "fast": RTIBackend}

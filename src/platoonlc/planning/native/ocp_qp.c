@@ -1,0 +1,284 @@
+/* The planner's QP through HPIPM's C API (the fast backend's QP solver, docs/solver.md).
+ *
+ * One handle holds the dimensions, the QP, its solution, the IPM arguments and workspace of
+ * one QP shape, allocated once; a solve copies the stage blocks in, solves, and copies the
+ * step out, with no allocation. The caller (platoonlc.planning.hpipm) lays the blocks out
+ * as described at plc_qp_stage_size.
+ *
+ * Stage k = 0..N has the variables [u_k; x_k]: nu inputs (none at k = N) and nx states
+ * (none at k = 0: the initial state is fixed, its step is 0, so it is left out). Every
+ * variable has a box bound; a bound that is infinite is masked out (its value clamped).
+ * Stage k < N has ng general rows D_k u_k + C_k x_k in [lg_k, ug_k], likewise masked.
+ * With n2 > 0 the QP is partially condensed to n2 stages before the IPM solves it.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "hpipm_d_ocp_qp.h"
+#include "hpipm_d_ocp_qp_dim.h"
+#include "hpipm_d_ocp_qp_ipm.h"
+#include "hpipm_d_ocp_qp_sol.h"
+#include "hpipm_d_part_cond.h"
+
+/* Bounds beyond this are treated as absent (masked out). */
+#define PLC_BIG 1e9
+
+typedef struct {
+    int N, nx, nu, ng, n2;
+    struct d_ocp_qp_dim dim, dim2;
+    struct d_ocp_qp qp, qp2;
+    struct d_ocp_qp_sol sol, sol2;
+    struct d_ocp_qp_ipm_arg arg;
+    struct d_ocp_qp_ipm_ws ws;
+    struct d_part_cond_qp_arg cond_arg;
+    struct d_part_cond_qp_ws cond_ws;
+    int *block_size;
+    double *scratch; /* bounds, masks and multipliers of one stage */
+    void *mem[3];    /* the memory of the HPIPM structures, in three blocks */
+} plc_qp;
+
+/* Doubles per stage record, in this order (column-major matrices):
+ * A (nx x nx), B (nx x nu), b (nx): x_{k+1} = A x_k + B u_k + b (k < N; A of k = 0 unused);
+ * Q (nx x nx), S (nu x nx), R (nu x nu), q (nx), r (nu): the cost of stage k;
+ * C (ng x nx), D (ng x nu), lg (ng), ug (ng): the general rows (k < N);
+ * lbx (nx), ubx (nx), lbu (nu), ubu (nu): the box bounds.
+ * Entries a stage does not have (x at k = 0; u, rows and dynamics at k = N) are ignored. */
+int plc_qp_stage_size(int nx, int nu, int ng)
+{
+    return nx * nx + nx * nu + nx + nx * nx + nu * nx + nu * nu + nx + nu
+           + ng * nx + ng * nu + 2 * ng + 2 * nx + 2 * nu;
+}
+
+static size_t align64(size_t n) { return (n + 63) / 64 * 64; }
+
+void plc_qp_free(plc_qp *h)
+{
+    if (h == NULL)
+        return;
+    for (int i = 0; i < 3; i++)
+        free(h->mem[i]);
+    free(h->block_size);
+    free(h->scratch);
+    free(h);
+}
+
+/* A 64-byte aligned pointer into a fresh block of n bytes (plus the alignment), kept in
+ * h->mem[i] for plc_qp_free. */
+static char *block(plc_qp *h, int i, size_t n)
+{
+    h->mem[i] = malloc(n + 64);
+    return h->mem[i] ? (char *)align64((size_t)h->mem[i]) : NULL;
+}
+
+/* opts: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, mu0, tol_stat, tol_eq,
+ * tol_ineq, tol_comp. Returns NULL if memory cannot be had. */
+plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts)
+{
+    plc_qp *h = calloc(1, sizeof(plc_qp));
+    if (h == NULL)
+        return NULL;
+    h->N = N; h->nx = nx; h->nu = nu; h->ng = ng;
+    h->n2 = (n2 > 0 && n2 < N) ? n2 : 0;
+    int *dims = calloc(6 * (N + 1), sizeof(int));
+    h->block_size = calloc(N + 1, sizeof(int));
+    h->scratch = malloc(sizeof(double) * 4 * (nx + nu + ng + 1));
+    int *idx = malloc(sizeof(int) * (nx + nu + 1));
+    if (!dims || !h->block_size || !h->scratch || !idx) {
+        free(dims); free(idx);
+        plc_qp_free(h);
+        return NULL;
+    }
+    int *nxs = dims, *nus = nxs + N + 1, *nbx = nus + N + 1, *nbu = nbx + N + 1;
+    int *ngs = nbu + N + 1, *zero = ngs + N + 1;
+    for (int k = 0; k <= N; k++) {
+        nxs[k] = nbx[k] = k == 0 ? 0 : nx;
+        nus[k] = nbu[k] = k == N ? 0 : nu;
+        ngs[k] = k == N ? 0 : ng;
+    }
+    size_t s_dim = align64(d_ocp_qp_dim_memsize(N));
+    size_t s_dim2 = h->n2 ? align64(d_ocp_qp_dim_memsize(h->n2)) : 0;
+    char *p = block(h, 0, s_dim + s_dim2);
+    if (p == NULL)
+        goto fail;
+    d_ocp_qp_dim_create(N, &h->dim, p);
+    p += s_dim;
+    d_ocp_qp_dim_set_all(nxs, nus, nbx, nbu, ngs, zero, zero, zero, &h->dim);
+    struct d_ocp_qp_dim *sdim = &h->dim; /* the dimensions the IPM solves */
+    if (h->n2) {
+        d_ocp_qp_dim_create(h->n2, &h->dim2, p);
+        d_part_cond_qp_compute_block_size(N, h->n2, h->block_size);
+        d_part_cond_qp_compute_dim(&h->dim, h->block_size, &h->dim2);
+        sdim = &h->dim2;
+    }
+    size_t s_qp = align64(d_ocp_qp_memsize(&h->dim));
+    size_t s_sol = align64(d_ocp_qp_sol_memsize(&h->dim));
+    size_t s_qp2 = h->n2 ? align64(d_ocp_qp_memsize(sdim)) : 0;
+    size_t s_sol2 = h->n2 ? align64(d_ocp_qp_sol_memsize(sdim)) : 0;
+    size_t s_carg = h->n2 ? align64(d_part_cond_qp_arg_memsize(h->n2)) : 0;
+    size_t s_arg = align64(d_ocp_qp_ipm_arg_memsize(sdim));
+    p = block(h, 1, s_qp + s_sol + s_qp2 + s_sol2 + s_carg + s_arg);
+    if (p == NULL)
+        goto fail;
+    d_ocp_qp_create(&h->dim, &h->qp, p); p += s_qp;
+    d_ocp_qp_sol_create(&h->dim, &h->sol, p); p += s_sol;
+    if (h->n2) {
+        d_ocp_qp_create(sdim, &h->qp2, p); p += s_qp2;
+        d_ocp_qp_sol_create(sdim, &h->sol2, p); p += s_sol2;
+        d_part_cond_qp_arg_create(h->n2, &h->cond_arg, p); p += s_carg;
+        d_part_cond_qp_arg_set_default(&h->cond_arg);
+    }
+    d_ocp_qp_ipm_arg_create(sdim, &h->arg, p);
+    d_ocp_qp_ipm_arg_set_default((enum hpipm_mode)(int)opts[0], &h->arg);
+    int iter_max = (int)opts[1];
+    double mu0 = opts[2], t_stat = opts[3], t_eq = opts[4], t_ineq = opts[5], t_comp = opts[6];
+    d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &h->arg);
+    d_ocp_qp_ipm_arg_set_mu0(&mu0, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_stat(&t_stat, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_eq(&t_eq, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_ineq(&t_ineq, &h->arg);
+    d_ocp_qp_ipm_arg_set_tol_comp(&t_comp, &h->arg);
+    /* the workspace is sized from the arguments, so it comes after them */
+    size_t s_ws = align64(d_ocp_qp_ipm_ws_memsize(sdim, &h->arg));
+    size_t s_cws = h->n2 ? align64(d_part_cond_qp_ws_memsize(&h->dim, h->block_size, sdim,
+                                                              &h->cond_arg)) : 0;
+    p = block(h, 2, s_ws + s_cws);
+    if (p == NULL)
+        goto fail;
+    d_ocp_qp_ipm_ws_create(sdim, &h->arg, &h->ws, p); p += s_ws;
+    if (h->n2)
+        d_part_cond_qp_ws_create(&h->dim, h->block_size, sdim, &h->cond_arg, &h->cond_ws, p);
+    /* every variable boxed, in its natural order */
+    for (int i = 0; i < nx + nu; i++)
+        idx[i] = i;
+    for (int k = 0; k <= N; k++) {
+        if (nxs[k])
+            d_ocp_qp_set_idxbx(k, idx, &h->qp);
+        if (nus[k])
+            d_ocp_qp_set_idxbu(k, idx, &h->qp);
+    }
+    free(dims); free(idx);
+    return h;
+fail:
+    free(dims); free(idx);
+    plc_qp_free(h);
+    return NULL;
+}
+
+/* Bounds of n entries: clamped copies in lo_out/hi_out, masks 1 where finite. */
+static void bounds(int n, const double *lo, const double *hi, double *lo_out, double *hi_out,
+                   double *lo_mask, double *hi_mask)
+{
+    for (int i = 0; i < n; i++) {
+        int fl = lo[i] > -PLC_BIG, fh = hi[i] < PLC_BIG;
+        lo_out[i] = fl ? lo[i] : -PLC_BIG;
+        hi_out[i] = fh ? hi[i] : PLC_BIG;
+        lo_mask[i] = fl;
+        hi_mask[i] = fh;
+    }
+}
+
+/* Solve the QP whose stage records are in `blocks` ((N + 1) records, plc_qp_stage_size
+ * doubles each). Writes the step of every variable, stage after stage ([u_k; x_k], x_0
+ * left out: sum over k of nu_k + nx_k doubles) to `step`, and to `out`: [largest
+ * |multiplier| of a box or general row, IPM iterations, max stationarity residual, max
+ * equality residual, max inequality residual, max complementarity residual]. Returns
+ * HPIPM's status (0: converged; 1: iteration limit; 2: minimum step length; 3: NaN). */
+int plc_qp_solve(plc_qp *h, const double *blocks, double *step, double *out)
+{
+    int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
+    int rec = plc_qp_stage_size(nx, nu, ng);
+    double *lo = h->scratch, *hi = lo + (nx + nu + ng + 1);
+    double *lom = hi + (nx + nu + ng + 1), *him = lom + (nx + nu + ng + 1);
+    for (int k = 0; k <= N; k++) {
+        const double *r = blocks + (size_t)k * rec;
+        const double *A = r, *B = A + nx * nx, *b = B + nx * nu, *Q = b + nx;
+        const double *S = Q + nx * nx, *R = S + nu * nx, *q = R + nu * nu, *rr = q + nx;
+        const double *C = rr + nu, *D = C + ng * nx, *lg = D + ng * nu, *ug = lg + ng;
+        const double *lbx = ug + ng, *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
+        int has_x = k > 0, has_u = k < N;
+        if (has_u) {
+            if (has_x)
+                d_ocp_qp_set_A(k, (double *)A, &h->qp);
+            d_ocp_qp_set_B(k, (double *)B, &h->qp);
+            d_ocp_qp_set_b(k, (double *)b, &h->qp);
+            d_ocp_qp_set_R(k, (double *)R, &h->qp);
+            d_ocp_qp_set_r(k, (double *)rr, &h->qp);
+            if (has_x)
+                d_ocp_qp_set_C(k, (double *)C, &h->qp);
+            d_ocp_qp_set_D(k, (double *)D, &h->qp);
+            bounds(ng, lg, ug, lo, hi, lom, him);
+            d_ocp_qp_set_lg(k, lo, &h->qp);
+            d_ocp_qp_set_ug(k, hi, &h->qp);
+            d_ocp_qp_set_lg_mask(k, lom, &h->qp);
+            d_ocp_qp_set_ug_mask(k, him, &h->qp);
+            bounds(nu, lbu, ubu, lo, hi, lom, him);
+            d_ocp_qp_set_lbu(k, lo, &h->qp);
+            d_ocp_qp_set_ubu(k, hi, &h->qp);
+            d_ocp_qp_set_lbu_mask(k, lom, &h->qp);
+            d_ocp_qp_set_ubu_mask(k, him, &h->qp);
+        }
+        if (has_x) {
+            d_ocp_qp_set_Q(k, (double *)Q, &h->qp);
+            d_ocp_qp_set_q(k, (double *)q, &h->qp);
+            if (has_u)
+                d_ocp_qp_set_S(k, (double *)S, &h->qp);
+            bounds(nx, lbx, ubx, lo, hi, lom, him);
+            d_ocp_qp_set_lbx(k, lo, &h->qp);
+            d_ocp_qp_set_ubx(k, hi, &h->qp);
+            d_ocp_qp_set_lbx_mask(k, lom, &h->qp);
+            d_ocp_qp_set_ubx_mask(k, him, &h->qp);
+        }
+    }
+    struct d_ocp_qp *sqp = &h->qp;
+    struct d_ocp_qp_sol *ssol = &h->sol;
+    if (h->n2) {
+        d_part_cond_qp_cond(&h->qp, &h->qp2, &h->cond_arg, &h->cond_ws);
+        sqp = &h->qp2;
+        ssol = &h->sol2;
+    }
+    d_ocp_qp_ipm_solve(sqp, ssol, &h->arg, &h->ws);
+    if (h->n2)
+        d_part_cond_qp_expand_sol(&h->qp, &h->qp2, &h->sol2, &h->sol, &h->cond_arg,
+                                  &h->cond_ws);
+    int status, iter;
+    d_ocp_qp_ipm_get_status(&h->ws, &status);
+    d_ocp_qp_ipm_get_iter(&h->ws, &iter);
+    double lam_max = 0.0;
+    double *pos = step;
+    for (int k = 0; k <= N; k++) {
+        int has_x = k > 0, has_u = k < N;
+        if (has_u) {
+            d_ocp_qp_sol_get_u(k, &h->sol, pos);
+            pos += nu;
+        }
+        if (has_x) {
+            d_ocp_qp_sol_get_x(k, &h->sol, pos);
+            pos += nx;
+        }
+        int nb = (has_u ? nu : 0) + (has_x ? nx : 0);
+        d_ocp_qp_sol_get_lam_lb(k, &h->sol, lo);
+        d_ocp_qp_sol_get_lam_ub(k, &h->sol, hi);
+        for (int i = 0; i < nb; i++) {
+            double d = fabs(hi[i] - lo[i]);
+            if (d > lam_max)
+                lam_max = d;
+        }
+        if (has_u && ng) {
+            d_ocp_qp_sol_get_lam_lg(k, &h->sol, lo);
+            d_ocp_qp_sol_get_lam_ug(k, &h->sol, hi);
+            for (int i = 0; i < ng; i++) {
+                double d = fabs(hi[i] - lo[i]);
+                if (d > lam_max)
+                    lam_max = d;
+            }
+        }
+    }
+    out[0] = lam_max;
+    out[1] = iter;
+    d_ocp_qp_ipm_get_max_res_stat(&h->ws, out + 2);
+    d_ocp_qp_ipm_get_max_res_eq(&h->ws, out + 3);
+    d_ocp_qp_ipm_get_max_res_ineq(&h->ws, out + 4);
+    d_ocp_qp_ipm_get_max_res_comp(&h->ws, out + 5);
+    return status;
+}
