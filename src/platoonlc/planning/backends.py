@@ -57,6 +57,13 @@ HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
 NATIVE_QP_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
                      "cond_stages": 20}
 
+#: How far the native path widens the box bounds of a QP that failed, for a second try [m,
+#: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
+NATIVE_QP_WIDEN = 1e-8
+
+#: Most HPIPM instances (patterns of finite box bounds) one backend keeps.
+MAX_NATIVE_PATTERNS = 16
+
 #: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
 MERIT_MARGIN = 2.0
@@ -237,16 +244,20 @@ class RTIBackend:
             # The QP in HPIPM's stage form, from one generated Function: the blocks of
             # every stage (native/ocp_qp.c), f and g for the merit.
             blocks = stage_blocks(lay, hess, grad, jg, w, g, lbx, ubx, lbg, ubg)
-            self._native = hpipm.OcpQP(n, lay.nx, NU, lay.n_path, **NATIVE_QP_OPTIONS)
             self._blocks = _Buffered(ca.Function(
                 "rti_qp_blocks", [w, p, lbx, ubx, lbg, ubg], [blocks, prob.f, g]))
-            self._blocks.outputs[0] = self._native.blocks.reshape(-1)
-            self._blocks.buf, self._blocks._eval = self._blocks._bind()
             (self._w, self._p, self._lbx, self._ubx, self._lbg,
              self._ubg) = self._blocks.inputs
+            self._records = self._blocks.outputs[0].reshape(
+                n + 1, hpipm.stage_size(lay.nx, NU, lay.n_path))
             self._fg = _Buffered(eval_fg, inputs=[self._w, self._p])
             self._step_to_w = step_permutation(lay)
+            self._step = np.zeros(self._step_to_w.size)
             self._dx = np.zeros(lay.nw)
+            self._lay = lay
+            #: one HPIPM instance per pattern of finite box bounds (a few: LK/GR, LC)
+            self._native = {}
+            self._native_qp = None
             return
         self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
                             {**structure, "error_on_fail": False,
@@ -269,9 +280,19 @@ class RTIBackend:
         multiplier of a bound or row, (f, g) at the iterate)."""
         if self._native is not None:
             self._blocks()
-            ok = self._native.solve() == 0
-            self._dx[self._step_to_w] = self._native.step
-            return ok, self._dx, float(self._native.info[0]), self._blocks.outputs[1:]
+            qp = self._native_qp
+            ok = qp.solve() == 0
+            self._dx[self._step_to_w] = self._step
+            if not ok:
+                # An interior-point method needs a feasible set with an interior, and the
+                # lateral funnel builds bounds that the turn-back rollout meets exactly (a
+                # QP linearised along it is feasible, but only just): once more with the
+                # box bounds widened, the step projected back onto them.
+                ok = qp.solve(NATIVE_QP_WIDEN) == 0
+                self._dx[self._step_to_w] = self._step
+                np.clip(self._w + self._dx, self._lbx, self._ubx, out=self._dx)
+                self._dx -= self._w
+            return ok, self._dx, float(qp.info[0]), self._blocks.outputs[1:]
         self._data()
         ok = self._solve_qp()
         lam_a = self._qp_outputs[self._qp.name_out().index("lam_a")]
@@ -279,6 +300,20 @@ class RTIBackend:
         lam = max(float(np.max(np.abs(lam_a), initial=0.0)),
                   float(np.max(np.abs(lam_x), initial=0.0)))
         return ok, self._qp_x, lam, self._data.outputs[-2:]
+
+    def _native_for(self, data: NLPData) -> hpipm.OcpQP:
+        """The HPIPM instance for the pattern of finite box bounds of ``data``."""
+        idx = self._step_to_w
+        boxed = np.isfinite(data.lbx[idx]) | np.isfinite(data.ubx[idx])
+        key = boxed.tobytes()
+        qp = self._native.get(key)
+        if qp is None:
+            if len(self._native) >= MAX_NATIVE_PATTERNS:
+                self._native.pop(next(iter(self._native)))
+            qp = hpipm.OcpQP(self._lay.n, self._lay.nx, NU, self._lay.n_path,
+                             self._records, self._step, boxed, **NATIVE_QP_OPTIONS)
+            self._native[key] = qp
+        return qp
 
     def _solve_qp(self) -> bool:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
@@ -314,6 +349,8 @@ class RTIBackend:
         self._ubx[:] = data.ubx
         self._lbg[:] = data.lbg
         self._ubg[:] = data.ubg
+        if self._native is not None:
+            self._native_qp = self._native_for(data)
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
         while iterations < self.max_iter:
             iterations += 1

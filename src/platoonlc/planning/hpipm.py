@@ -103,11 +103,11 @@ def _library() -> ctypes.CDLL:
     dptr = ctypes.POINTER(ctypes.c_double)
     lib.plc_qp_stage_size.argtypes = [ctypes.c_int] * 3
     lib.plc_qp_stage_size.restype = ctypes.c_int
-    lib.plc_qp_create.argtypes = [ctypes.c_int] * 5 + [dptr]
+    lib.plc_qp_create.argtypes = [ctypes.c_int] * 5 + [dptr, ctypes.POINTER(ctypes.c_int)]
     lib.plc_qp_create.restype = ctypes.c_void_p
     lib.plc_qp_free.argtypes = [ctypes.c_void_p]
     lib.plc_qp_free.restype = None
-    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, dptr, dptr]
+    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr]
     lib.plc_qp_solve.restype = ctypes.c_int
     return lib
 
@@ -119,16 +119,20 @@ def stage_size(nx: int, nu: int, ng: int) -> int:
 
 
 class OcpQP:
-    """One QP shape (N stages of nx states, nu inputs, ng rows) in HPIPM, allocated once.
+    """One QP shape (N stages of nx states, nu inputs, ng rows, the variables ``boxed``) in
+    HPIPM, allocated once.
 
-    :meth:`solve` reads the stage records from :attr:`blocks` ((N + 1) x
-    :func:`stage_size`, filled by the caller) and writes the step of every variable to
-    :attr:`step` in HPIPM's order ([u_k; x_k] per stage, x_0 left out).
+    :meth:`solve` reads the stage records from ``blocks`` ((N + 1) x :func:`stage_size`,
+    filled by the caller) and writes the step of every variable to ``step`` in HPIPM's
+    order ([u_k; x_k] per stage, x_0 left out); ``boxed`` (in that order, 1 where a
+    variable has a finite bound on either side, None: all) fixes which box bounds the QP
+    has, so a QP whose pattern of finite bounds differs needs another instance.
     """
 
-    def __init__(self, n: int, nx: int, nu: int, ng: int, *, mode: str = "speed_abs",
-                 iter_max: int = 30, mu0: float = 100.0, tol: float = 1e-6,
-                 cond_stages: int = 0):
+    def __init__(self, n: int, nx: int, nu: int, ng: int, blocks: np.ndarray,
+                 step: np.ndarray, boxed: np.ndarray | None = None, *,
+                 mode: str = "speed_abs", iter_max: int = 30, mu0: float = 100.0,
+                 tol: float = 1e-6, cond_stages: int = 0):
         reason = unavailable_reason()
         if reason is not None:
             raise NativeUnavailable(reason)
@@ -137,19 +141,28 @@ class OcpQP:
         if rec != stage_size(nx, nu, ng):  # the two layouts must agree
             raise NativeUnavailable(f"stage layout mismatch ({rec} != "
                                     f"{stage_size(nx, nu, ng)}): rebuild with `make`")
+        if blocks.shape != (n + 1, rec) or step.shape != (n * (nx + nu),):
+            raise ValueError("blocks or step of the wrong shape")
         opts = np.array([MODES[mode], iter_max, mu0, tol, tol, tol, tol], float)
-        self._h = self._lib.plc_qp_create(n, nx, nu, ng, cond_stages, _ptr(opts))
+        mask = None
+        if boxed is not None:
+            mask = np.ascontiguousarray(boxed, dtype=np.intc)
+            if mask.shape != step.shape:
+                raise ValueError("boxed of the wrong shape")
+            mask = mask.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+        self._h = self._lib.plc_qp_create(n, nx, nu, ng, cond_stages, _ptr(opts), mask)
         if not self._h:
             raise MemoryError("HPIPM workspace")
-        self.blocks = np.zeros((n + 1, rec))
-        self.step = np.zeros(n * (nx + nu))
+        self.blocks, self.step = blocks, step
         #: [largest |multiplier| of a box or row, iterations, residuals: stat, eq, ineq, comp]
         self.info = np.zeros(6)
-        self._args = (self._h, _ptr(self.blocks), _ptr(self.step), _ptr(self.info))
+        self._args = (self._h, _ptr(self.blocks))
+        self._out = (_ptr(self.step), _ptr(self.info))
 
-    def solve(self) -> int:
-        """Solve; returns HPIPM's status (0: converged)."""
-        return self._lib.plc_qp_solve(*self._args)
+    def solve(self, widen: float = 0.0) -> int:
+        """Solve, with every box bound that is not an equality widened by ``widen``;
+        returns HPIPM's status (0: converged)."""
+        return self._lib.plc_qp_solve(*self._args, widen, *self._out)
 
     def __del__(self):
         h = getattr(self, "_h", None)

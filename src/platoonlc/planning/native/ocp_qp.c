@@ -6,8 +6,9 @@
  * as described at plc_qp_stage_size.
  *
  * Stage k = 0..N has the variables [u_k; x_k]: nu inputs (none at k = N) and nx states
- * (none at k = 0: the initial state is fixed, its step is 0, so it is left out). Every
- * variable has a box bound; a bound that is infinite is masked out (its value clamped).
+ * (none at k = 0: the initial state is fixed, its step is 0, so it is left out). The
+ * variables named at creation have box bounds (a handle per pattern of finite bounds); a
+ * bound that is infinite on one side is masked out there (its value clamped).
  * Stage k < N has ng general rows D_k u_k + C_k x_k in [lg_k, ug_k], likewise masked.
  * With n2 > 0 the QP is partially condensed to n2 stages before the IPM solves it.
  */
@@ -34,6 +35,8 @@ typedef struct {
     struct d_part_cond_qp_arg cond_arg;
     struct d_part_cond_qp_ws cond_ws;
     int *block_size;
+    int *nbu, *nbx;  /* boxed inputs and states per stage */
+    int *idxbu, *idxbx; /* their indices, (N + 1) x nu and (N + 1) x nx (first nbu/nbx used) */
     double *scratch; /* bounds, masks and multipliers of one stage */
     void *mem[3];    /* the memory of the HPIPM structures, in three blocks */
 } plc_qp;
@@ -59,6 +62,7 @@ void plc_qp_free(plc_qp *h)
     for (int i = 0; i < 3; i++)
         free(h->mem[i]);
     free(h->block_size);
+    free(h->nbu); free(h->nbx); free(h->idxbu); free(h->idxbx);
     free(h->scratch);
     free(h);
 }
@@ -72,29 +76,43 @@ static char *block(plc_qp *h, int i, size_t n)
 }
 
 /* opts: mode (0 speed_abs, 1 speed, 2 balance, 3 robust), iter_max, mu0, tol_stat, tol_eq,
- * tol_ineq, tol_comp. Returns NULL if memory cannot be had. */
-plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts)
+ * tol_ineq, tol_comp. boxed: for every variable, in the order of the step ([u_k; x_k] per
+ * stage, x_0 left out), 1 if it has a box bound (a finite bound on either side), 0 if it
+ * is free; NULL boxes every variable. Returns NULL if memory cannot be had. */
+plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts,
+                      const int *boxed)
 {
     plc_qp *h = calloc(1, sizeof(plc_qp));
     if (h == NULL)
         return NULL;
     h->N = N; h->nx = nx; h->nu = nu; h->ng = ng;
     h->n2 = (n2 > 0 && n2 < N) ? n2 : 0;
-    int *dims = calloc(6 * (N + 1), sizeof(int));
+    int *dims = calloc(4 * (N + 1), sizeof(int));
     h->block_size = calloc(N + 1, sizeof(int));
     h->scratch = malloc(sizeof(double) * 4 * (nx + nu + ng + 1));
-    int *idx = malloc(sizeof(int) * (nx + nu + 1));
-    if (!dims || !h->block_size || !h->scratch || !idx) {
-        free(dims); free(idx);
+    h->nbu = calloc(N + 1, sizeof(int));
+    h->nbx = calloc(N + 1, sizeof(int));
+    h->idxbu = calloc((size_t)(N + 1) * nu, sizeof(int));
+    h->idxbx = calloc((size_t)(N + 1) * nx, sizeof(int));
+    if (!dims || !h->block_size || !h->scratch || !h->nbu || !h->nbx || !h->idxbu
+            || !h->idxbx) {
+        free(dims);
         plc_qp_free(h);
         return NULL;
     }
-    int *nxs = dims, *nus = nxs + N + 1, *nbx = nus + N + 1, *nbu = nbx + N + 1;
-    int *ngs = nbu + N + 1, *zero = ngs + N + 1;
+    int *nxs = dims, *nus = nxs + N + 1, *nbx = h->nbx, *nbu = h->nbu;
+    int *ngs = nus + N + 1, *zero = ngs + N + 1;
+    const int *bx = boxed;
     for (int k = 0; k <= N; k++) {
-        nxs[k] = nbx[k] = k == 0 ? 0 : nx;
-        nus[k] = nbu[k] = k == N ? 0 : nu;
+        nxs[k] = k == 0 ? 0 : nx;
+        nus[k] = k == N ? 0 : nu;
         ngs[k] = k == N ? 0 : ng;
+        for (int i = 0; i < nus[k]; i++, bx = bx ? bx + 1 : NULL)
+            if (bx == NULL || *bx)
+                h->idxbu[k * nu + nbu[k]++] = i;
+        for (int i = 0; i < nxs[k]; i++, bx = bx ? bx + 1 : NULL)
+            if (bx == NULL || *bx)
+                h->idxbx[k * nx + nbx[k]++] = i;
     }
     size_t s_dim = align64(d_ocp_qp_dim_memsize(N));
     size_t s_dim2 = h->n2 ? align64(d_ocp_qp_dim_memsize(h->n2)) : 0;
@@ -148,31 +166,31 @@ plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts)
     d_ocp_qp_ipm_ws_create(sdim, &h->arg, &h->ws, p); p += s_ws;
     if (h->n2)
         d_part_cond_qp_ws_create(&h->dim, h->block_size, sdim, &h->cond_arg, &h->cond_ws, p);
-    /* every variable boxed, in its natural order */
-    for (int i = 0; i < nx + nu; i++)
-        idx[i] = i;
     for (int k = 0; k <= N; k++) {
-        if (nxs[k])
-            d_ocp_qp_set_idxbx(k, idx, &h->qp);
-        if (nus[k])
-            d_ocp_qp_set_idxbu(k, idx, &h->qp);
+        if (nbx[k])
+            d_ocp_qp_set_idxbx(k, h->idxbx + k * nx, &h->qp);
+        if (nbu[k])
+            d_ocp_qp_set_idxbu(k, h->idxbu + k * nu, &h->qp);
     }
-    free(dims); free(idx);
+    free(dims);
     return h;
 fail:
-    free(dims); free(idx);
+    free(dims);
     plc_qp_free(h);
     return NULL;
 }
 
-/* Bounds of n entries: clamped copies in lo_out/hi_out, masks 1 where finite. */
-static void bounds(int n, const double *lo, const double *hi, double *lo_out, double *hi_out,
-                   double *lo_mask, double *hi_mask)
+/* Bounds of the n entries idx (all of them for idx NULL): clamped copies in lo_out/hi_out,
+ * widened by `widen` where lo < hi, masks 1 where finite. */
+static void bounds(int n, const int *idx, const double *lo, const double *hi, double widen_by,
+                   double *lo_out, double *hi_out, double *lo_mask, double *hi_mask)
 {
     for (int i = 0; i < n; i++) {
-        int fl = lo[i] > -PLC_BIG, fh = hi[i] < PLC_BIG;
-        lo_out[i] = fl ? lo[i] : -PLC_BIG;
-        hi_out[i] = fh ? hi[i] : PLC_BIG;
+        int j = idx ? idx[i] : i;
+        int fl = lo[j] > -PLC_BIG, fh = hi[j] < PLC_BIG;
+        double widen = lo[j] < hi[j] ? widen_by : 0.0;
+        lo_out[i] = fl ? lo[j] - widen : -PLC_BIG;
+        hi_out[i] = fh ? hi[j] + widen : PLC_BIG;
         lo_mask[i] = fl;
         hi_mask[i] = fh;
     }
@@ -182,9 +200,11 @@ static void bounds(int n, const double *lo, const double *hi, double *lo_out, do
  * doubles each). Writes the step of every variable, stage after stage ([u_k; x_k], x_0
  * left out: sum over k of nu_k + nx_k doubles) to `step`, and to `out`: [largest
  * |multiplier| of a box or general row, IPM iterations, max stationarity residual, max
- * equality residual, max inequality residual, max complementarity residual]. Returns
+ * equality residual, max inequality residual, max complementarity residual]. Every finite
+ * box bound that is not an equality (lo < hi) is widened by `widen` (0: the QP as given).
+ * Returns
  * HPIPM's status (0: converged; 1: iteration limit; 2: minimum step length; 3: NaN). */
-int plc_qp_solve(plc_qp *h, const double *blocks, double *step, double *out)
+int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, double *out)
 {
     int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
     int rec = plc_qp_stage_size(nx, nu, ng);
@@ -207,27 +227,31 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double *step, double *out)
             if (has_x)
                 d_ocp_qp_set_C(k, (double *)C, &h->qp);
             d_ocp_qp_set_D(k, (double *)D, &h->qp);
-            bounds(ng, lg, ug, lo, hi, lom, him);
+            bounds(ng, NULL, lg, ug, 0.0, lo, hi, lom, him);
             d_ocp_qp_set_lg(k, lo, &h->qp);
             d_ocp_qp_set_ug(k, hi, &h->qp);
             d_ocp_qp_set_lg_mask(k, lom, &h->qp);
             d_ocp_qp_set_ug_mask(k, him, &h->qp);
-            bounds(nu, lbu, ubu, lo, hi, lom, him);
-            d_ocp_qp_set_lbu(k, lo, &h->qp);
-            d_ocp_qp_set_ubu(k, hi, &h->qp);
-            d_ocp_qp_set_lbu_mask(k, lom, &h->qp);
-            d_ocp_qp_set_ubu_mask(k, him, &h->qp);
+            if (h->nbu[k]) {
+                bounds(h->nbu[k], h->idxbu + k * nu, lbu, ubu, widen, lo, hi, lom, him);
+                d_ocp_qp_set_lbu(k, lo, &h->qp);
+                d_ocp_qp_set_ubu(k, hi, &h->qp);
+                d_ocp_qp_set_lbu_mask(k, lom, &h->qp);
+                d_ocp_qp_set_ubu_mask(k, him, &h->qp);
+            }
         }
         if (has_x) {
             d_ocp_qp_set_Q(k, (double *)Q, &h->qp);
             d_ocp_qp_set_q(k, (double *)q, &h->qp);
             if (has_u)
                 d_ocp_qp_set_S(k, (double *)S, &h->qp);
-            bounds(nx, lbx, ubx, lo, hi, lom, him);
-            d_ocp_qp_set_lbx(k, lo, &h->qp);
-            d_ocp_qp_set_ubx(k, hi, &h->qp);
-            d_ocp_qp_set_lbx_mask(k, lom, &h->qp);
-            d_ocp_qp_set_ubx_mask(k, him, &h->qp);
+            if (h->nbx[k]) {
+                bounds(h->nbx[k], h->idxbx + k * nx, lbx, ubx, widen, lo, hi, lom, him);
+                d_ocp_qp_set_lbx(k, lo, &h->qp);
+                d_ocp_qp_set_ubx(k, hi, &h->qp);
+                d_ocp_qp_set_lbx_mask(k, lom, &h->qp);
+                d_ocp_qp_set_ubx_mask(k, him, &h->qp);
+            }
         }
     }
     struct d_ocp_qp *sqp = &h->qp;
@@ -256,7 +280,7 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double *step, double *out)
             d_ocp_qp_sol_get_x(k, &h->sol, pos);
             pos += nx;
         }
-        int nb = (has_u ? nu : 0) + (has_x ? nx : 0);
+        int nb = h->nbu[k] + h->nbx[k];
         d_ocp_qp_sol_get_lam_lb(k, &h->sol, lo);
         d_ocp_qp_sol_get_lam_ub(k, &h->sol, hi);
         for (int i = 0; i < nb; i++) {
