@@ -36,7 +36,7 @@ def _parts():
     cumulative time of its functions."""
     from platoonlc.coordination import coordinator, perception
     from platoonlc.models import geometry
-    from platoonlc.planning import backends, mpc
+    from platoonlc.planning import backends, hpipm, mpc
     from platoonlc.simulation import comfort, metrics, simulator
     from platoonlc.traffic import eidm
 
@@ -46,7 +46,7 @@ def _parts():
         ("coordination step", 1, [coordinator.Coordinator.step]),
         ("planner solves", 2, [mpc.MPCPlanner.solve]),
         ("backend", 3, [rti.solve, ipopt.solve]),
-        ("QP (HPIPM)", 4, [rti._solve_qp]),
+        ("QP (HPIPM)", 4, [rti._solve_qp, hpipm.OcpQP.solve]),
         ("NLP function evaluations", 4, [backends._Buffered.__call__]),
         ("merit evaluations (line search)", 4, [rti._merit]),
         ("IPOPT (rescues, or the ipopt backend)", 4, [ipopt._solve]),
