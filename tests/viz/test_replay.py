@@ -42,6 +42,18 @@ def test_the_data_are_packed_and_complete(page_file):
     assert path.stat().st_size < 3_000_000
 
 
+def test_a_step_without_a_plan_draws_none(page_file):
+    # A failed solve leaves the step's plan NaN: the page gets null there, not integers made
+    # from NaN.
+    _, _, res = page_file
+    plans = {k: v.copy() for k, v in res.plans.items()}
+    plans[2][5] = np.nan
+    cfg = Config()
+    data = replay_data(res.log, builtin_scene().road(cfg.road), "t", 1, None, plans)
+    assert data["plans"]["2"][5] is None
+    assert data["plans"]["2"][4] is not None and data["plans"]["1"][5] is not None
+
+
 def _browser():
     if CHROMIUM is None:
         pytest.skip("no Chromium here (make test installs Debian's chromium with apt)")

@@ -72,7 +72,9 @@ def replay_data(log: pd.DataFrame, road: Road, title: str, facilitator: int | No
            "series": series, "colours": list(CAV_COLOURS), "npc_colour": NPC_COLOUR,
            "plans": None}
     if plans:
+        # A step without a plan (a failed solve: the plan is NaN) draws none.
         out["plans"] = {str(k): [[_ints(p[::PLAN_STRIDE, 0], 100), _ints(p[::PLAN_STRIDE, 1], 100)]
+                                 if np.isfinite(p[:, :2]).all() else None
                                  for p in arr] for k, arr in plans.items()}
     return out
 
