@@ -321,6 +321,10 @@ def test_a_merging_follower_keeps_its_slot_only_with_lc_keeps_slot(keep):
         assert req.d_des == coord.slot_offset[2] < 0
     else:
         assert req.s_ref is None and req.d_des == 0.0
+    # Changing lanes with the whole platoon at once, nobody keeps a slot.
+    c2.lc_with_platoon = True
+    assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
+    c2.lc_with_platoon = False
     # The facilitator is not in the TL yet: nobody's slot to keep.
     f.in_tl, f.mode = False, Mode.LK
     assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
@@ -353,6 +357,12 @@ def test_the_sequence_goes_on_once_the_facilitator_has_crossed(from_crossing):
         assert req.d_des == gap and req.v_des == pytest.approx(9.0)
     else:
         assert req.s_ref is None and req.v_des == 10.0
+    # With every follower changing lanes too, there is no gap to open.
+    for b in coord.agents[1:]:
+        b.mode = Mode.LC
+    assert coord._request(f, Mode.LC, snap, pred).s_ref is None
+    for b in coord.agents[1:]:
+        b.mode = Mode.LK
     coord.step(snap, 0, 0.0)
     assert f.mode is Mode.LC and not f.in_tl
     expected = Mode.GR if from_crossing else Mode.LK
@@ -362,3 +372,12 @@ def test_the_sequence_goes_on_once_the_facilitator_has_crossed(from_crossing):
     f2.agents[0].mode = Mode.LC
     early = snapshot([(100.0, TL - 2.5, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)], [])
     assert not f2.crossed(f2.agents[0], early) and not f2.committed(f2.agents[0], early)
+
+
+def test_a_change_of_the_whole_platoon_at_once_is_marked_so():
+    # An empty TL: the facilitator strategy moves the whole platoon at once, and marks it,
+    # so that nobody keeps a slot or opens a gap during that change.
+    coord = Coordinator("facilitator", CFG, [0, 1, 2], 10.0)
+    snap = snapshot(PLATOON, [])
+    coord.step(snap, 0, 0.0)
+    assert all(a.mode is Mode.LC and a.lc_with_platoon for a in coord.agents)

@@ -95,6 +95,9 @@ class CAVAgent:
         self.aborted_at: int | None = None  #: step of the last aborted lane change
         #: (step, e_y [m]) where the current lane change started (None outside LC mode)
         self.lc_start: tuple[int, float] | None = None
+        #: its current lane change is part of the whole platoon's change at once (no
+        #: facilitator sequence: nobody keeps a slot or opens a gap)
+        self.lc_with_platoon = False
         #: the steering change it commanded last step [rad] (vehicle.steer_accel_max)
         self.steer_change = 0.0
 
@@ -310,12 +313,15 @@ class Coordinator:
                     # A follower merging into the facilitator's gap keeps the formation's
                     # speed.
                     v_des = float(min(pred.v[f.row, 0], self.v_des))
-                if co.lc_keeps_slot:
-                    # ... and its slot ahead of the facilitator.
+                if co.lc_keeps_slot and not a.lc_with_platoon:
+                    # ... and its slot ahead of the facilitator (unless the whole platoon
+                    # changes lanes at once).
                     s_ref, d_des = pred.s[f.row], self.slot_offset[a.index]
-            elif a is f and co.sequence_from_crossing and self.crossed(a, snap):
+            elif (a is f and co.sequence_from_crossing and self.crossed(a, snap)
+                  and any(not b.in_tl and b.mode is not Mode.LC for b in self.formation)):
                 # The facilitator, committed to the TL, opens its gap while it finishes the
-                # lateral move (the GR mode's longitudinal objective).
+                # lateral move (the GR mode's longitudinal objective), if a follower still
+                # waits for it (not when they all change lanes with it).
                 ref, gap = self.gap_target(a, snap, pred)
                 if ref >= 0:
                     s_ref, d_des = pred.s[ref], gap
@@ -526,6 +532,7 @@ class Coordinator:
             # trial, which it adopts, was planned from there).
             if a.mode is not Mode.LC:
                 a.lc_start = None
+                a.lc_with_platoon = False
             elif a.lc_start is None:
                 a.lc_start = (step, float(snap.e_y[a.row]))
             if a.in_tl and a.completed_at is None:

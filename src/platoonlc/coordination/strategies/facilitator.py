@@ -33,7 +33,10 @@ class FacilitatorStrategy(Strategy):
         solved, fresh), ``fresh`` the CAVs in LK in the OL."""
         fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
         if len(fresh) == len(coord.agents) > 1:
-            return (*coord.go_together(fresh, snap, pred, adopted), fresh)
+            switched, trials, solved = coord.go_together(fresh, snap, pred, adopted)
+            for a in fresh:
+                a.lc_with_platoon = switched
+            return switched, trials, solved, fresh
         return False, {}, set(), fresh
 
     def start(self, coord, snap, pred, adopted) -> bool:
