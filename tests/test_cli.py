@@ -101,6 +101,10 @@ def test_bench_solver_smoke_run_works_and_agrees():
     assert rep["fast"]["failures"] <= rep["ipopt"]["failures"] + 0.01 * rep["problems"]
     assert rep["agreement"]["median_first_input_diff"] < 1e-2
     assert rep["agreement"]["median_rel_objective_gap"] < 1e-2
+    from platoonlc.planning import hpipm
+
+    assert rep["horizon"] == 80
+    assert rep["qp_solver"] == ("native" if hpipm.available() else "casadi")
 
 
 def test_config_prints_the_effective_configuration_as_toml(tmp_path):

@@ -118,6 +118,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     report["behaviour"] = _behaviour(outcomes)
     report["scenes"] = k_scenes
     report["problems"] = len(records)
+    report["horizon"] = cfg.planner.horizon
+    report["qp_solver"] = backends["fast"].qp_solver
     report["outcomes"] = outcomes
     return report
 
@@ -142,7 +144,9 @@ def _behaviour(outcomes: list[dict]) -> dict:
 
 def report_markdown(r: dict) -> str:
     """The backend x mode table and the agreement figures."""
-    lines = ["| backend | mode | solves | failures | median [ms] | p90 [ms] | p99 [ms] |",
+    lines = [f"N = {r['horizon']}; the fast backend's QP solver: {r['qp_solver']} "
+             "(planner.qp_solver, docs/solver.md)", "",
+             "| backend | mode | solves | failures | median [ms] | p90 [ms] | p99 [ms] |",
              "|---|---|---|---|---|---|---|"]
     for name in ("ipopt", "fast"):
         for mode, s in [("all", r[name])] + list(r[name]["by_mode"].items()):
