@@ -116,6 +116,9 @@ class PlannerParams:
             (CasADi's ``hpipm`` plugin), or ``auto``: native where it is built and the CPU
             runs it, else the plugin. Both solve the same QP; plans agree within the
             solver tolerance.
+        codegen: the native QP path's data Functions generated as C and compiled
+            (:mod:`platoonlc.planning.codegen`; cached per machine, a few seconds the first
+            time); False: interpreted. The same numbers either way.
         max_iter: iteration limit of IPOPT [-].
         tol: convergence tolerance of IPOPT [-].
         rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
@@ -178,6 +181,7 @@ class PlannerParams:
     sigma2: float = 0.2
     solver: str = "fast"
     qp_solver: str = "auto"
+    codegen: bool = False
     max_iter: int = 100
     tol: float = 1e-6
     rti_max_iter: int = 10

@@ -37,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.planning import hpipm
+from platoonlc.planning import codegen, hpipm
 from platoonlc.planning.problem import NU, Layout, symbolic_problem
 
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
@@ -241,11 +241,18 @@ class RTIBackend:
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
         self._native = None
         if self.qp_solver == "native":
-            # The QP in HPIPM's stage form, from one generated Function: the blocks of
-            # every stage (native/ocp_qp.c), f and g for the merit.
+            # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
+            # generated as C and compiled where a compiler is (planning/codegen.py).
             blocks = stage_blocks(lay, hess, grad, jg, w, g, lbx, ubx, lbg, ubg)
-            self._blocks = _Buffered(ca.Function(
-                "rti_qp_blocks", [w, p, lbx, ubx, lbg, ubg], [blocks, prob.f, g]))
+            fun = ca.Function("rti_qp_blocks", [w, p, lbx, ubx, lbg, ubg], [blocks])
+            self.compiled = False
+            if pp.codegen and codegen.compiler() is not None:
+                mapped = codegen.mapped_blocks(pp, steer_accel, _small_blocks(steer_accel))
+                built = codegen.compiled(mapped) if mapped is not None else None
+                if built is not None and built is not mapped:
+                    fun, self.compiled = built, True
+                    eval_fg = codegen.compiled(eval_fg)
+            self._blocks = _Buffered(fun)
             (self._w, self._p, self._lbx, self._ubx, self._lbg,
              self._ubg) = self._blocks.inputs
             self._records = self._blocks.outputs[0].reshape(
@@ -280,6 +287,7 @@ class RTIBackend:
         multiplier of a bound or row, (f, g) at the iterate)."""
         if self._native is not None:
             self._blocks()
+            self._fg()
             qp = self._native_qp
             ok = qp.solve() == 0
             self._dx[self._step_to_w] = self._step
@@ -292,7 +300,7 @@ class RTIBackend:
                 self._dx[self._step_to_w] = self._step
                 np.clip(self._w + self._dx, self._lbx, self._ubx, out=self._dx)
                 self._dx -= self._w
-            return ok, self._dx, float(qp.info[0]), self._blocks.outputs[1:]
+            return ok, self._dx, float(qp.info[0]), self._fg.outputs
         self._data()
         ok = self._solve_qp()
         lam_a = self._qp_outputs[self._qp.name_out().index("lam_a")]
@@ -451,6 +459,22 @@ def stage_blocks(lay: Layout, hess, grad, jg, w, g, lbx, ubx, lbg, ubg) -> ca.SX
     out = ca.densify(ca.vertcat(*parts))
     assert out.shape[0] == (n + 1) * hpipm.stage_size(nx, NU, npath)
     return out
+
+
+def _small_blocks(steer_accel: bool):
+    """``pp -> the stage-form QP data Function of pp`` (for the mapped, compiled one)."""
+    def build(pp: PlannerParams) -> ca.Function:
+        lay = Layout(pp.horizon, steer_accel)
+        prob = symbolic_problem(pp, steer_accel)
+        w, p, g = prob.w, prob.p, prob.g
+        lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
+        lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
+        jr = ca.jacobian(prob.residual, w)
+        hess = 2 * ca.mtimes(jr.T, jr) + prob.curvature
+        blocks = stage_blocks(lay, hess, ca.gradient(prob.f, w), ca.jacobian(g, w), w, g,
+                              lbx, ubx, lbg, ubg)
+        return ca.Function("rti_qp_blocks_small", [w, p, lbx, ubx, lbg, ubg], [blocks])
+    return build
 
 
 def step_permutation(lay: Layout) -> np.ndarray:
