@@ -221,15 +221,9 @@ class RTIBackend:
         self._pp = pp
         self._steer_accel = steer_accel
         n = pp.horizon
-        lay = Layout(n, steer_accel)
-        prob = symbolic_problem(pp, steer_accel)
-        w, p, g = prob.w, prob.p, prob.g
-        lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
-        lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
-        jr = ca.jacobian(prob.residual, w)
-        hess = 2 * ca.mtimes(jr.T, jr) + prob.curvature
-        grad = ca.gradient(prob.f, w)
-        jg = ca.jacobian(g, w)
+        q = _QPSymbols.of(pp, steer_accel)
+        lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
+        lbx, ubx, lbg, ubg, hess, grad, jg = q.lbx, q.ubx, q.lbg, q.ubg, q.hess, q.grad, q.jg
         # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
         # lbx - w <= dw <= ubx - w.
         # f and g at the linearisation point come along, for the merit there.
@@ -243,8 +237,7 @@ class RTIBackend:
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
-            blocks = stage_blocks(lay, hess, grad, jg, w, g, lbx, ubx, lbg, ubg)
-            fun = ca.Function("rti_qp_blocks", [w, p, lbx, ubx, lbg, ubg], [blocks])
+            fun = q.blocks_function("rti_qp_blocks")
             self.compiled = False
             if pp.codegen and codegen.compiler() is not None:
                 mapped = codegen.mapped_blocks(pp, steer_accel, _small_blocks(steer_accel))
@@ -461,20 +454,47 @@ def stage_blocks(lay: Layout, hess, grad, jg, w, g, lbx, ubx, lbg, ubg) -> ca.SX
     return out
 
 
-def _small_blocks(steer_accel: bool):
-    """``pp -> the stage-form QP data Function of pp`` (for the mapped, compiled one)."""
-    def build(pp: PlannerParams) -> ca.Function:
+@dataclass(frozen=True)
+class _QPSymbols:
+    """The SX of the QP of one SQP step: the problem, the bounds as symbols, the
+    Gauss-Newton Hessian, the gradient and the constraint Jacobian."""
+
+    lay: Layout
+    prob: object
+    w: ca.SX
+    p: ca.SX
+    g: ca.SX
+    lbx: ca.SX
+    ubx: ca.SX
+    lbg: ca.SX
+    ubg: ca.SX
+    hess: ca.SX
+    grad: ca.SX
+    jg: ca.SX
+
+    @staticmethod
+    def of(pp: PlannerParams, steer_accel: bool) -> _QPSymbols:
         lay = Layout(pp.horizon, steer_accel)
         prob = symbolic_problem(pp, steer_accel)
-        w, p, g = prob.w, prob.p, prob.g
-        lbx, ubx = ca.SX.sym("lbx", lay.nw), ca.SX.sym("ubx", lay.nw)
-        lbg, ubg = ca.SX.sym("lbg", lay.ng), ca.SX.sym("ubg", lay.ng)
+        w, g = prob.w, prob.g
         jr = ca.jacobian(prob.residual, w)
-        hess = 2 * ca.mtimes(jr.T, jr) + prob.curvature
-        blocks = stage_blocks(lay, hess, ca.gradient(prob.f, w), ca.jacobian(g, w), w, g,
-                              lbx, ubx, lbg, ubg)
-        return ca.Function("rti_qp_blocks_small", [w, p, lbx, ubx, lbg, ubg], [blocks])
-    return build
+        return _QPSymbols(lay=lay, prob=prob, w=w, p=prob.p, g=g,
+                          lbx=ca.SX.sym("lbx", lay.nw), ubx=ca.SX.sym("ubx", lay.nw),
+                          lbg=ca.SX.sym("lbg", lay.ng), ubg=ca.SX.sym("ubg", lay.ng),
+                          hess=2 * ca.mtimes(jr.T, jr) + prob.curvature,
+                          grad=ca.gradient(prob.f, w), jg=ca.jacobian(g, w))
+
+    def blocks_function(self, name: str) -> ca.Function:
+        """(w, p, lbx, ubx, lbg, ubg) -> the QP in HPIPM's stage form (:func:`stage_blocks`)."""
+        blocks = stage_blocks(self.lay, self.hess, self.grad, self.jg, self.w, self.g,
+                              self.lbx, self.ubx, self.lbg, self.ubg)
+        return ca.Function(name, [self.w, self.p, self.lbx, self.ubx, self.lbg, self.ubg],
+                           [blocks])
+
+
+def _small_blocks(steer_accel: bool):
+    """``pp -> the stage-form QP data Function of pp`` (for the mapped, compiled one)."""
+    return lambda pp: _QPSymbols.of(pp, steer_accel).blocks_function("rti_qp_blocks_small")
 
 
 def step_permutation(lay: Layout) -> np.ndarray:
