@@ -79,6 +79,7 @@ def test_auto_falls_back_to_the_plugin_where_the_native_path_is_off(monkeypatch)
 
 def test_a_native_library_that_is_missing_is_named(monkeypatch, tmp_path):
     monkeypatch.setenv("PLATOONLC_NATIVE_DIR", str(tmp_path))
+    monkeypatch.delenv("PLATOONLC_NATIVE_QP", raising=False)
     hpipm._library.cache_clear()
     try:
         if not hpipm.cpu_supported():
