@@ -226,6 +226,19 @@ class Coordinator:
         return a.in_tl or (self.cfg.coordination.sequence_from_crossing
                            and self.crossed(a, snap))
 
+    def ahead_of_facilitator(self, a: CAVAgent, snap: Snapshot) -> bool:
+        """CAV ``a`` is ahead of the facilitator, where the slots are. A follower that
+        changed lanes behind it (several at once, wherever they were) cannot reach its
+        slot without passing it in its lane."""
+        return bool(snap.s[a.row] > snap.s[self.fac.row])
+
+    def holds_slot(self, a: CAVAgent, snap: Snapshot) -> bool:
+        """A follower in the TL holds its slot (GR) until LC_complete^P
+        (coordination.hold_slot_after_merge), if it is ahead of the facilitator; one that
+        merged behind it keeps its lane (LK)."""
+        return (self.cfg.coordination.hold_slot_after_merge
+                and self.ahead_of_facilitator(a, snap))
+
     def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
         """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
 
@@ -313,9 +326,10 @@ class Coordinator:
                     # A follower merging into the facilitator's gap keeps the formation's
                     # speed.
                     v_des = float(min(pred.v[f.row, 0], self.v_des))
-                if co.lc_keeps_slot and not a.lc_with_platoon:
+                if (co.lc_keeps_slot and not a.lc_with_platoon
+                        and self.ahead_of_facilitator(a, snap)):
                     # ... and its slot ahead of the facilitator (unless the whole platoon
-                    # changes lanes at once).
+                    # changes lanes at once, or it merges behind the facilitator).
                     s_ref, d_des = pred.s[f.row], self.slot_offset[a.index]
             elif (a is f and co.sequence_from_crossing and self.crossed(a, snap)
                   and any(not b.in_tl and b.mode is not Mode.LC for b in self.formation)):
@@ -520,6 +534,7 @@ class Coordinator:
     def step(self, snap: Snapshot, step: int, t: float) -> np.ndarray:
         """Decide every CAV's input for this step: array (n_cav, 2) of [a, delta]."""
         self._step = step
+        self.snapshot = snap  #: the snapshot of the current step
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.planner.sigma2)
         self._occ = {}

@@ -77,7 +77,7 @@ class FacilitatorStrategy(Strategy):
                                          lc_complete=b.in_tl, lc_complete_1=lc_1,
                                          lc_complete_p=lc_p, r_satisfied=False,
                                          in_target_lane=b.in_tl,
-                                         hold_slot=co.hold_slot_after_merge)
+                                         hold_slot=coord.holds_slot(b, snap))
         if f.mode is Mode.LK and not f.in_tl and self.start(coord, snap, pred, adopted):
             return
         # Whenever every CAV still in the OL can change lanes at once, they all do,
@@ -121,4 +121,4 @@ class FacilitatorStrategy(Strategy):
         return follower_transition(a.mode, lc_feasible=False, lc_complete=done,
                                    lc_complete_1=True, lc_complete_p=lc_p, r_satisfied=False,
                                    in_target_lane=done,
-                                   hold_slot=coord.cfg.coordination.hold_slot_after_merge)
+                                   hold_slot=coord.holds_slot(a, coord.snapshot))
