@@ -298,8 +298,9 @@ class CoordinationParams:
             (on in the default preset; docs/deviations.md 53).
         lc_keeps_slot: in the facilitator strategy a follower keeps regulating its slot
             (the GR mode's gap term, q_d) during its own lane change, so that it merges
-            where its slot is (on in the default preset; docs/deviations.md 54). False: the
-            LC mode tracks a speed only, as in the paper.
+            where its slot is, and one that merged behind the facilitator keeps its lane
+            instead of holding a slot ahead of it (on in the default preset;
+            docs/deviations.md 54). False: the LC mode tracks a speed only, as in the paper.
         sequence_from_crossing: in the facilitator strategy the sequence goes on as soon as
             the facilitator's centre has crossed into the TL, where keep_tl_after_crossing
             commits its lane change: the followers form up (LK -> GR, LC_complete^1 read as

@@ -386,7 +386,10 @@ def test_a_change_of_the_whole_platoon_at_once_is_marked_so():
 def test_a_follower_that_merged_behind_the_facilitator_keeps_its_lane():
     # CAV 2 is in the TL behind the facilitator: its slot is ahead of the facilitator, out
     # of reach in its lane, so it neither holds that slot nor regulates towards it.
-    coord = Coordinator("facilitator", CFG, [0, 1, 2], 10.0)
+    import dataclasses
+
+    cfg = CFG.replace(coordination=dataclasses.replace(CFG.coordination, lc_keeps_slot=True))
+    coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
     f, c2, c3 = coord.agents
     snap = snapshot([(100.0, TL, 10.0), (90.0, TL, 10.0), (120.0, 0.0, 10.0)], [])
     assert not coord.holds_slot(c2, snap) and coord.holds_slot(c3, snap)

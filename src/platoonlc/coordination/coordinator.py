@@ -234,10 +234,11 @@ class Coordinator:
 
     def holds_slot(self, a: CAVAgent, snap: Snapshot) -> bool:
         """A follower in the TL holds its slot (GR) until LC_complete^P
-        (coordination.hold_slot_after_merge), if it is ahead of the facilitator; one that
-        merged behind it keeps its lane (LK)."""
-        return (self.cfg.coordination.hold_slot_after_merge
-                and self.ahead_of_facilitator(a, snap))
+        (coordination.hold_slot_after_merge); with coordination.lc_keeps_slot only if it
+        is ahead of the facilitator: one that merged behind it keeps its lane (LK)."""
+        co = self.cfg.coordination
+        return co.hold_slot_after_merge and (not co.lc_keeps_slot
+                                             or self.ahead_of_facilitator(a, snap))
 
     def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
         """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
