@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""QP-only and whole-solve times of the fast backend, the native QP path against CasADi's
+HPIPM plugin, on the problems recorded from the built-in scene (facilitator), alternated
+problem by problem in one process; thread CPU time.
+
+    python scripts/qp_bench.py PRESET SECONDS     # e.g. default 12, per-step 12
+"""
+
+import dataclasses
+import sys
+import time
+
+import numpy as np
+
+from platoonlc.config import preset_config
+from platoonlc.planning.backends import RTIBackend
+from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.simulation.simulator import simulate
+
+
+def _load(be: RTIBackend, d) -> None:
+    be._w[:], be._p[:] = d.w0, d.p
+    be._lbx[:], be._ubx[:], be._lbg[:], be._ubg[:] = d.lbx, d.ubx, d.lbg, d.ubg
+
+
+def _qp_alone_ms(be: RTIBackend, d) -> float:
+    """One QP at the problem's initial guess, its data already evaluated."""
+    _load(be, d)
+    if be.qp_solver == "native":
+        qp = be._native_for(d)
+        be._blocks()
+        c = time.thread_time()
+        qp.solve()
+    else:
+        be._data()
+        c = time.thread_time()
+        be._solve_qp()
+    return 1e3 * (time.thread_time() - c)
+
+
+def main(preset: str, seconds: float) -> None:
+    cfg = preset_config(preset)
+    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=seconds))
+    records = []
+    simulate(builtin_scene(), "facilitator", cfg,
+             recorder=lambda mode, data: records.append((mode.value, data)))
+    acc = cfg.vehicle.steer_accel_limited
+    bes = {q: RTIBackend(dataclasses.replace(cfg.planner, qp_solver=q), acc)
+           for q in ("casadi", "native")}
+    solve = {k: [] for k in bes}
+    qp = {k: [] for k in bes}
+    modes = {k: {} for k in bes}
+    for i, (mode, d) in enumerate(records):
+        for k in (("casadi", "native") if i % 2 else ("native", "casadi")):
+            c = time.thread_time()
+            bes[k].solve(d)
+            t = 1e3 * (time.thread_time() - c)
+            solve[k].append(t)
+            modes[k].setdefault(mode, []).append(t)
+            qp[k].append(_qp_alone_ms(bes[k], d))
+    names = sorted(modes["native"])
+    print(f"{preset}: N = {cfg.planner.horizon}, {len(records)} problems of the built-in "
+          f"scene ({seconds:g} s, facilitator)")
+    print("| QP path | QP alone median / p99 [ms] | solve median / p90 / p99 [ms] | "
+          + " | ".join(f"{m} median [ms]" for m in names) + " |")
+    for k in bes:
+        a, b = np.array(qp[k]), np.array(solve[k])
+        by_mode = " | ".join(f"{np.median(modes[k][m]):.3f}" for m in names)
+        print(f"| {k} | {np.median(a):.3f} / {np.percentile(a, 99):.3f} | "
+              f"{np.median(b):.3f} / {np.percentile(b, 90):.3f} / "
+              f"{np.percentile(b, 99):.3f} | {by_mode} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], float(sys.argv[2]))
