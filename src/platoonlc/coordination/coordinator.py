@@ -143,6 +143,7 @@ class Coordinator:
         self._rss = cfg.planner.rss  #: RSS rows at every stage
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
         self._step = 0  #: the step being decided (for the hold-off after an abort)
+        self.snapshot: Snapshot | None = None  #: the snapshot of the step being decided
         #: the facilitator (None in strategies without one, or while none is chosen), the
         #: other CAVs in their formation order (front to back in the TL) and their slots
         self.fac: CAVAgent | None = None
@@ -225,6 +226,10 @@ class Coordinator:
         or (coordination.sequence_from_crossing) its lane change is committed."""
         return a.in_tl or (self.cfg.coordination.sequence_from_crossing
                            and self.crossed(a, snap))
+
+    def waiting(self) -> list[CAVAgent]:
+        """The followers still waiting in the OL: neither in the TL nor changing lanes."""
+        return [b for b in self.formation if not b.in_tl and b.mode is not Mode.LC]
 
     def ahead_of_facilitator(self, a: CAVAgent, snap: Snapshot) -> bool:
         """CAV ``a`` is ahead of the facilitator, where the slots are. A follower that
@@ -333,7 +338,7 @@ class Coordinator:
                     # changes lanes at once, or it merges behind the facilitator).
                     s_ref, d_des = pred.s[f.row], self.slot_offset[a.index]
             elif (a is f and co.sequence_from_crossing and self.crossed(a, snap)
-                  and any(not b.in_tl and b.mode is not Mode.LC for b in self.formation)):
+                  and self.waiting()):
                 # The facilitator, committed to the TL, opens its gap while it finishes the
                 # lateral move (the GR mode's longitudinal objective), if a follower still
                 # waits for it (not when they all change lanes with it).
@@ -535,7 +540,7 @@ class Coordinator:
     def step(self, snap: Snapshot, step: int, t: float) -> np.ndarray:
         """Decide every CAV's input for this step: array (n_cav, 2) of [a, delta]."""
         self._step = step
-        self.snapshot = snap  #: the snapshot of the current step
+        self.snapshot = snap
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.planner.sigma2)
         self._occ = {}

@@ -224,27 +224,22 @@ class RTIBackend:
         q = _QPSymbols.of(pp, steer_accel)
         lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
         lbx, ubx, lbg, ubg, hess, grad, jg = q.lbx, q.ubx, q.lbg, q.ubg, q.hess, q.grad, q.jg
-        # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
-        # lbx - w <= dw <= ubx - w.
-        # f and g at the linearisation point come along, for the merit there.
-        qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
-                              [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
-        structure = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
-                     "ng": [lay.n_path] * n + [0]}
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
+        self.compiled = False
         self._native = None
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
-            fun = q.blocks_function("rti_qp_blocks")
-            self.compiled = False
+            fun = None
             if pp.codegen and codegen.compiler() is not None:
                 mapped = codegen.mapped_blocks(pp, steer_accel, _small_blocks(steer_accel))
                 built = codegen.compiled(mapped) if mapped is not None else None
                 if built is not None and built is not mapped:
                     fun, self.compiled = built, True
                     eval_fg = codegen.compiled(eval_fg)
+            if fun is None:
+                fun = q.blocks_function("rti_qp_blocks")
             self._blocks = _Buffered(fun)
             (self._w, self._p, self._lbx, self._ubx, self._lbg,
              self._ubg) = self._blocks.inputs
@@ -259,6 +254,13 @@ class RTIBackend:
             self._native = {}
             self._native_qp = None
             return
+        # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
+        # lbx - w <= dw <= ubx - w.
+        # f and g at the linearisation point come along, for the merit there.
+        qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
+                              [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
+        structure = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
+                     "ng": [lay.n_path] * n + [0]}
         self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
                             {**structure, "error_on_fail": False,
                              "hpipm": dict(HPIPM_OPTIONS)})

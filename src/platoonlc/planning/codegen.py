@@ -117,13 +117,9 @@ def compiled(fun: ca.Function) -> ca.Function:
         return fun
     with tempfile.TemporaryDirectory() as tmp:
         name = fun.name()
-        src = Path(tmp) / f"{name}.c"
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            fun.generate(f"{name}.c", {"with_header": False})
-        finally:
-            os.chdir(cwd)
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        gen.add(fun)
+        src = Path(gen.generate(f"{tmp}/"))
         code = src.read_bytes()
         key = hashlib.sha256(code + " ".join(CFLAGS).encode()).hexdigest()[:20]
         lib = cache_dir() / f"{name}-{key}.so"

@@ -60,6 +60,7 @@ def native_dir() -> Path:
     return Path(env) if env else DEFAULT_DIR
 
 
+@lru_cache(maxsize=1)
 def cpu_supported() -> bool:
     """The CPU executes AVX2 and FMA (Linux: /proc/cpuinfo)."""
     try:

@@ -85,7 +85,7 @@ class FacilitatorStrategy(Strategy):
         # every simultaneous opening it meets (for the superset property; docs/deviations
         # 29). Tried only when every pre-check passes; a CAV whose slot trial below also
         # runs then solves twice in that step.
-        waiting = [b for b in others if not b.in_tl and b.mode is not Mode.LC]
+        waiting = coord.waiting()
         if (co.simultaneous_followers and waiting and (f.in_tl or f.mode is Mode.LC)
                 and coord.go_together(waiting, snap, pred, adopted)[0]):
             return

@@ -14,7 +14,6 @@
  */
 #include <math.h>
 #include <stdlib.h>
-#include <string.h>
 
 #include "hpipm_d_ocp_qp.h"
 #include "hpipm_d_ocp_qp_dim.h"
@@ -202,8 +201,7 @@ static void bounds(int n, const int *idx, const double *lo, const double *hi, do
  * |multiplier| of a box or general row, IPM iterations, max stationarity residual, max
  * equality residual, max inequality residual, max complementarity residual]. Every finite
  * box bound that is not an equality (lo < hi) is widened by `widen` (0: the QP as given).
- * Returns
- * HPIPM's status (0: converged; 1: iteration limit; 2: minimum step length; 3: NaN). */
+ * Returns HPIPM's status (0: converged; 1: iteration limit; 2: minimum step length; 3: NaN). */
 int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, double *out)
 {
     int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
