@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
-from platoonlc.models.geometry import time_to_collision
+from platoonlc.models.geometry import leaders, time_to_collision, turned_extent
 from platoonlc.models.vehicle import rss_stopping_distance
 
 
@@ -27,10 +27,38 @@ def rss_violated(gap: np.ndarray, v_f: np.ndarray, a_f: np.ndarray, v_l: np.ndar
     return gap < own - v_l ** 2 / (2.0 * brake_lead)
 
 
+def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndarray,
+                 length: np.ndarray, rows: np.ndarray, lane: float, lane_width: float,
+                 changing_into: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vehicle ahead in one lane, for the CAVs that lane concerns.
+
+    RSS keeps the longitudinal rule towards the vehicle ahead in every lane the car
+    occupies, both lanes during a lane change. The turned-body leader
+    (:func:`platoonlc.models.geometry.turned_leaders`) sees a vehicle in the target lane
+    only once the two footprints overlap laterally, which a car entering a lane reaches
+    a second or more after it has committed to it. Here a CAV looks ahead in the lane
+    centred at ``lane`` [m] when its turned body reaches into that lane's band
+    (``lane_width`` [m] wide) or its planner is changing into it (``changing_into``, per
+    CAV in ``rows``).
+
+    Returns per vehicle (index of the leader in the lane or -1, bumper gap [m] or inf);
+    vehicles the lane does not concern have none.
+    """
+    _, across = turned_extent(psi, length, width)
+    lo, hi = lane - 0.5 * lane_width, lane + 0.5 * lane_width
+    reaches = (e_y - 0.5 * across < hi) & (e_y + 0.5 * across > lo)
+    concerned = np.zeros(s.size, bool)
+    concerned[rows] = reaches[rows] | np.asarray(changing_into, bool)
+    band_lo, band_hi = np.full(s.size, lo), np.full(s.size, hi)
+    lead, gap = leaders(s, e_y, width, length, band_lo, band_hi)
+    return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf)
+
+
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
                       gap: np.ndarray, v: np.ndarray, a: np.ndarray, a_min: float,
                       params: EmergencyBrakeParams, rss: tuple | None = None,
-                      rss_was_ok: np.ndarray | None = None, a_cmd: np.ndarray | None = None):
+                      rss_was_ok: np.ndarray | None = None, a_cmd: np.ndarray | None = None,
+                      fresh: np.ndarray | None = None):
     """Which CAVs brake at ``params.decel`` this step.
 
     A CAV brakes when, towards the vehicle ahead of it, either
@@ -52,6 +80,9 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
 
     ``a_cmd`` [m/s^2] per CAV is what its planner commands for this step, the acceleration
     of the RSS response time (the planner's own rows count it so); default: ``a``.
+    ``fresh`` per CAV marks a leader seen for the first time (:func:`lane_leaders`: a lane
+    the CAV has just begun to enter): a gap below the RSS distance then is, as at the first
+    step, the planner's to restore, not an event.
 
     Returns the CAVs that brake, and (with ``rss``) which of them keep the RSS distance
     now (the next step's ``rss_was_ok``); without ``rss`` the second is None.
@@ -90,6 +121,8 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
                                     np.asarray(brake_lead, float)[j])
         # At the first step a gap below the RSS distance is the scene's, not an event's.
         was_ok = ~unsafe if rss_was_ok is None else rss_was_ok
+        if fresh is not None:
+            was_ok = np.where(fresh, ~unsafe, was_ok)
         trigger |= unsafe & was_ok
         hold |= unsafe
         ok_now = ~unsafe

@@ -18,11 +18,12 @@ from platoonlc.coordination.perception import Snapshot
 from platoonlc.models import geometry
 from platoonlc.models.plant import Plant
 from platoonlc.models.vehicle import euler_step
+from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.scene import Scene
 from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.simulation.motion import motion_stats
-from platoonlc.simulation.safety import emergency_braking
+from platoonlc.simulation.safety import emergency_braking, lane_leaders
 from platoonlc.traffic.eidm import eidm_acceleration
 
 LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
@@ -111,7 +112,11 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     veh_p = cfg.vehicle
     aeb_on = np.zeros(rows.size, bool)  # per CAV: emergency braking in the last step
     aeb_steps = 0
-    rss_ok = None  # per CAV: whether it kept the RSS distance in the last step
+    lanes = (0.0, road.tl_offset)  # the original and the target lane's centres [m]
+    # per leader set of the emergency layer and CAV: whether it kept the RSS distance in
+    # the last step
+    rss_ok: list[np.ndarray | None] = [None] * (1 + len(lanes))
+    set_lead = [np.full(rows.size, -1)] * (1 + len(lanes))  # ... and its leader then
     emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
     # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag, or
     # the planner's own kinematic bicycle (plant = None).
@@ -139,11 +144,24 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
         if cfg.aeb.enabled:
             # The emergency layer sees each body turned by its heading (a car stopped at an
-            # angle mid lane change reaches into the next lane).
-            aeb_lead, aeb_gap = geometry.turned_leaders(z[0], z[1], z[2], width, length)
-            aeb_on, rss_ok = emergency_braking(aeb_on, rows, aeb_lead, aeb_gap, z[3], u[0],
-                                               veh_p.a_min, cfg.aeb, rss_rule, rss_ok,
-                                               u_new[0, rows])
+            # angle mid lane change reaches into the next lane), and the vehicle ahead in
+            # every lane a CAV reaches into or is changing into (lane_leaders).
+            changing = np.array([a.mode is Mode.LC for a in coord.agents])
+            sets = [geometry.turned_leaders(z[0], z[1], z[2], width, length)]
+            sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
+                                  road.lane_width, changing & (lane == road.tl_offset))
+                     for lane in lanes]
+            was_on, on = aeb_on, np.zeros(rows.size, bool)
+            for k, (aeb_lead, aeb_gap) in enumerate(sets):
+                # A leader new to a lane set (the CAV has just begun to enter the lane) is
+                # not an event; one new to the turned body (a cut-in) is.
+                fresh = None if k == 0 else aeb_lead[rows] != set_lead[k]
+                on_k, rss_ok[k] = emergency_braking(was_on, rows, aeb_lead, aeb_gap, z[3],
+                                                    u[0], veh_p.a_min, cfg.aeb, rss_rule,
+                                                    rss_ok[k], u_new[0, rows], fresh)
+                set_lead[k] = aeb_lead[rows]
+                on |= on_k
+            aeb_on = on
             # The brakes build up and release at the actuator's jerk.
             braking = rows[aeb_on]
             u_new[0, braking] = np.maximum(-cfg.aeb.decel, u[0, braking] - cfg.aeb.jerk * dt)
