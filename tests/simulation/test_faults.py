@@ -2,11 +2,12 @@
 scene and strategy."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from platoonlc.config import Config, EmergencyBrakeParams, FaultParams
+from platoonlc.config import Config, EmergencyBrakeParams, FaultParams, preset_config
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.errors import ConfigError
 from platoonlc.scenarios.builtin import builtin_scene
@@ -16,6 +17,8 @@ from platoonlc.simulation.simulator import fault_generators, perceived, simulate
 from tests.coordination.test_strategies import snapshot
 
 N, DT = 40, 0.05
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim-i80-cam6" / \
+    "i80-0400-0415-camera6.csv"
 
 
 def _plan(s0: float, v: float) -> np.ndarray:
@@ -210,3 +213,69 @@ def test_emergency_braking_on_an_rss_violation_only_when_an_event_breaks_the_rul
     assert not on[0]  # below it already (a scene that starts so): the planner's to restore
     on, _ = run(6.0, [False, True], active=True)
     assert on[0]  # once braking, it holds until the RSS distance is back
+
+
+# -- the emergency layer looks into the lane a CAV is entering ----------------------------
+
+def _entering(e_y: float, psi: float = 0.05):
+    """A CAV (row 0) at 10 m/s on its way to the TL (centre -3.8 m), 7 m behind an NPC
+    (row 1) in the TL's centre, and an NPC (row 2) far ahead in the OL."""
+    s = np.array([0.0, 11.485, 60.0])
+    return (s, np.array([e_y, -3.8, 0.0]), np.array([psi, 0.0, 0.0]),
+            np.array([2.0, 1.9, 1.9]), np.array([4.47, 4.5, 4.5]))
+
+
+def test_lane_leaders_see_the_target_lane_before_the_bodies_overlap():
+    from platoonlc.models.geometry import turned_leaders
+    from platoonlc.simulation.safety import lane_leaders
+    s, e_y, psi, w, ln = _entering(-0.6)
+    rows = np.array([0])
+    # The turned body (-1.7 .. 0.5 m) does not overlap the NPC (-4.75 .. -2.85 m) ...
+    assert turned_leaders(s, e_y, psi, w, ln)[0][0] == 2
+    # ... but a CAV changing into the TL has it ahead, 11.485 - 4.485 = 7 m away.
+    lead, gap = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([True]))
+    assert lead[0] == 1 and gap[0] == pytest.approx(7.0)
+    # Not changing lanes and not reaching into the TL's band (below -1.9 m): none.
+    lead, gap = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
+    assert lead[0] == -1 and np.isinf(gap[0])
+    # Reaching into it (an aborted lane change on its way back) is enough.
+    s, e_y, psi, w, ln = _entering(-1.5, -0.05)
+    lead, _ = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
+    assert lead[0] == 1
+    # Only the CAVs in ``rows`` are concerned.
+    lead, _ = lane_leaders(s, e_y, psi, w, ln, np.array([], int), -3.8, 3.8, np.array([]))
+    assert (lead == -1).all()
+
+
+def test_a_leader_new_to_a_lane_below_the_rss_distance_is_the_planners_to_restore():
+    # The CAV of _entering, 7 m behind an NPC at 7 m/s in the lane it enters: RSS (0.3 s,
+    # 8 against 9 m/s^2) needs 3 + 100 / 16 - 49 / 18 = 6.5 m at 10 m/s ... with the CAV
+    # at 12 m/s, 3.6 + 9 - 2.72 = 9.9 m: broken.
+    rss = (0.3, 8.0, np.array([9.0, 9.0, 9.0]))
+    params = EmergencyBrakeParams(enabled=True, ttc_s=0.5)
+
+    def run(fresh):
+        return emergency_braking(np.array([False]), np.array([0]), np.array([1, -1, -1]),
+                                 np.array([7.0, np.inf, np.inf]), np.array([12.0, 7.0, 7.0]),
+                                 np.zeros(3), -3.0, params, rss, np.array([True]),
+                                 np.zeros(1), np.array([fresh]))[0]
+    assert run(False)[0]  # a gap that has just fallen below it: an event, brake
+    assert not run(True)[0]  # first seen so (the CAV began to enter the lane): not an event
+
+
+@pytest.mark.skipif(not DATA.exists(), reason=f"shared I-80 data not found at {DATA}")
+def test_a_lane_change_behind_a_9_ms2_driver_brakes_in_time():
+    # I-80 scene f1926-l2-l3 (the 97th of seed 0), facilitator, one hard-braking NPC: at
+    # 16.97 s the NPC ahead of CAV 2 in the TL brakes at 9 m/s^2 while CAV 2 is 7.2 m behind
+    # it, half-way into the TL. An emergency layer that looked only along the turned body
+    # saw it at 17.9 s and CAV 2 hit it at 18.55 s, closing at 6.1 m/s.
+    from platoonlc.scenarios.extract import extract_scenes
+    from platoonlc.scenarios.ngsim import read_ngsim
+    scenes, _ = extract_scenes(read_ngsim(DATA), 97, np.random.default_rng(0))
+    scene = scenes[96]
+    assert scene.id == "f1926-l2-l3"
+    # (The event's time is drawn over the run's duration: the whole 25 s.)
+    s = simulate(scene, "facilitator", preset_config("default").replace(
+        faults=FaultParams(hard_brake_events=1))).summary
+    assert s.faults["hard_brakes"][0][0] == pytest.approx(16.97)
+    assert s.collisions == 0 and s.aeb_steps > 0
