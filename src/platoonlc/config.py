@@ -29,6 +29,7 @@ from platoonlc.models.plant import PlantParams
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.traffic.eidm import EIDMParams
+from platoonlc.traffic.human import TrafficParams
 
 #: Planner backends (see :mod:`platoonlc.planning.backends`).
 SOLVERS = ("fast", "ipopt")
@@ -521,6 +522,7 @@ class Config:
     faults: FaultParams = field(default_factory=FaultParams)
     aeb: EmergencyBrakeParams = field(default_factory=EmergencyBrakeParams)
     plant: PlantParams = field(default_factory=PlantParams)
+    traffic: TrafficParams = field(default_factory=TrafficParams)
 
     def __post_init__(self) -> None:
         if abs(self.planner.dt - self.simulation.dt) > 1e-12:

@@ -233,17 +233,20 @@ def test_lane_leaders_see_the_target_lane_before_the_bodies_overlap():
     # The turned body (-1.7 .. 0.5 m) does not overlap the NPC (-4.75 .. -2.85 m) ...
     assert turned_leaders(s, e_y, psi, w, ln)[0][0] == 2
     # ... but a CAV changing into the TL has it ahead, 11.485 - 4.485 = 7 m away.
-    lead, gap = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([True]))
-    assert lead[0] == 1 and gap[0] == pytest.approx(7.0)
+    lead, gap, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8,
+                                        np.array([True]))
+    assert lead[0] == 1 and gap[0] == pytest.approx(7.0) and concerned[0]
     # Not changing lanes and not reaching into the TL's band (below -1.9 m): none.
-    lead, gap = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
-    assert lead[0] == -1 and np.isinf(gap[0])
+    lead, gap, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8,
+                                        np.array([False]))
+    assert lead[0] == -1 and np.isinf(gap[0]) and not concerned[0]
     # Reaching into it (an aborted lane change on its way back) is enough.
     s, e_y, psi, w, ln = _entering(-1.5, -0.05)
-    lead, _ = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
-    assert lead[0] == 1
+    lead, _, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
+    assert lead[0] == 1 and concerned[0]
     # Only the CAVs in ``rows`` are concerned.
-    lead, _ = lane_leaders(s, e_y, psi, w, ln, np.array([], int), -3.8, 3.8, np.array([]))
+    lead, _, _ = lane_leaders(s, e_y, psi, w, ln, np.array([], int), -3.8, 3.8,
+                              np.array([]))
     assert (lead == -1).all()
 
 
@@ -260,7 +263,7 @@ def test_a_leader_new_to_a_lane_below_the_rss_distance_is_the_planners_to_restor
                                  np.zeros(3), -3.0, params, rss, np.array([True]),
                                  np.zeros(1), np.array([fresh]))[0]
     assert run(False)[0]  # a gap that has just fallen below it: an event, brake
-    assert not run(True)[0]  # first seen so (the CAV began to enter the lane): not an event
+    assert not run(True)[0]  # the CAV has just begun to enter the lane: not an event
 
 
 @pytest.mark.skipif(not DATA.exists(), reason=f"shared I-80 data not found at {DATA}")

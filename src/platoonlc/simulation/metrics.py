@@ -3,7 +3,7 @@ statistics."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -57,11 +57,20 @@ class TrafficStats:
         npc_max_brake: the hardest braking of any NPC [m/s^2] (positive; 0 if none braked).
         min_ttc_cav_npc_s: smallest time-to-collision between a CAV and an NPC that follow
             each other in a lane, either way round [s] (inf if never closing).
+        npc_lane_changes: lane changes the NPCs began (``traffic.model = "human"``) [-].
+        cut_ins_ahead_of_cav: of them, those that put the NPC right ahead of a CAV [-] ...
+        cut_ins_between_cavs: ... and between two CAVs (into a gap the platoon opened) [-].
+        lane_changes: each of them: time [s], the NPC's id, whether towards the TL, its
+            new leader's and follower's ids.
     """
 
     npc_delay_s: float
     npc_max_brake: float
     min_ttc_cav_npc_s: float
+    npc_lane_changes: int = 0
+    cut_ins_ahead_of_cav: int = 0
+    cut_ins_between_cavs: int = 0
+    lane_changes: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -145,7 +154,8 @@ def _percentile(x, q) -> float:
 def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
               comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
               cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0,
-              first_collision: dict | None = None, motion: MotionStats | None = None):
+              first_collision: dict | None = None, motion: MotionStats | None = None,
+              traffic_log: dict | None = None):
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -197,7 +207,7 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
         comfort=comfort, motion=motion,
         traffic=TrafficStats(npc_delay_s=round(float(npc_delay_s), 4),
                              npc_max_brake=round(float(npc_max_brake), 4),
-                             min_ttc_cav_npc_s=float(min_ttc_cn)),
+                             min_ttc_cav_npc_s=float(min_ttc_cn), **(traffic_log or {})),
         faults=fault_log or {}, aeb_steps=int(aeb_steps),
         solver=solver, duration_s=round(steps * dt, 6), steps=steps,
         wall_s=round(wall_s, 3),

@@ -29,7 +29,7 @@ def rss_violated(gap: np.ndarray, v_f: np.ndarray, a_f: np.ndarray, v_l: np.ndar
 
 def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndarray,
                  length: np.ndarray, rows: np.ndarray, lane: float, lane_width: float,
-                 changing_into: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 changing_into: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The vehicle ahead in one lane, for the CAVs that lane concerns.
 
     RSS keeps the longitudinal rule towards the vehicle ahead in every lane the car
@@ -41,8 +41,9 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     (``lane_width`` [m] wide) or its planner is changing into it (``changing_into``, per
     CAV in ``rows``).
 
-    Returns per vehicle (index of the leader in the lane or -1, bumper gap [m] or inf);
-    vehicles the lane does not concern have none.
+    Returns per vehicle (index of the leader in the lane or -1, bumper gap [m] or inf;
+    vehicles the lane does not concern have none), and per CAV whether the lane concerns
+    it.
     """
     _, across = turned_extent(psi, length, width)
     lo, hi = lane - 0.5 * lane_width, lane + 0.5 * lane_width
@@ -51,7 +52,7 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     concerned[rows] = reaches[rows] | np.asarray(changing_into, bool)
     band_lo, band_hi = np.full(s.size, lo), np.full(s.size, hi)
     lead, gap = leaders(s, e_y, width, length, band_lo, band_hi)
-    return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf)
+    return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf), concerned[rows]
 
 
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
@@ -80,9 +81,9 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
 
     ``a_cmd`` [m/s^2] per CAV is what its planner commands for this step, the acceleration
     of the RSS response time (the planner's own rows count it so); default: ``a``.
-    ``fresh`` per CAV marks a leader seen for the first time (:func:`lane_leaders`: a lane
-    the CAV has just begun to enter): a gap below the RSS distance then is, as at the first
-    step, the planner's to restore, not an event.
+    ``fresh`` per CAV marks a lane it has just begun to enter (:func:`lane_leaders`): a gap
+    below the RSS distance to the vehicle ahead there is then, as at the first step, the
+    planner's to restore, not an event (a vehicle that cuts in later is one).
 
     Returns the CAVs that brake, and (with ``rss``) which of them keep the RSS distance
     now (the next step's ``rss_was_ok``); without ``rss`` the second is None.

@@ -24,7 +24,8 @@ from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.simulation.motion import motion_stats
 from platoonlc.simulation.safety import emergency_braking, lane_leaders
-from platoonlc.traffic.eidm import eidm_acceleration
+from platoonlc.traffic.human import HumanTraffic, draw_drivers, drivers_rng
+from platoonlc.traffic.model import IdealisedTraffic, TrafficModel, TrafficScene
 
 LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
                "delta", "length", "width", "mode", "x", "y", "heading"]
@@ -94,10 +95,10 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     if recorder is not None:
         for agent in coord.agents:
             agent.planner.recorder = recorder
-    eidm = dataclasses.replace(cfg.eidm, v0=scene.v_des)
     npc = ~is_cav
-    band_lo = home - 0.5 * road.lane_width
-    band_hi = home + 0.5 * road.lane_width
+    traffic = make_traffic(cfg, scene, TrafficScene(
+        length=length, width=width, wheelbase=l_f + l_r, is_cav=is_cav, home=home,
+        lanes=(0.0, road.tl_offset), lane_width=road.lane_width, v_des=scene.v_des), rng)
     n_steps = int(round(sim.duration / dt))
     log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
     gaps = []
@@ -116,7 +117,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     # per leader set of the emergency layer and CAV: whether it kept the RSS distance in
     # the last step
     rss_ok: list[np.ndarray | None] = [None] * (1 + len(lanes))
-    set_lead = [np.full(rows.size, -1)] * (1 + len(lanes))  # ... and its leader then
+    # per lane set and CAV: whether the lane concerned it in the last step (lane_leaders)
+    lane_concerned = [np.zeros(rows.size, bool)] * (1 + len(lanes))
     emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
     # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag, or
     # the planner's own kinematic bicycle (plant = None).
@@ -147,19 +149,20 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             # angle mid lane change reaches into the next lane), and the vehicle ahead in
             # every lane a CAV reaches into or is changing into (lane_leaders).
             changing = np.array([a.mode is Mode.LC for a in coord.agents])
-            sets = [geometry.turned_leaders(z[0], z[1], z[2], width, length)]
+            sets = [(*geometry.turned_leaders(z[0], z[1], z[2], width, length), None)]
             sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
                                   road.lane_width, changing & (lane == road.tl_offset))
                      for lane in lanes]
             was_on, on = aeb_on, np.zeros(rows.size, bool)
-            for k, (aeb_lead, aeb_gap) in enumerate(sets):
-                # A leader new to a lane set (the CAV has just begun to enter the lane) is
-                # not an event; one new to the turned body (a cut-in) is.
-                fresh = None if k == 0 else aeb_lead[rows] != set_lead[k]
+            for k, (aeb_lead, aeb_gap, concerned) in enumerate(sets):
+                # A lane the CAV has just begun to enter: the gap to the vehicle ahead
+                # there is not an event's (a vehicle cutting in later is one).
+                fresh = None if concerned is None else concerned & ~lane_concerned[k]
                 on_k, rss_ok[k] = emergency_braking(was_on, rows, aeb_lead, aeb_gap, z[3],
                                                     u[0], veh_p.a_min, cfg.aeb, rss_rule,
                                                     rss_ok[k], u_new[0, rows], fresh)
-                set_lead[k] = aeb_lead[rows]
+                if concerned is not None:
+                    lane_concerned[k] = concerned
                 on |= on_k
             aeb_on = on
             # The brakes build up and release at the actuator's jerk.
@@ -173,19 +176,10 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         if record_plans:
             for a in coord.agents:
                 plans[a.index].append(_executed_plan(a, coord.n))
-        lead, gap = geometry.leaders(z[0], z[1], width, length, band_lo, band_hi)
-        has = lead >= 0
-        v_lead = np.where(has, z[3][lead], z[3])
-        a_lead = np.where(has, u[0][lead], 0.0)
-        a_npc = eidm_acceleration(z[3], v_lead, np.where(has, gap, np.inf), a_lead, eidm)
-        if sim.npc_accel_noise > 0:
-            a_npc = a_npc + rng.normal(0.0, sim.npc_accel_noise, nv)
-        a_npc = np.maximum(a_npc, -sim.npc_max_brake)
+        kap = road.kappa(z[0])
+        a_npc, steer = traffic.decide(t, z, u, kap)
         for ev in events:
             ev.apply(t, z, npc, is_cav, a_npc)
-        kap = road.kappa(z[0])
-        steer = (np.arctan((l_f + l_r) * kap / (1 - kap * z[1]))
-                 - sim.npc_lateral_gain * (z[1] - home) - sim.npc_heading_gain * z[2])
         u_new[0, npc] = a_npc[npc]
         u_new[1, npc] = steer[npc]
         # vehicles do not reverse
@@ -245,11 +239,27 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
                         comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
                         cav_at_fault=len(cav_at_fault), aeb_steps=aeb_steps,
                         first_collision=first_collision, motion=motion,
+                        traffic_log=traffic.report(ids),
                         fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
                                    "hard_brakes": [ev.record(ids) for ev in events
                                                    if ev.row is not None]})
     return RunResult(summary=summary, log=frame, cav_inputs=inputs,
                      plans={k: np.array(v) for k, v in plans.items()} if record_plans else None)
+
+
+def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
+                 rng: np.random.Generator) -> TrafficModel:
+    """The run's surrounding traffic (``traffic.model``): the paper's idealised EIDM
+    drivers, with the run's generator ``rng`` for their acceleration noise, or human
+    drivers drawn per (seed, scene), so that every strategy meets the same drivers."""
+    sim = cfg.simulation
+    if cfg.traffic.model == "eidm":
+        return IdealisedTraffic(ts, cfg.eidm, sim.npc_max_brake, sim.npc_lateral_gain,
+                                sim.npc_heading_gain, sim.npc_accel_noise, rng)
+    drivers = draw_drivers(cfg.eidm, scene.v_des, cfg.traffic, ts.is_cav,
+                           drivers_rng(sim.seed, scene.id))
+    return HumanTraffic(ts, drivers, cfg.traffic, sim.npc_max_brake, sim.npc_lateral_gain,
+                        sim.npc_heading_gain, sim.dt, drivers_rng(sim.seed, scene.id, 2))
 
 
 def collision_record(t: float, z: np.ndarray, i: int, j: int, rear: int, ids: np.ndarray,

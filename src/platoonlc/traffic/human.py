@@ -1,0 +1,423 @@
+"""Human drivers: a reaction time, estimation errors, a bounded jerk, drivers of their own,
+and lane changes by MOBIL (``traffic.model = "human"``).
+
+Longitudinal. Each driver runs the Enhanced IDM (:mod:`platoonlc.traffic.eidm`) on what it
+perceives, in the way the Human Driver Model of Treiber, Kesting and Helbing (2006,
+"Delays, inaccuracies and anticipation in microscopic traffic models", Physica A 360,
+71-88) extends IDM-class models:
+
+* a reaction time T' per driver: it sees the vehicle ahead as it was T' ago (linearly
+  interpolated between the stored steps) and extrapolates it over T' at that speed
+  (HDM's temporal anticipation); its own speed and position it knows now;
+* estimation errors, Wiener processes of correlation time tau~: the gap is seen as
+  s exp(V_s w_s), the approach rate with an error sigma_r s w_r (HDM's eqs. (12)-(13));
+* the acceleration it wants is reached at a bounded jerk, faster in an emergency (wanting
+  to brake harder than ``emergency_decel``), and clipped at the car's physical braking.
+
+Drivers differ: every EIDM parameter is drawn per driver (lognormal around ``[eidm]``, of
+the coefficients of variation of ``[traffic]``), and so are the reaction time, the MOBIL
+politeness and the duration of a lane change.
+
+Lateral. A driver changes lanes by MOBIL (Kesting, Treiber and Helbing 2007, "General
+lane-changing model MOBIL for car-following models", Transp. Res. Rec. 1999, 86-94): the
+change must be safe, the new follower braking no harder than b_safe,
+``a~_n >= -b_safe``, and worth it, ``a~_c - a_c + p (a~_n - a_n + a~_o - a_o) > da_th``,
+with c the driver, n the new and o the old follower, a~ after the change. The change
+itself is a minimum-jerk (quintic) lateral move of a duration drawn per driver, steered
+along with feed-forward; while it lasts the driver follows the nearer of the vehicles ahead
+in both lanes, and the drivers of the target lane see it there from its start (its
+indicator and its first lateral motion).
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from platoonlc.errors import ConfigError
+from platoonlc.models import geometry
+from platoonlc.traffic.eidm import EIDMParams, eidm_acceleration
+from platoonlc.traffic.model import TrafficModel, TrafficScene, lane_keeping_steer
+
+#: Lane-change speeds below this are taken as this for the path's heading [m/s].
+LC_PATH_V_MIN = 1.0
+#: A driver starts a lane change only this close to its lane's centre [m].
+SETTLED_Y = 0.3
+#: The error processes' seed stream, beside the drivers' (one per scene, not per strategy).
+_DRIVERS, _ERRORS = 1, 2
+
+
+@dataclass(frozen=True)
+class TrafficParams:
+    """The surrounding traffic (``[traffic]``).
+
+    Attributes:
+        model: ``"eidm"``, the paper's NPC (EIDM on the current state, lane keeping), or
+            ``"human"`` (:mod:`platoonlc.traffic.human`).
+        reaction_min, reaction_max: each driver's reaction time T', drawn uniformly from
+            this range [s] (HDM: 0.3-1.2 s).
+        distance_error: V_s, the relative standard deviation of a gap estimate [-] (HDM:
+            0.1).
+        speed_error: sigma_r, the standard deviation of the approach-rate estimate per
+            metre of gap [1/s] (HDM: 0.01).
+        error_time: correlation time of both estimation errors [s] (HDM: 20).
+        jerk: the rate at which a driver changes its acceleration in normal driving
+            [m/s^3]. An assumption: 99 % of the I-80 decelerations are below 1.7 m/s^2,
+            built up over a second or more.
+        emergency_decel: a driver wanting to brake harder than this [m/s^2] ...
+        emergency_jerk: ... builds the brakes up at this rate [m/s^3] (about 0.3 s to
+            9 m/s^2, a brake-pedal apply).
+        cv_T, cv_s0, cv_a, cv_b, cv_v0: coefficients of variation of each driver's EIDM
+            T, s0, a, b and v0 around ``[eidm]`` (v0: the scene's desired speed) [-];
+            lognormal, so that each stays positive.
+        lane_changes: whether drivers change lanes (MOBIL).
+        politeness_min, politeness_max: MOBIL's politeness p, drawn uniformly per driver
+            [-] (Kesting et al. 2007: 0-0.5).
+        b_safe: MOBIL's safety criterion [m/s^2] (4).
+        threshold: MOBIL's switching threshold da_th [m/s^2] (0.1-0.2).
+        lc_min, lc_max: the duration of a lane change, drawn uniformly per driver [s]
+            (human highway lane changes take 3-5 s, Toledo and Zohar 2007).
+        lc_cooldown: a driver changes lanes at most once in this long [s]; the first
+            possible change of each driver falls uniformly in [0, lc_cooldown].
+        lc_gain_y, lc_gain_psi: the lateral [rad/m] and heading [rad/rad] feedback of
+            the lane-change steering, beside its feed-forward.
+    """
+
+    model: str = "eidm"
+    reaction_min: float = 0.3
+    reaction_max: float = 1.2
+    distance_error: float = 0.1
+    speed_error: float = 0.01
+    error_time: float = 20.0
+    jerk: float = 3.0
+    emergency_decel: float = 2.0
+    emergency_jerk: float = 30.0
+    cv_T: float = 0.25
+    cv_s0: float = 0.2
+    cv_a: float = 0.2
+    cv_b: float = 0.2
+    cv_v0: float = 0.1
+    lane_changes: bool = True
+    politeness_min: float = 0.0
+    politeness_max: float = 0.5
+    b_safe: float = 4.0
+    threshold: float = 0.2
+    lc_min: float = 3.0
+    lc_max: float = 5.0
+    lc_cooldown: float = 8.0
+    lc_gain_y: float = 0.1
+    lc_gain_psi: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.model not in ("eidm", "human"):
+            raise ConfigError(f"traffic.model must be 'eidm' or 'human', got {self.model!r}")
+        for lo, hi in (("reaction_min", "reaction_max"), ("politeness_min", "politeness_max"),
+                       ("lc_min", "lc_max")):
+            if not 0 <= getattr(self, lo) <= getattr(self, hi):
+                raise ConfigError(f"traffic.{lo} must be >= 0 and <= traffic.{hi}, got "
+                                  f"{getattr(self, lo)!r} and {getattr(self, hi)!r}")
+        for name in ("error_time", "jerk", "emergency_decel", "emergency_jerk", "b_safe",
+                     "lc_min"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"traffic.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("distance_error", "speed_error", "cv_T", "cv_s0", "cv_a", "cv_b",
+                     "cv_v0", "threshold", "lc_cooldown", "lc_gain_y", "lc_gain_psi"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"traffic.{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class Drivers:
+    """The drivers of a run, one entry per vehicle (a CAV's entries are the nominal driver
+    the humans assume it to be). Every field an array [units of :class:`EIDMParams`];
+    ``reaction`` [s], ``politeness`` [-], ``lc_duration`` [s], ``first_change`` [s]."""
+
+    a: np.ndarray
+    b: np.ndarray
+    s0: np.ndarray
+    T: np.ndarray
+    v0: np.ndarray
+    delta: float
+    c: float
+    reaction: np.ndarray
+    politeness: np.ndarray
+    lc_duration: np.ndarray
+    first_change: np.ndarray
+
+    def pick(self, idx: np.ndarray) -> Drivers:
+        """The drivers of the vehicles ``idx`` (EIDM reads their fields by name)."""
+        f = {k: getattr(self, k)[idx] for k in ("a", "b", "s0", "T", "v0", "reaction",
+                                                "politeness", "lc_duration", "first_change")}
+        return Drivers(delta=self.delta, c=self.c, **f)
+
+
+def _lognormal(rng: np.random.Generator, mean: float, cv: float, n: int) -> np.ndarray:
+    """n draws with this mean and coefficient of variation (cv = 0: the mean itself)."""
+    if cv == 0:
+        return np.full(n, float(mean))
+    sigma2 = np.log1p(cv * cv)
+    return mean * np.exp(rng.normal(-0.5 * sigma2, np.sqrt(sigma2), n))
+
+
+def draw_drivers(eidm: EIDMParams, v_des: float, params: TrafficParams, is_cav: np.ndarray,
+                 rng: np.random.Generator) -> Drivers:
+    """One driver per vehicle from ``rng``; the CAVs get the nominal ``[eidm]`` driver
+    (how the humans model them) and no reaction time."""
+    n = is_cav.size
+    nominal = {"a": eidm.a, "b": eidm.b, "s0": eidm.s0, "T": eidm.T, "v0": v_des}
+    f = {k: np.where(is_cav, m, _lognormal(rng, m, getattr(params, f"cv_{k}"), n))
+         for k, m in nominal.items()}
+    reaction = np.where(is_cav, 0.0, rng.uniform(params.reaction_min, params.reaction_max, n))
+    politeness = rng.uniform(params.politeness_min, params.politeness_max, n)
+    lc = rng.uniform(params.lc_min, params.lc_max, n)
+    first = rng.uniform(0.0, params.lc_cooldown, n)
+    return Drivers(delta=eidm.delta, c=eidm.c, reaction=reaction, politeness=politeness,
+                   lc_duration=lc, first_change=first, **f)
+
+
+def drivers_rng(seed: int, scene_id: str, stream: int = _DRIVERS) -> np.random.Generator:
+    """The generator of a scene's drivers (``stream`` 1) or of their estimation errors (2):
+    per (seed, scene), so that every strategy meets the same drivers."""
+    return np.random.default_rng(np.random.SeedSequence(
+        [seed, zlib.crc32(scene_id.encode()), stream]))
+
+
+def mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, politeness):
+    """MOBIL's incentive [m/s^2]: the driver's gain plus p times its followers' (new n,
+    old o) change of acceleration (absent followers: enter their terms as 0)."""
+    return a_c_new - a_c + politeness * (a_n_new - a_n + a_o_new - a_o)
+
+
+def quintic(tau):
+    """The minimum-jerk lateral profile: (fraction of the move, its rate per unit tau,
+    its second derivative per unit tau^2) at tau in [0, 1]."""
+    tau = np.clip(tau, 0.0, 1.0)
+    return (10 * tau**3 - 15 * tau**4 + 6 * tau**5, 30 * tau**2 - 60 * tau**3 + 30 * tau**4,
+            60 * tau - 180 * tau**2 + 120 * tau**3)
+
+
+class HumanTraffic(TrafficModel):
+    """Human drivers (module docstring). ``rng`` draws the estimation errors."""
+
+    def __init__(self, scene: TrafficScene, drivers: Drivers, params: TrafficParams,
+                 npc_max_brake: float, lateral_gain: float, heading_gain: float, dt: float,
+                 rng: np.random.Generator):
+        self.sc, self.dr, self.p = scene, drivers, params
+        self.max_brake = npc_max_brake
+        self.gains = (lateral_gain, heading_gain)
+        self.dt = dt
+        self.rng = rng
+        n = scene.is_cav.size
+        self.npc = ~scene.is_cav
+        # The reaction time in steps back, split into whole steps and a fraction.
+        back = drivers.reaction / dt
+        self.back_i = np.floor(back).astype(int)
+        self.back_f = back - self.back_i
+        self.history: deque = deque(maxlen=int(self.back_i.max(initial=0)) + 2)
+        self.w = np.zeros((2, n))  # the gap's and the approach rate's error processes
+        self.home = scene.home.astype(float).copy()  # the lane each driver keeps
+        self.lc_from = np.full(n, np.nan)  # a lane change under way: from e_y [m] ...
+        self.lc_to = np.full(n, np.nan)  # ... to the centre of [m] ...
+        self.lc_t0 = np.full(n, np.nan)  # ... since [s]
+        self.last_change = drivers.first_change - params.lc_cooldown
+        self.changes: list[dict] = []
+
+    # -- perception -------------------------------------------------------------------
+
+    def _perceived_leader(self, z, u, lead):
+        """(gap [m], speed [m/s], acceleration [m/s^2]) of each driver's leader ``lead``
+        as it perceives them: seen one reaction time ago, extrapolated at that speed, with
+        its estimation errors; inf gap where there is no leader."""
+        n = z.shape[1]
+        has = lead >= 0
+        gap = np.full(n, np.inf)
+        v_l = z[3].copy()
+        a_l = np.zeros(n)
+        i = np.nonzero(has)[0]
+        if i.size:
+            j = lead[i]
+            # The leader's state one reaction time of driver i ago.
+            s_j = self._delayed_other(i, j, 0)
+            v_j = self._delayed_other(i, j, 1)
+            a_j = self._delayed_other(i, j, 2)
+            tau = self.dr.reaction[i]
+            g = s_j + tau * v_j - z[0][i] - 0.5 * (self.sc.length[i] + self.sc.length[j])
+            g_est = g * np.exp(self.p.distance_error * self.w[0, i])
+            gap[i] = g_est
+            v_l[i] = v_j - self.p.speed_error * np.maximum(g_est, 0.0) * self.w[1, i]
+            a_l[i] = a_j
+        return gap, v_l, a_l
+
+    def _delayed_other(self, i: np.ndarray, j: np.ndarray, k: int) -> np.ndarray:
+        """Field k (0: s, 1: v, 2: a) of vehicles j as drivers i saw them, one reaction
+        time of i ago (linear between the stored steps; the oldest one before that)."""
+        h = len(self.history)
+        # history[-1] is now, history[-1 - m] m steps ago.
+        stack = np.stack([self.history[-1 - m][k] for m in range(h)])
+        i0 = np.minimum(self.back_i[i], h - 1)
+        i1 = np.minimum(self.back_i[i] + 1, h - 1)
+        f = self.back_f[i]
+        return (1 - f) * stack[i0, j] + f * stack[i1, j]
+
+    def _advance_errors(self) -> None:
+        """One step of the Wiener processes of correlation time ``error_time``
+        (stationary unit variance)."""
+        r = np.exp(-self.dt / self.p.error_time)
+        self.w = r * self.w + np.sqrt(1 - r * r) * self.rng.standard_normal(self.w.shape)
+
+    # -- geometry ---------------------------------------------------------------------
+
+    def _apparent(self, z):
+        """(e_y, width) of every vehicle as the others see it in their lanes: a driver
+        changing lanes also where it is going (its footprint at the target centre)."""
+        e_y, w = z[1].copy(), self.sc.width.astype(float).copy()
+        ch = np.isfinite(self.lc_to)
+        if ch.any():
+            lo = np.minimum(z[1][ch], self.lc_to[ch]) - 0.5 * w[ch]
+            hi = np.maximum(z[1][ch], self.lc_to[ch]) + 0.5 * w[ch]
+            e_y[ch], w[ch] = 0.5 * (lo + hi), hi - lo
+        return e_y, w
+
+    def _bands(self):
+        """Each driver's band: its lane, both lanes while it changes."""
+        half = 0.5 * self.sc.lane_width
+        lo, hi = self.home - half, self.home + half
+        ch = np.isfinite(self.lc_to)
+        lo[ch] = np.minimum(lo[ch], self.lc_to[ch] - half)
+        hi[ch] = np.maximum(hi[ch], self.lc_to[ch] + half)
+        return lo, hi
+
+    # -- the step ---------------------------------------------------------------------
+
+    def decide(self, t, z, u, kappa):
+        sc, p, dr = self.sc, self.p, self.dr
+        self.history.append((z[0].copy(), z[3].copy(), u[0].copy()))
+        self._advance_errors()
+        self._finish_lane_changes(t)
+        e_app, w_app = self._apparent(z)
+        lead, _ = geometry.leaders(z[0], e_app, w_app, sc.length, *self._bands())
+        gap, v_l, a_l = self._perceived_leader(z, u, lead)
+        want = eidm_acceleration(z[3], v_l, gap, a_l, dr)
+        emergency = want < -p.emergency_decel
+        jerk = np.where(emergency, p.emergency_jerk, p.jerk) * self.dt
+        a = np.clip(want, u[0] - jerk, u[0] + jerk)
+        a = np.maximum(a, -self.max_brake)
+        if p.lane_changes:
+            self._start_lane_changes(t, z, u, e_app, w_app)
+        return a, self._steer(t, z, kappa)
+
+    def _steer(self, t, z, kappa):
+        y_ref = self.home.copy()
+        psi_ref = np.zeros_like(y_ref)
+        curv = np.zeros_like(y_ref)
+        gy, gpsi = np.full_like(y_ref, self.gains[0]), np.full_like(y_ref, self.gains[1])
+        ch = np.isfinite(self.lc_to)
+        if ch.any():
+            T = self.dr.lc_duration[ch]
+            frac, rate, acc = quintic((t - self.lc_t0[ch]) / T)
+            span = self.lc_to[ch] - self.lc_from[ch]
+            v = np.maximum(z[3][ch], LC_PATH_V_MIN)
+            y_ref[ch] = self.lc_from[ch] + span * frac
+            psi_ref[ch] = np.arctan2(span * rate / T, v)
+            curv[ch] = span * acc / T**2 / v**2
+            gy[ch], gpsi[ch] = self.p.lc_gain_y, self.p.lc_gain_psi
+        return lane_keeping_steer(z, kappa, self.sc.wheelbase, y_ref, gy, gpsi, psi_ref, curv)
+
+    def _finish_lane_changes(self, t):
+        done = np.isfinite(self.lc_to) & (t - self.lc_t0 >= self.dr.lc_duration)
+        self.home[done] = self.lc_to[done]
+        self.lc_from[done] = self.lc_to[done] = self.lc_t0[done] = np.nan
+
+    def _start_lane_changes(self, t, z, u, e_app, w_app):
+        """MOBIL for every driver that may change now, towards the other lane."""
+        sc, p = self.sc, self.p
+        free = (self.npc & ~np.isfinite(self.lc_to)
+                & (t - self.last_change >= p.lc_cooldown)
+                & (np.abs(z[1] - self.home) < SETTLED_Y))
+        if not free.any():
+            return
+        go, lead_n, fol_n = mobil_decisions(z, u, e_app, w_app, self.home, sc, self.dr, p,
+                                            free)
+        for i in np.nonzero(go)[0]:
+            target = other_lane(self.home[i], sc.lanes)
+            self.lc_from[i], self.lc_to[i], self.lc_t0[i] = z[1][i], target, t
+            self.last_change[i] = t
+            self.changes.append({"t": round(float(t), 6), "row": int(i),
+                                 "from": float(self.home[i]), "to": float(target),
+                                 "leader": int(lead_n[i]), "follower": int(fol_n[i])})
+
+    def report(self, ids):
+        """The drivers' lane changes, and which of them cut in ahead of a CAV (the new
+        follower a CAV) or between two CAVs (the new leader one too)."""
+        cav = self.sc.is_cav
+
+        def vid(r):
+            return int(ids[r]) if r >= 0 else None
+        out = []
+        for ch in self.changes:
+            f, ld = ch["follower"], ch["leader"]
+            out.append({"t": ch["t"], "id": vid(ch["row"]), "to_tl": bool(
+                abs(ch["to"]) > abs(ch["from"])), "leader": vid(ld), "follower": vid(f),
+                "ahead_of_cav": bool(f >= 0 and cav[f]),
+                "between_cavs": bool(f >= 0 and cav[f] and ld >= 0 and cav[ld])})
+        return {"npc_lane_changes": len(out),
+                "cut_ins_ahead_of_cav": sum(c["ahead_of_cav"] for c in out),
+                "cut_ins_between_cavs": sum(c["between_cavs"] for c in out),
+                "lane_changes": out}
+
+
+def other_lane(centre: float, lanes: tuple[float, ...]) -> float:
+    """The centre of the lane next to the one at ``centre`` [m] (a scene has two)."""
+    return lanes[1] if abs(centre - lanes[0]) < abs(centre - lanes[1]) else lanes[0]
+
+
+def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
+                    p: TrafficParams, free: np.ndarray):
+    """MOBIL towards the other lane for the drivers ``free``: (change, new leader, new
+    follower) per vehicle (-1: none). The accelerations are EIDM's on the current
+    state with each driver's own parameters (a CAV's: the nominal driver's)."""
+    n = z.shape[1]
+    half = 0.5 * sc.lane_width
+    target = np.array([other_lane(h, sc.lanes) for h in home])
+    s, v, a = z[0], z[3], u[0]
+    length = sc.length
+    # Leaders and followers in the own lane and in the other one; followers are the
+    # leaders on the reversed road.
+    own = (home - half, home + half)
+    new = (target - half, target + half)
+    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own)
+    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own)
+    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new)
+    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new)
+
+    def acc(who, lead_row, gap):
+        """EIDM of vehicles ``who`` behind ``lead_row`` (-1: free road) at ``gap``."""
+        has = lead_row >= 0
+        lr = np.where(has, lead_row, who)
+        return eidm_acceleration(v[who], np.where(has, v[lr], v[who]),
+                                 np.where(has, gap, np.inf), np.where(has, a[lr], 0.0),
+                                 dr.pick(who))
+
+    def pair_gap(rear, front):
+        return s[front] - s[rear] - 0.5 * (length[front] + length[rear])
+
+    me = np.arange(n)
+    a_c = acc(me, lead_c, gap_c)
+    a_c_new = acc(me, lead_n, gap_n)
+    has_n, has_o = fol_n >= 0, fol_c >= 0
+    fn, fo = np.where(has_n, fol_n, me), np.where(has_o, fol_c, me)
+    # The new follower now follows the driver's new leader; after, the driver.
+    a_n = np.where(has_n, acc(fn, lead_n, np.where(lead_n >= 0, pair_gap(fn, np.where(
+        lead_n >= 0, lead_n, fn)), np.inf)), 0.0)
+    a_n_new = np.where(has_n, acc(fn, me, gap_fn), 0.0)
+    # The old follower now follows the driver; after, the driver's old leader.
+    a_o = np.where(has_o, acc(fo, me, gap_fc), 0.0)
+    a_o_new = np.where(has_o, acc(fo, lead_c, np.where(lead_c >= 0, pair_gap(fo, np.where(
+        lead_c >= 0, lead_c, fo)), np.inf)), 0.0)
+    safe = ((~has_n | ((gap_fn > 0) & (a_n_new >= -p.b_safe)))
+            & ((lead_n < 0) | (gap_n > 0)) & (a_c_new >= -p.b_safe))
+    gain = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness)
+    return free & safe & (gain > p.threshold), lead_n, fol_n
