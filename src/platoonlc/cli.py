@@ -408,14 +408,28 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, var
 @click.option("--location", default=None, help="Site of a combined NGSIM file.")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
               default=Path("out/calibration"), show_default=True)
-def calibrate_cmd(data: Path, location: str | None, out: Path) -> None:
-    """Fit the synthetic traffic model to NGSIM data and compare the scenes."""
+@click.option("--lc-scenes", type=click.IntRange(min=0), default=40, show_default=True,
+              help="Synthetic scenes on which to measure the human drivers' lane-change "
+                   "rate ([traffic] of the default preset and --config); 0: do not.")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="TOML file overriding the default preset ([traffic]).")
+def calibrate_cmd(data: Path, location: str | None, out: Path, lc_scenes: int,
+                  config_path: Path | None) -> None:
+    """Fit the synthetic traffic model to NGSIM data and compare the scenes; measure the
+    lane-change rate of the data and of human drivers on synthetic scenes."""
     from platoonlc.experiment.calibration import run_calibration
 
-    res = run_calibration(data, out, location)
+    cfg = _load("default", config_path)
+    res = run_calibration(data, out, location, rate_scenes=lc_scenes, cfg=cfg)
     click.echo(json.dumps(res["model"], indent=2))
+    rates = res["lane_changes"]
+    if rates:
+        click.echo(f"lane changes per vehicle-hour: I-80 {rates['ngsim']['per_vehicle_hour']}, "
+                   f"synthetic {rates['synthetic']['per_vehicle_hour']} "
+                   f"(ratio {rates['ratio']})")
     click.echo(f"embedded model {'matches' if res['embedded_model_matches'] else 'differs'}; "
-               f"wrote {out}/model.json, comparison.md, comparison.png")
+               f"wrote {out}/model.json, comparison.md, comparison.png"
+               + (", lane_changes.md" if rates else ""))
 
 
 @cli.command("compare")

@@ -58,7 +58,11 @@ class TrafficParams:
         model: ``"eidm"``, the paper's NPC (EIDM on the current state, lane keeping), or
             ``"human"`` (:mod:`platoonlc.traffic.human`).
         reaction_min, reaction_max: each driver's reaction time T', drawn uniformly from
-            this range [s] (HDM: 0.3-1.2 s).
+            this range [s]. HDM has 0.3-1.2 s, but its drivers reach 1.2 s through
+            multi-anticipation (they watch several vehicles ahead), which is not modelled
+            here: with one leader, EIDM's T = 1 s and reaction times up to 1.2 s, plain car
+            following on 10 synthetic scenes had 4 collisions among the drivers, up to
+            0.8 s none (docs/traffic.md).
         distance_error: V_s, the relative standard deviation of a gap estimate [-] (HDM:
             0.1).
         speed_error: sigma_r, the standard deviation of the approach-rate estimate per
@@ -77,18 +81,28 @@ class TrafficParams:
         politeness_min, politeness_max: MOBIL's politeness p, drawn uniformly per driver
             [-] (Kesting et al. 2007: 0-0.5).
         b_safe: MOBIL's safety criterion [m/s^2] (4).
-        threshold: MOBIL's switching threshold da_th [m/s^2] (0.1-0.2).
+        threshold: MOBIL's switching threshold da_th [m/s^2]. Kesting et al. use
+            0.1-0.2; 0.5 brings the lane-change rate of the synthetic scenes to that of
+            the I-80 data (``platoonlc calibrate``, docs/traffic.md).
+        accept_time: the smallest gap a driver accepts ahead of and behind itself in the
+            other lane, beyond the jam distance s0 of the driver behind, in seconds of
+            that driver's speed [s]. (EIDM's constant-acceleration heuristic judges a 1-m
+            gap behind a faster car safe, and MOBIL would take it; an assumption, below
+            the 1-1.5 s critical gaps measured on freeways, which congested merges
+            undercut.)
         lc_min, lc_max: the duration of a lane change, drawn uniformly per driver [s]
             (human highway lane changes take 3-5 s, Toledo and Zohar 2007).
         lc_cooldown: a driver changes lanes at most once in this long [s]; the first
             possible change of each driver falls uniformly in [0, lc_cooldown].
+        decision_period: a driver weighs a lane change once in this long [s] (at a
+            phase of its own), not at every step.
         lc_gain_y, lc_gain_psi: the lateral [rad/m] and heading [rad/rad] feedback of
             the lane-change steering, beside its feed-forward.
     """
 
     model: str = "eidm"
     reaction_min: float = 0.3
-    reaction_max: float = 1.2
+    reaction_max: float = 0.8
     distance_error: float = 0.1
     speed_error: float = 0.01
     error_time: float = 20.0
@@ -104,10 +118,12 @@ class TrafficParams:
     politeness_min: float = 0.0
     politeness_max: float = 0.5
     b_safe: float = 4.0
-    threshold: float = 0.2
+    threshold: float = 0.5
+    accept_time: float = 0.5
     lc_min: float = 3.0
     lc_max: float = 5.0
     lc_cooldown: float = 8.0
+    decision_period: float = 0.5
     lc_gain_y: float = 0.1
     lc_gain_psi: float = 1.0
 
@@ -120,11 +136,12 @@ class TrafficParams:
                 raise ConfigError(f"traffic.{lo} must be >= 0 and <= traffic.{hi}, got "
                                   f"{getattr(self, lo)!r} and {getattr(self, hi)!r}")
         for name in ("error_time", "jerk", "emergency_decel", "emergency_jerk", "b_safe",
-                     "lc_min"):
+                     "lc_min", "decision_period"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"traffic.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("distance_error", "speed_error", "cv_T", "cv_s0", "cv_a", "cv_b",
-                     "cv_v0", "threshold", "lc_cooldown", "lc_gain_y", "lc_gain_psi"):
+                     "cv_v0", "threshold", "accept_time", "lc_cooldown", "lc_gain_y",
+                     "lc_gain_psi"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"traffic.{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -223,6 +240,9 @@ class HumanTraffic(TrafficModel):
         self.lc_to = np.full(n, np.nan)  # ... to the centre of [m] ...
         self.lc_t0 = np.full(n, np.nan)  # ... since [s]
         self.last_change = drivers.first_change - params.lc_cooldown
+        # Each driver weighs a change every `period` steps, at its own phase.
+        self.period = max(int(round(params.decision_period / dt)), 1)
+        self.phase = np.arange(n) % self.period
         self.changes: list[dict] = []
 
     # -- perception -------------------------------------------------------------------
@@ -334,14 +354,18 @@ class HumanTraffic(TrafficModel):
     def _start_lane_changes(self, t, z, u, e_app, w_app):
         """MOBIL for every driver that may change now, towards the other lane."""
         sc, p = self.sc, self.p
-        free = (self.npc & ~np.isfinite(self.lc_to)
+        step = int(round(t / self.dt))
+        free = (self.npc & ~np.isfinite(self.lc_to) & ((step + self.phase) % self.period == 0)
                 & (t - self.last_change >= p.lc_cooldown)
                 & (np.abs(z[1] - self.home) < SETTLED_Y))
         if not free.any():
             return
-        go, lead_n, fol_n = mobil_decisions(z, u, e_app, w_app, self.home, sc, self.dr, p,
-                                            free)
-        for i in np.nonzero(go)[0]:
+        go, gain, lead_n, fol_n = mobil_decisions(z, u, e_app, w_app, self.home, sc,
+                                                  self.dr, p, free)
+        # One change a step, the most worthwhile: the others decide again next step, when
+        # they see it under way (two drivers would otherwise take the same gap at once).
+        if go.any():
+            i = int(np.argmax(np.where(go, gain, -np.inf)))
             target = other_lane(self.home[i], sc.lanes)
             self.lc_from[i], self.lc_to[i], self.lc_t0[i] = z[1][i], target, t
             self.last_change[i] = t
@@ -376,8 +400,8 @@ def other_lane(centre: float, lanes: tuple[float, ...]) -> float:
 
 def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
                     p: TrafficParams, free: np.ndarray):
-    """MOBIL towards the other lane for the drivers ``free``: (change, new leader, new
-    follower) per vehicle (-1: none). The accelerations are EIDM's on the current
+    """MOBIL towards the other lane for the drivers ``free``: (change, incentive [m/s^2],
+    new leader, new follower) per vehicle (-1: none). The accelerations are EIDM's on the current
     state with each driver's own parameters (a CAV's: the nominal driver's)."""
     n = z.shape[1]
     half = 0.5 * sc.lane_width
@@ -417,7 +441,11 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     a_o = np.where(has_o, acc(fo, me, gap_fc), 0.0)
     a_o_new = np.where(has_o, acc(fo, lead_c, np.where(lead_c >= 0, pair_gap(fo, np.where(
         lead_c >= 0, lead_c, fo)), np.inf)), 0.0)
-    safe = ((~has_n | ((gap_fn > 0) & (a_n_new >= -p.b_safe)))
-            & ((lead_n < 0) | (gap_n > 0)) & (a_c_new >= -p.b_safe))
+    # Safe: the new follower brakes no harder than b_safe, the driver neither, and both
+    # gaps are ones a driver accepts (accept_time).
+    lag_ok = gap_fn >= dr.s0[fn] + p.accept_time * v[fn]
+    lead_ok = gap_n >= dr.s0 + p.accept_time * v
+    safe = ((~has_n | (lag_ok & (a_n_new >= -p.b_safe)))
+            & ((lead_n < 0) | lead_ok) & (a_c_new >= -p.b_safe))
     gain = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness)
-    return free & safe & (gain > p.threshold), lead_n, fol_n
+    return free & safe & (gain > p.threshold), gain, lead_n, fol_n
