@@ -319,3 +319,54 @@ def test_the_kill_and_resume_check_sees_a_changed_or_missing_run(uninterrupted, 
     assert diff["summary_differs"] == [[0, "passive"]]
     assert sorted(diff["inputs_differ"]) == [[1, "facilitator"], [1, "passive"]]
     assert diff["missing"] == [[2, "facilitator"]]
+
+
+def _children_of(pid: int) -> list[int]:
+    """Process ids of every process whose parent is ``pid`` (workers, resource tracker)."""
+    out = []
+    for child in Path("/proc").iterdir():
+        if child.name.isdigit():
+            try:
+                stat = (child / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(stat[1]) == pid:
+                out.append(int(child.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie waiting for its reaper has ended)."""
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] \
+            != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killing_the_benchmark_leaves_no_process_behind(uninterrupted, tmp_path, sig):
+    out = tmp_path / f"orphans-{sig.name}"
+    proc = subprocess.Popen([EXE, *ARGS, "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 240
+    workers: list[int] = []
+    while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        workers = _workers_of(proc.pid)
+        time.sleep(0.05)
+    assert len(workers) == 2, "the benchmark started no workers"
+    children = _children_of(proc.pid)
+    os.kill(proc.pid, sig)  # the parent alone, as `kill` or the OOM killer would
+    _, err = proc.communicate(timeout=30)
+    if sig == signal.SIGTERM:  # handled as Ctrl-C: one line, the status of an abort
+        assert proc.returncode == 130 and "aborted" in err
+    gone = time.monotonic() + 10
+    while any(_alive(c) for c in children) and time.monotonic() < gone:
+        time.sleep(0.1)
+    left = [c for c in children if _alive(c)]
+    assert not left, f"processes left behind: {left}"
+    # What was stored resumes to the uninterrupted results.
+    r = run(*ARGS, "--workers", "2", "--out", str(out), "--resume")
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))

@@ -99,6 +99,38 @@ def _error_text(exc: BaseException) -> str:
     return " ".join(f"{type(exc).__name__}: {exc}".split())
 
 
+#: Linux's prctl option that sends a process a signal when its parent dies.
+PR_SET_PDEATHSIG = 1
+#: How often a worker without prctl looks whether its parent is still there [s].
+PARENT_POLL_S = 1.0
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker's initializer: end the worker when the benchmark process that started it
+    dies (SIGKILL included), instead of running on as an orphan that holds the parent's
+    output open. On Linux the kernel sends it SIGKILL (prctl PR_SET_PDEATHSIG); elsewhere
+    a daemon thread looks for the parent every PARENT_POLL_S."""
+    import ctypes
+    import ctypes.util
+    import signal
+    import threading
+    import time
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        armed = libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(PARENT_POLL_S)
+            os._exit(1)
+        threading.Thread(target=watch, daemon=True).start()
+
+
 def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
            on_done: Callable[[Job, tuple], None],
            on_error: Callable[[Job, str], None], save: bool = False) -> None:
@@ -115,7 +147,8 @@ def _pool_round(todo: deque, scenes: list[Scene], cfg: Config, workers: int, on_
     """Run the jobs of the queue ``todo`` on one pool; True if a worker died (the jobs
     left in ``todo`` want a fresh pool)."""
     broken = False
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
         running = {}
 
         def submit() -> bool:
