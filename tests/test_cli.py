@@ -401,6 +401,9 @@ _BAD_CONFIGS = [
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
     (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
     (b"[planner]\nbrake_jerk = -2\n", "planner.brake_jerk"),
+    (b"[simulation]\ndt = 100.0\n[planner]\ndt = 100.0\n", "at least one step"),
+    (b"[traffic]\nmodel = \"sumo\"\n", "traffic.model"),
+    (b"[traffic]\nreaction_min = 2.0\n", "traffic.reaction_min"),
 ]
 
 
@@ -507,3 +510,26 @@ def test_demo_runs_both_strategies_and_a_config_files_duration_wins(tmp_path):
             summary = json.loads((out / strategy / "summary.json").read_text())
             assert summary["config"]["simulation"]["duration"] == 0.5
             assert summary["config"]["plant"]["model"] == "single_track"  # the default car
+
+
+@pytest.mark.parametrize("args, says", [
+    (["simulate", "--strategy", "passive", "--out", ""], "'--out': must not be empty"),
+    (["benchmark", "--source", "synthetic", "--count", "1", "--out", ""],
+     "'--out': must not be empty"),
+    (["scenes", "--count", "1", "--out", " "], "'--out': must not be empty"),
+    (["simulate", "--strategy", "passive", "--out", "OUT", "--scene", ""],
+     "--scene must not be empty"),
+    (["simulate", "--strategy", "passive", "--out", "OUT", "--duration", "0.01"],
+     "shorter than one step"),
+    (["benchmark", "--source", "synthetic", "--count", "1", "--out", "OUT", "--duration",
+      "0.01"], "shorter than one step"),
+])
+def test_empty_paths_and_zero_step_runs_are_refused(tmp_path, args, says):
+    # An unset $OUT must not write into the current directory; a run of no step has
+    # nothing to measure. Both are refused before anything runs (issue 23).
+    args = [str(tmp_path / "out") if a == "OUT" else a for a in args]
+    r = subprocess.run([EXE, *args], capture_output=True, text=True, cwd=tmp_path,
+                       timeout=120)
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []

@@ -42,6 +42,16 @@ EXIT_USAGE = 2
 EXIT_RUN_ERRORS = 1
 
 
+class _Path(click.Path):
+    """``click.Path`` that refuses an empty value: ``--out ""`` (an unset ``$OUT``) would
+    otherwise write into the current directory."""
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, str) and not value.strip():
+            self.fail("must not be empty", param, ctx)
+        return super().convert(value, param, ctx)
+
+
 def _check_duration(duration: float) -> None:
     if not 0 < duration <= MAX_DURATION_S:
         raise ConfigError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {duration!r}")
@@ -52,6 +62,9 @@ def _with_options(cfg: Config, duration: float | None = None,
     """Apply the command-line overrides of the config file."""
     if duration is not None:
         _check_duration(duration)
+        if round(duration / cfg.simulation.dt) < 1:
+            raise ConfigError(f"--duration {duration!r} s is shorter than one step "
+                              f"({cfg.simulation.dt!r} s)")
         cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=duration))
     if solver is not None:
         cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver=solver))
@@ -66,7 +79,7 @@ def _solver_option(fn):
 
 def _config_options(fn):
     """``--preset NAME`` and ``--config FILE`` (the file overrides the preset's fields)."""
-    fn = click.option("--config", "config", type=click.Path(dir_okay=False, path_type=Path),
+    fn = click.option("--config", "config", type=_Path(dir_okay=False, path_type=Path),
                       default=None, help="TOML file overriding parameters of the preset.")(fn)
     return click.option("--preset", type=click.Choice(PRESETS), default="default",
                         show_default=True,
@@ -171,7 +184,7 @@ DEMO_DURATION_S = 40.0
 
 
 @cli.command()
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
+@click.option("--out", "out", type=_Path(file_okay=False, path_type=Path),
               default=Path("out/demo"), show_default=True, help="Output folder.")
 @_config_options
 @click.option("--duration", type=float, default=None,
@@ -200,7 +213,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 
 @cli.command("simulate")
 @click.option("--strategy", required=True, callback=_strategy_option, help=STRATEGY_HELP)
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_config_options
 @click.option("--scene", "scene_spec", default=None,
@@ -214,6 +227,8 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
     """Run one strategy on one scene and write its results."""
     _claim(out, force, ["summary.json", "trajectories.csv"])
     cfg = _with_options(_load(preset, config), duration, solver)
+    if scene_spec is not None and not scene_spec.strip():
+        raise ConfigError("--scene must not be empty (leave it out for the built-in scene)")
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
@@ -273,7 +288,7 @@ def _source_options(fn):
     fn = click.option("--count", type=int, required=True, help="Number of scenes.")(fn)
     fn = click.option("--location", default=None,
                       help="Site of a combined NGSIM file (default: the only one).")(fn)
-    fn = click.option("--data", type=click.Path(dir_okay=False, path_type=Path), default=None,
+    fn = click.option("--data", type=_Path(dir_okay=False, path_type=Path), default=None,
                       help="NGSIM trajectory file (any public layout).")(fn)
     fn = click.option("--source", type=click.Choice(SOURCES), default="synthetic",
                       show_default=True)(fn)
@@ -282,7 +297,7 @@ def _source_options(fn):
 
 @cli.command("scenes")
 @_source_options
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), required=True,
               help="Scenes file to write (JSON lines).")
 def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, side, out) -> None:
     """Draw scenes by the paper's rule (NGSIM) or from the calibrated generator."""
@@ -315,7 +330,7 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--backend", type=click.Choice(("local", "ray")), default="local",
               show_default=True, help="Worker processes, or a Ray cluster.")
 @click.option("--ray-address", default=None, help="Join this Ray cluster (default: start one).")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @_config_options
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
@@ -382,7 +397,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
 @click.option("--strategies", default="passive,facilitator", show_default=True,
               help="Comma-separated strategies, or all: " + STRATEGY_HELP)
 @click.option("--workers", type=int, default=1, show_default=True)
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), required=True)
+@click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, variants, strategies,
@@ -405,15 +420,15 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, var
 
 
 @cli.command("calibrate")
-@click.option("--data", type=click.Path(dir_okay=False, path_type=Path), required=True,
+@click.option("--data", type=_Path(dir_okay=False, path_type=Path), required=True,
               help="NGSIM trajectory file (any public layout).")
 @click.option("--location", default=None, help="Site of a combined NGSIM file.")
-@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path),
+@click.option("--out", "out", type=_Path(file_okay=False, path_type=Path),
               default=Path("out/calibration"), show_default=True)
 @click.option("--lc-scenes", type=click.IntRange(min=0), default=40, show_default=True,
               help="Synthetic scenes on which to measure the human drivers' lane-change "
                    "rate ([traffic] of the default preset and --config); 0: do not.")
-@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--config", "config_path", type=_Path(dir_okay=False, path_type=Path),
               default=None, help="TOML file overriding the default preset ([traffic]).")
 def calibrate_cmd(data: Path, location: str | None, out: Path, lc_scenes: int,
                   config_path: Path | None) -> None:
@@ -435,8 +450,8 @@ def calibrate_cmd(data: Path, location: str | None, out: Path, lc_scenes: int,
 
 
 @cli.command("compare")
-@click.argument("ref", type=click.Path(file_okay=False, path_type=Path))
-@click.argument("other", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("ref", type=_Path(file_okay=False, path_type=Path))
+@click.argument("other", type=_Path(file_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def compare_cmd(ref, other, as_json) -> None:
     """Compare two benchmark folders run by run (REF is the reference, e.g. --solver ipopt):
@@ -534,7 +549,7 @@ def _load_run(run_dir: Path, run: str | None):
 
 
 @cli.command("audit")
-@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("run_dir", type=_Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
               help="A run of a benchmark folder saved with --save-trajectories.")
 @click.option("--mu", type=click.FloatRange(0.05, 1.5), default=0.9, show_default=True,
@@ -557,10 +572,10 @@ def audit_cmd(run_dir: Path, run: str | None, mu: float) -> None:
 
 
 @cli.command("replay")
-@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("run_dir", type=_Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
               help="A run of a benchmark folder saved with --save-trajectories.")
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), default=None,
               help="The page to write (default: RUN_DIR/replay.html, or "
                    "RUN_DIR/replay-SCENE__STRATEGY.html for --run).")
 def replay_cmd(run_dir: Path, run: str | None, out: Path | None) -> None:
@@ -574,12 +589,12 @@ def replay_cmd(run_dir: Path, run: str | None, out: Path | None) -> None:
 
 
 @cli.command("animate")
-@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("run_dir", type=_Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
               help="A run of a benchmark folder saved with --save-trajectories.")
 @click.option("--format", "fmt", type=click.Choice(("gif", "mp4")), default="gif",
               show_default=True)
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), default=None,
               help="The file to write (default: RUN_DIR/animation.FORMAT).")
 @click.option("--fps", type=int, default=10, show_default=True,
               help="Frames per second of the file (the run is sampled at this rate).")
@@ -596,12 +611,12 @@ def animate_cmd(run_dir: Path, run: str | None, fmt: str, out: Path | None, fps:
 
 
 @cli.command("export")
-@click.argument("run_dir", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("run_dir", type=_Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
               help="A run of a benchmark folder saved with --save-trajectories.")
 @click.option("--format", "fmt", type=click.Choice(("commonroad",)), default="commonroad",
               show_default=True)
-@click.option("--out", "out", type=click.Path(dir_okay=False, path_type=Path), required=True)
+@click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), required=True)
 def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path) -> None:
     """Export a run: the scene and every vehicle's trajectory as a CommonRoad scenario."""
     from platoonlc.viz.commonroad import export_commonroad

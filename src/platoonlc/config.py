@@ -409,6 +409,9 @@ class SimulationParams:
             raise ConfigError(f"simulation.seed must be >= 0, got {self.seed!r}")
         if not self.dt > 0:
             raise ConfigError(f"simulation.dt must be > 0, got {self.dt!r}")
+        if round(self.duration / self.dt) < 1:
+            raise ConfigError(f"simulation.duration ({self.duration!r} s) must be at least "
+                              f"one step of simulation.dt ({self.dt!r} s)")
         if not self.npc_max_brake > 0:
             raise ConfigError(
                 f"simulation.npc_max_brake must be > 0, got {self.npc_max_brake!r}"
