@@ -240,8 +240,18 @@ def test_lane_leaders_see_the_target_lane_before_the_bodies_overlap():
     lead, gap, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8,
                                         np.array([False]))
     assert lead[0] == -1 and np.isinf(gap[0]) and not concerned[0]
-    # Reaching into it (an aborted lane change on its way back) is enough.
+    # Reaching into it on the way there is enough (a lane change the planner gave up
+    # while the body still moves on) ...
     s, e_y, psi, w, ln = _entering(-1.5, -0.05)
+    lead, _, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
+    assert lead[0] == 1 and concerned[0]
+    # ... but not on the way out of it: the car ahead there is beside, ever further away.
+    s, e_y, psi, w, ln = _entering(-1.5, 0.05)
+    lead, _, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
+    assert lead[0] == -1 and not concerned[0]
+    # A centre still in the lane keeps it concerned whatever the heading (sway, or the start
+    # of a lane change out of it).
+    s, e_y, psi, w, ln = _entering(-2.2, 0.05)
     lead, _, concerned = lane_leaders(s, e_y, psi, w, ln, rows, -3.8, 3.8, np.array([False]))
     assert lead[0] == 1 and concerned[0]
     # Only the CAVs in ``rows`` are concerned.

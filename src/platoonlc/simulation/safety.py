@@ -38,8 +38,8 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     only once the two footprints overlap laterally, which a car entering a lane reaches
     a second or more after it has committed to it. Here a CAV looks ahead in the lane
     centred at ``lane`` [m] when its turned body reaches into that lane's band
-    (``lane_width`` [m] wide) or its planner is changing into it (``changing_into``, per
-    CAV in ``rows``).
+    (``lane_width`` [m] wide), unless its centre has left the band and it heads away from
+    the lane, or its planner is changing into it (``changing_into``, per CAV in ``rows``).
 
     Returns per vehicle (index of the leader in the lane or -1, bumper gap [m] or inf;
     vehicles the lane does not concern have none), and per CAV whether the lane concerns
@@ -48,8 +48,12 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     _, across = turned_extent(psi, length, width)
     lo, hi = lane - 0.5 * lane_width, lane + 0.5 * lane_width
     reaches = (e_y - 0.5 * across < hi) & (e_y + 0.5 * across > lo)
+    # A body that still reaches into a lane its centre has left and that it is heading away
+    # from (the end of a lane change) is not concerned with it: the car ahead there is
+    # beside it, laterally ever further. A car whose centre is in the lane always is.
+    leaving = (np.abs(e_y - lane) > 0.5 * lane_width) & ((e_y - lane) * np.sin(psi) > 0)
     concerned = np.zeros(s.size, bool)
-    concerned[rows] = reaches[rows] | np.asarray(changing_into, bool)
+    concerned[rows] = (reaches[rows] & ~leaving[rows]) | np.asarray(changing_into, bool)
     band_lo, band_hi = np.full(s.size, lo), np.full(s.size, hi)
     lead, gap = leaders(s, e_y, width, length, band_lo, band_hi)
     return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf), concerned[rows]
