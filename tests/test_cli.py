@@ -375,7 +375,11 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
     assert table[0]["strategies"]["facilitator"]["v2v_lost"] == 0
     assert table[1]["strategies"]["facilitator"]["v2v_lost"] > 0
     md = (out / "faults.md").read_text()
-    assert "| late-and-lossy | facilitator |" in md and "runs with AEB braking" in md
+    # every row says which faults were on and whether the emergency layer was
+    assert ("| late-and-lossy | V2V latency 4 steps; V2V loss 0.2 | on | facilitator |" in md
+            and "| nominal | none | on | passive |" in md and "runs with AEB braking" in md)
+    assert "Faults injected: V2V latency 4 steps; V2V loss 0.2." in (
+        out / "late-and-lossy" / "summary.md").read_text()
     assert (out / "late-and-lossy" / "summary.md").exists()
     for text, says in (("[bad.faults]\nv2v_loss = 2.0\n", "v2v_loss"),
                        ("[bad.faults]\nwarp = 1\n", "unknown config field"),
@@ -385,6 +389,27 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
                 "--out", str(tmp_path / "bad"))
         assert r.returncode == 2 and says in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_faults_in_the_config_are_named_in_every_report(tmp_path):
+    cfg = tmp_path / "lossy.toml"
+    cfg.write_text("[faults]\nv2v_loss = 0.3\n")
+    out = tmp_path / "plain"
+    r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+            "--strategies", "passive", "--config", str(cfg), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "Faults injected: V2V loss 0.3." in (out / "summary.md").read_text()
+    assert json.loads((out / "summary.json").read_text())["faults"] == "V2V loss 0.3"
+    # A fault campaign over such a config warns, and its nominal row is not labelled clean.
+    rows = tmp_path / "rows.toml"
+    rows.write_text("[nominal]\n")
+    out = tmp_path / "campaign"
+    r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+            "--strategies", "passive", "--config", str(cfg), "--faults", str(rows),
+            "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "warning" in r.stderr and "V2V loss 0.3" in r.stderr
+    assert "| nominal | V2V loss 0.3 | on | passive |" in (out / "faults.md").read_text()
 
 
 _BAD_CONFIGS = [

@@ -359,6 +359,10 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
         from platoonlc.experiment.faults import load_fault_rows, run_fault_campaign
 
         rows = load_fault_rows(faults, cfg)  # checked before any scene is drawn
+        if cfg.faults.active:
+            click.echo(f"platoonlc: warning: the configuration already injects faults "
+                       f"({cfg.faults.describe()}); every fault row, the nominal one too, "
+                       f"runs with them (faults.md says so)", err=True)
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
     t0 = time.perf_counter()
     if faults is not None:
@@ -376,7 +380,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
     try:
         _write_jsonl(out / "scenes.jsonl", scenes)
         summary = write_report(store.rows(), names, out, f"Table 3: {label}",
-                               f"{label}, seed {seed}, {draws} draws", store.errors())
+                               f"{label}, seed {seed}, {draws} draws", store.errors(),
+                               cfg.faults.describe())
     finally:
         store.close()
     click.echo((out / "summary.md").read_text(encoding="utf-8"))

@@ -475,6 +475,21 @@ class FaultParams:
         return bool(self.v2v_latency_steps or self.v2v_loss or self.sense_pos_sigma
                     or self.sense_speed_sigma or self.hard_brake_events)
 
+    def describe(self) -> str:
+        """The faults that are on, in words ("none" when none is), for reports."""
+        parts = []
+        if self.v2v_latency_steps:
+            parts.append(f"V2V latency {self.v2v_latency_steps} steps")
+        if self.v2v_loss:
+            parts.append(f"V2V loss {self.v2v_loss:g}")
+        if self.sense_pos_sigma or self.sense_speed_sigma:
+            parts.append(f"perception noise {self.sense_pos_sigma:g} m, "
+                         f"{self.sense_speed_sigma:g} m/s")
+        if self.hard_brake_events:
+            parts.append(f"{self.hard_brake_events} hard braking at "
+                         f"{self.hard_brake_decel:g} m/s² for {self.hard_brake_duration:g} s")
+        return "; ".join(parts) or "none"
+
 
 @dataclass(frozen=True)
 class EmergencyBrakeParams:

@@ -64,12 +64,14 @@ def load_fault_rows(spec: str | Path, base: Config) -> dict[str, Config]:
     return rows
 
 
-def fault_row(name: str, rows, strategies: list[str], summary: dict) -> dict:
-    """The table line of one fault row from its stored runs and their Table-3 summary
-    (:func:`write_report`): its figures, plus the collisions with a CAV at fault and the
-    plans the channel lost."""
+def fault_row(name: str, rows, strategies: list[str], summary: dict, cfg: Config) -> dict:
+    """The table line of one fault row from its stored runs, their Table-3 summary
+    (:func:`write_report`) and its config: its figures, the faults that were on and whether
+    the emergency layer was, plus the collisions with a CAV at fault and the plans the
+    channel lost."""
     df = results_frame(rows)
-    out = {"row": name, "strategies": {}}
+    out = {"row": name, "faults": cfg.faults.describe(), "aeb": cfg.aeb.enabled,
+           "strategies": {}}
     for s in strategies:
         r = summary["strategies"][s]
         d = df[df.strategy == s]
@@ -97,8 +99,9 @@ def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[st
     def row_of(name, store):
         runs = store.rows()
         summary = write_report(runs, strategies, out / name, f"Fault row {name}",
-                               f"{len(scenes)} scenes, faults {name}", store.errors())
-        return fault_row(name, runs, strategies, summary)
+                               f"{len(scenes)} scenes, fault row {name}", store.errors(),
+                               rows[name].faults.describe())
+        return fault_row(name, runs, strategies, summary, rows[name])
 
     def write(table):
         write_text_atomic(out / "faults.json", json.dumps(table, indent=2) + "\n")
@@ -110,14 +113,16 @@ def run_fault_campaign(scenes: list[Scene], strategies: list[str], rows: dict[st
 
 def faults_markdown(table: list[dict], strategies: list[str]) -> str:
     """One line per fault row and strategy."""
-    lines = ["| faults | strategy | completions | runs with a collision | of them a CAV at "
-             "fault | min TTC CAV-NPC [s] | solver failures | plans lost | runs with AEB braking "
-             "(CAV-steps) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| row | faults on | emergency layer | strategy | completions | runs with a "
+             "collision | of them a CAV at fault | min TTC CAV-NPC [s] | solver failures | "
+             "plans lost | runs with AEB braking (CAV-steps) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in table:
         for s in strategies:
             r = row["strategies"][s]
-            lines.append(f"| {row['row']} | {s} | {r['completions']} / {r['runs']} | "
+            aeb = "on" if row.get("aeb") else "off"
+            lines.append(f"| {row['row']} | {row.get('faults', '?')} | {aeb} | {s} | "
+                         f"{r['completions']} / {r['runs']} | "
                          f"{r['runs_with_collisions']} | {r['runs_with_cav_at_fault']} | "
                          f"{_fmt(r['min_ttc_cav_npc_s'])} | {r['solver_failures']} | "
                          f"{r['v2v_lost']} | {r['runs_with_aeb']} ({r['aeb_steps']}) |")

@@ -206,7 +206,8 @@ def _fmt(x, nd=2) -> str:
 
 def summary_markdown(summary: dict, title: str, source: str) -> str:
     """Table 3 with the paper's figures beside it."""
-    lines = [f"# {title}", "", f"Source: {source}; {summary['scenes']} scenes.", "",
+    lines = [f"# {title}", "", f"Source: {source}; {summary['scenes']} scenes.",
+             f"Faults injected: {summary.get('faults', 'none')}.", "",
              "| strategy | completions | mean completion time [s] | median [s] "
              "| paper: completions | paper: mean [s] | runs with collisions "
              "| solver failures |",
@@ -321,13 +322,15 @@ def completion_figure(df: pd.DataFrame, strategies: list[str], title: str):
 
 
 def write_report(rows, strategies: list[str], out: Path, title: str, source: str,
-                 errors: list[dict] | None = None) -> dict:
+                 errors: list[dict] | None = None, faults: str = "none") -> dict:
     """Write results.csv, summary.json, summary.md and completion_times.png into ``out``;
-    ``errors`` are the runs that failed (``ResultStore.errors``)."""
+    ``errors`` are the runs that failed (``ResultStore.errors``), ``faults`` the faults
+    that were on (:meth:`~platoonlc.config.FaultParams.describe`)."""
     df = results_frame(rows)
     write_text_atomic(out / "results.csv", df.to_csv(index=False))
     summary = summarise_results(df, strategies)
     summary["source"] = source
+    summary["faults"] = faults
     summary["errors"] = errors or []
     write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     write_text_atomic(out / "summary.md", summary_markdown(summary, title, source))
