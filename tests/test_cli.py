@@ -251,6 +251,16 @@ def _ngsim_cases(tmp_path):
     cases["metres.csv"] = "looks like it is in metres"
     with gzip.open(tmp_path / "real.csv.gz", "wt") as fh:
         fh.write(good.read_text())
+    blob = gzip.compress(good.read_bytes() * 100)
+    (tmp_path / "cut.csv.gz").write_bytes(blob[: len(blob) // 2])
+    cases["cut.csv.gz"] = "the gzip file is cut off"  # not taken for Ctrl-C
+    (tmp_path / "long.csv").write_text(text[0] + "\n" + "9" * 100_000 + "\n")
+    cases["long.csv"] = "long.csv:2: a line longer than"
+    (tmp_path / "id.csv").write_text("\n".join(text[:2] + ["9" * 20 + text[2][1:]]) + "\n")
+    cases["id.csv"] = "id.csv:3: column Vehicle_ID: 1e+20 is not an integer"
+    (tmp_path / "twice.csv").write_text("\n".join(
+        [text[0].replace("Time_Headway", "Local_Y")] + text[1:]) + "\n")
+    cases["twice.csv"] = "column Local_Y appears 2 times"
     return cases
 
 

@@ -155,3 +155,92 @@ def test_lanes_that_do_not_exist(tmp_path, lane):
 def test_missing_file(tmp_path):
     with pytest.raises(DataError, match="cannot read"):
         read_ngsim(tmp_path / "nope.csv")
+
+
+def _variant(path, transform):
+    """The site CSV fixture, each line passed through ``transform`` (as bytes)."""
+    good = write_site_csv(path.with_suffix(".good")).read_bytes()
+    path.write_bytes(transform(good))
+    return path
+
+
+@pytest.mark.parametrize("name, transform", [
+    ("bom", lambda b: b"\xef\xbb\xbf" + b),
+    ("trailing-comma", lambda b: b.replace(b"\n", b",\n")),
+    ("spreadsheet", lambda b: b.replace(b"\n", b",,\n")),
+    ("crlf", lambda b: b.replace(b"\n", b"\r\n")),
+    ("tsv", lambda b: b.replace(b",", b"\t")),
+    ("blank-lines", lambda b: b"\n\n" + b.replace(b"\n", b"\n\n", 2)),
+    ("latin-1-unused", lambda b: b.replace(b"Time_Headway", b"Time_Headway,Note").replace(
+        b"\n1,", b",caf\xe9\n1,")),
+    ("unused-twice", lambda b: b.replace(b"Time_Headway", b"Global_X")),
+])
+def test_valid_files_in_unusual_dress_read_like_the_plain_one(tmp_path, name, transform):
+    plain = read_ngsim(write_site_csv(tmp_path / "plain.csv")).table
+    got = read_ngsim(_variant(tmp_path / f"{name}.csv", transform)).table
+    np.testing.assert_allclose(plain.to_numpy(float), got.to_numpy(float), rtol=1e-6)
+
+
+def test_line_numbers_count_blank_lines(tmp_path):
+    # header, blank, row 1, blank, row 2, row 3 (vehicle 3, 20 ft/s): line 6 of the file
+    path = _variant(tmp_path / "blank.csv", lambda b: b.replace(b"\n", b"\n\n", 2)
+                    .replace(b",20.0,", b",fast,"))
+    with pytest.raises(DataError, match=r"blank.csv:6: column v_Vel: non-numeric value"):
+        read_ngsim(path)
+
+
+def test_a_pipe_reads_like_the_file(tmp_path):
+    import gzip
+    import os
+    import threading
+
+    plain = read_ngsim(write_site_csv(tmp_path / "plain.csv")).table
+    for payload in ((tmp_path / "plain.csv").read_bytes(),
+                    gzip.compress((tmp_path / "plain.csv").read_bytes())):
+        fifo = tmp_path / "fifo"
+        fifo.unlink(missing_ok=True)
+        os.mkfifo(fifo)
+        writer = threading.Thread(target=fifo.write_bytes, args=(payload,), daemon=True)
+        writer.start()
+        got: list = []
+        reader = threading.Thread(target=lambda out, f: out.append(read_ngsim(f).table),
+                                  args=(got, fifo), daemon=True)
+        reader.start()
+        reader.join(timeout=30)  # a reader that opens the pipe twice waits for ever
+        assert got, "the pipe was not read (opened twice?)"
+        got = got[0]
+        np.testing.assert_allclose(plain.to_numpy(float), got.to_numpy(float), rtol=1e-6)
+
+
+def _cut_gzip(path):
+    import gzip
+
+    blob = gzip.compress(b"".join(write_site_csv(path.with_suffix(".csv")).read_bytes()
+                                  for _ in range(1)) * 200)
+    path.write_bytes(blob[: len(blob) // 2])
+
+
+@pytest.mark.parametrize("make, message", [
+    (_cut_gzip, "the gzip file is cut off"),
+    (lambda p: _variant(p, lambda b: b.replace(b"\n1,11,", b"," + b"9" * 40_000 + b"\n1,11,")),
+     r":4: a line longer than 4096 bytes"),
+    (lambda p: _variant(p, lambda b: b"x" * 5_000_000), r":1: a line longer than 4096 bytes"),
+    (lambda p: _variant(p, lambda b: b.replace(b"\n2,11,", b"\n99999999999999999999,11,")),
+     r":6: column Vehicle_ID: 1e\+20 is not an integer from 0 to 2147483647"),
+    (lambda p: _variant(p, lambda b: b.replace(b"Time_Headway", b"Local_Y")),
+     r":1: column Local_Y appears 2 times \(columns 6, 18\)"),
+    (lambda p: _variant(p, lambda b: b"\x00\x01" + b), "not a text file"),
+    (lambda p: _variant(p, lambda b: b.replace(b",30.0,", b",-inf,", 1)),
+     r":2: column v_Vel: not a finite value: -inf"),
+    (lambda p: _variant(p, lambda b: b.replace(b",2,0,0,0,0\n", b",0,0,0,0,0\n", 1)),
+     r":2: column Lane_ID: lane 0 does not exist"),
+])
+def test_damaged_files_get_one_line_naming_the_problem(tmp_path, make, message):
+    path = tmp_path / "bad.csv.gz"
+    if make is not _cut_gzip:
+        path = tmp_path / "bad.csv"
+    make(path)
+    with pytest.raises(DataError, match=message) as err:
+        read_ngsim(path)
+    text = str(err.value)
+    assert "\n" not in text and "np." not in text and str(path) in text

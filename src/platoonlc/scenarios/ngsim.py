@@ -13,13 +13,20 @@ else. ``Local_Y`` is the front bumper; the returned ``s`` is the vehicle centre.
 width of 0 (the camera-6 re-extraction fills neither) becomes :data:`DEFAULT_LENGTH` /
 :data:`DEFAULT_WIDTH`.
 
-Bad input raises :class:`~platoonlc.errors.DataError` with one line naming the file, the line
-or column, and the problem.
+The file may be gzip-compressed or a pipe (``--data <(zcat f.gz)``); a CSV header may be
+comma- or tab-separated, start with a byte-order mark, and carry unnamed or repeated columns
+that are not read (a spreadsheet's trailing separators); rows may end in one separator more
+than the header; blank lines are skipped and counted, so line numbers in messages are the
+file's. Bad input raises :class:`~platoonlc.errors.DataError` with one line naming the file,
+the line or column, and the problem: lines longer than :data:`MAX_LINE_BYTES` (checked over
+the raw bytes before parsing), a binary or cut-off file, a needed column twice, ids beyond
+:data:`MAX_ID`.
 """
 
 from __future__ import annotations
 
 import gzip
+import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +47,16 @@ DEFAULT_WIDTH = 1.9
 CHUNK_ROWS = 250_000
 #: The first bytes of a gzip file.
 GZIP_MAGIC = b"\x1f\x8b"
+#: The longest line accepted [bytes]: an NGSIM row is about 100-250 bytes; a longer line
+#: is a damaged or foreign file, refused before the parser would try to hold it.
+MAX_LINE_BYTES = 4096
+#: Bytes per block of the line-length scan.
+SCAN_BLOCK = 1 << 20
+NEWLINE = ord("\n")
+BOM = "\ufeff"
+#: The largest vehicle or frame id accepted (NGSIM ids are below 10^5; a larger one is a
+#: damaged cell).
+MAX_ID = 2**31 - 1
 #: Below this median vehicle length [m] (after the feet-to-metres conversion) the file is
 #: taken to be in metres already: the shortest cars are about 3.5 m (11.5 ft); a file in
 #: metres converted as feet gives about 1.4 m for a 4.5-m car.
@@ -86,74 +103,205 @@ class Trajectories:
         return sorted(int(x) for x in self.table["lane"].unique())
 
 
-def _compression(path: Path) -> str | None:
-    """``gzip`` if ``path`` is gzip-compressed (a ``.gz`` name must be), else None."""
+@dataclass(frozen=True)
+class _Source:
+    """Where the bytes of an NGSIM file come from.
+
+    A regular file is read from its path (twice: a scan, then the parse). Anything else (a
+    FIFO, ``--data <(zcat f.gz)``) can be read only once, so it is read whole into ``data``
+    and decompressed there.
+    """
+
+    path: Path
+    compression: str | None
+    data: bytes | None = None
+
+    def binary(self):
+        """A binary stream of the (decompressed) text."""
+        if self.data is not None:
+            return io.BytesIO(self.data)
+        return gzip.open(self.path, "rb") if self.compression else self.path.open("rb")
+
+    def for_pandas(self) -> tuple[object, str | None]:
+        """What :func:`pandas.read_csv` reads, and its compression."""
+        if self.data is not None:
+            return io.BytesIO(self.data), None
+        return self.path, self.compression
+
+
+def _open(path: Path) -> _Source:
+    """The source of ``path``: gzip-compressed or not (a ``.gz`` name must be), whole in
+    memory if it is not a regular file."""
     try:
+        regular = path.is_file()
         with path.open("rb") as fh:
-            magic = fh.read(2)
-    except OSError as exc:
-        raise DataError(f"{path}: cannot read ({exc.strerror})") from None
-    if magic == GZIP_MAGIC:
-        return "gzip"
-    if path.suffix.lower() == ".gz":
-        raise DataError(f"{path}: named .gz but not gzip-compressed")
-    return None
-
-
-def _first_line(path: Path) -> str:
-    try:
-        opener = gzip.open if _compression(path) == "gzip" else open
-        with opener(path, "rt", encoding="utf-8", errors="replace") as fh:
-            for line in fh:
-                if line.strip():
-                    return line
+            raw = fh.read(2) if regular else fh.read()
     except OSError as exc:
         raise DataError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    raise DataError(f"{path}: empty file")
+    compression = "gzip" if raw[:2] == GZIP_MAGIC else None
+    if compression is None and path.suffix.lower() == ".gz":
+        raise DataError(f"{path}: named .gz but not gzip-compressed")
+    if regular:
+        return _Source(path, compression)
+    if compression:
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError) as exc:
+            raise DataError(f"{path}: cannot read ({_gzip_problem(exc)})") from None
+    return _Source(path, None, raw)
+
+
+def _gzip_problem(exc: Exception) -> str:
+    return ("the gzip file is cut off" if isinstance(exc, EOFError)
+            else str(exc) or type(exc).__name__)
+
+
+def _scan(src: _Source) -> tuple[str, int]:
+    """The first non-blank line and the number of blank lines before it, once every line of
+    the file is checked to be at most :data:`MAX_LINE_BYTES` long and its first block to
+    hold no NUL byte (a binary file). The check runs over the raw bytes in blocks, so a
+    file of one endless line is refused before the parser would try to hold it."""
+    line_no, run, first_block = 1, 0, True
+    try:
+        with src.binary() as fh:
+            while block := fh.read(SCAN_BLOCK):
+                buf = np.frombuffer(block, np.uint8)
+                if first_block and (buf == 0).any():
+                    raise DataError(f"{src.path}: not a text file (it holds NUL bytes)")
+                first_block = False
+                ends = np.flatnonzero(buf == NEWLINE)
+                lengths = np.diff(ends, prepend=-1)
+                if lengths.size:
+                    lengths[0] += run
+                    run = buf.size - 1 - int(ends[-1])
+                else:
+                    run += buf.size
+                over = np.flatnonzero(lengths > MAX_LINE_BYTES + 1)
+                if over.size or run > MAX_LINE_BYTES:
+                    at = line_no + (int(over[0]) if over.size else ends.size)
+                    raise DataError(f"{src.path}:{at}: a line longer than {MAX_LINE_BYTES} "
+                                    f"bytes (an NGSIM row has about 200)")
+                line_no += ends.size
+        with src.binary() as fh:
+            for i, raw in enumerate(fh):
+                line = raw.decode("utf-8", "replace")
+                if i == 0:
+                    line = line.removeprefix(BOM)
+                if line.strip():
+                    return line, i
+    except (OSError, EOFError) as exc:
+        raise DataError(f"{src.path}: cannot read ({_gzip_problem(exc)})") from None
+    raise DataError(f"{src.path}: empty file")
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """How a file is laid out: ``name`` (``site_csv``, ``text`` or ``combined_csv``), the
+    column ``sep``, the ``header`` (None for the headerless text layout) and the number of
+    blank lines before the first line (``skip``)."""
+
+    name: str
+    sep: str
+    header: list[str] | None
+    skip: int
 
 
 def detect_layout(path: Path) -> tuple[str, list[str] | None]:
     """The layout of ``path`` and its header (None for the headerless text layout)."""
-    line = _first_line(path).strip()
-    if "," in line:
-        header = [c.strip().strip('"') for c in line.split(",")]
-        lower = {c.lower() for c in header}
-        if not any(re.search(r"[a-z]", c) for c in lower):
-            raise DataError(f"{path}:1: a CSV file needs a header row")
-        missing = [c for c in NEEDED if c.lower() not in lower]
-        if missing:
-            raise DataError(f"{path}: missing column(s) {', '.join(missing)}")
-        layout = "combined_csv" if "location" in lower else "site_csv"
-        return layout, header
-    fields = line.split()
-    if len(fields) != len(SITE_COLUMNS):
-        raise DataError(f"{path}:1: expected a CSV header or {len(SITE_COLUMNS)} "
-                        f"whitespace-separated columns, found {len(fields)}")
-    return "text", None
+    layout = _detect(_open(Path(path)))
+    return layout.name, layout.header
 
 
-def _check_numeric(chunk: pd.DataFrame, path: Path, first_line: int) -> None:
+def _detect(src: _Source) -> _Layout:
+    line, skip = _scan(src)
+    line = line.strip()
+    sep = "," if "," in line else "\t" if re.search(r"[A-Za-z]", line) and "\t" in line else None
+    if sep is None:
+        fields = line.split()
+        if len(fields) != len(SITE_COLUMNS):
+            what = ("a tab- or comma-separated header" if re.search(r"[A-Za-z]", line)
+                    else f"{len(SITE_COLUMNS)} whitespace-separated columns")
+            raise DataError(f"{src.path}:{skip + 1}: expected a CSV header or "
+                            f"{len(SITE_COLUMNS)} whitespace-separated columns, found "
+                            f"{len(fields)} fields (not {what})")
+        return _Layout("text", r"\s+", None, skip)
+    header = [c.strip().strip('"') for c in line.split(sep)]
+    lower = [c.lower() for c in header]
+    if not any(re.search(r"[a-z]", c) for c in lower):
+        raise DataError(f"{src.path}:{skip + 1}: a CSV file needs a header row")
+    missing = [c for c in NEEDED if c.lower() not in lower]
+    if missing:
+        raise DataError(f"{src.path}: missing column(s) {', '.join(missing)}")
+    for c in [*NEEDED, "Location"]:
+        at = [i + 1 for i, x in enumerate(lower) if x == c.lower()]
+        if len(at) > 1:
+            raise DataError(f"{src.path}:{skip + 1}: column {c} appears "
+                            f"{len(at)} times (columns {', '.join(map(str, at))})")
+    layout = "combined_csv" if "location" in lower else "site_csv"
+    return _Layout(layout, sep, header, skip)
+
+
+def _column_names(layout: _Layout, path: Path, src: _Source) -> list[str]:
+    """The names pandas gets for a CSV header: the needed columns spelt as in
+    :data:`NEEDED`, every other one made unique (an unnamed column, as a spreadsheet's
+    trailing separators leave, or a repeated one); and one more unnamed column when the
+    rows end in a separator the header does not (a trailing comma on every row)."""
+    canon = {c.lower(): c for c in NEEDED}
+    canon["location"] = "Location"
+    names, seen = [], set()
+    for i, c in enumerate(layout.header):
+        name = canon.get(c.lower(), c) or f"_unnamed_{i + 1}"
+        while name in seen:
+            name = f"{name}_{i + 1}"
+        seen.add(name)
+        names.append(name)
+    row = _second_line(src, layout.skip)
+    if row is not None and row.rstrip("\r\n").endswith(layout.sep) and (
+            len(row.split(layout.sep)) == len(names) + 1):
+        names.append("_trailing_separator")
+    return names
+
+
+def _second_line(src: _Source, skip: int) -> str | None:
+    """The first line after the header (None if there is none)."""
+    try:
+        with src.binary() as fh:
+            for i, raw in enumerate(fh):
+                if i > skip:
+                    return raw.decode("utf-8", "replace")
+    except (OSError, EOFError):
+        return None  # _scan has read it whole already; cannot happen but for a race
+    return None
+
+
+def _check_numeric(chunk: pd.DataFrame, path: Path, lines: np.ndarray) -> pd.DataFrame:
+    """``chunk`` with every column but Location numeric, or a DataError naming the first
+    cell that is not a number (pandas leaves a column of text, or of integers too large for
+    int64, as objects)."""
     for col in chunk.columns:
         if col == "Location" or pd.api.types.is_numeric_dtype(chunk[col]):
             continue
         num = pd.to_numeric(chunk[col], errors="coerce")
         bad = np.flatnonzero(num.isna().to_numpy() & chunk[col].notna().to_numpy())
-        i = int(bad[0]) if bad.size else int(np.flatnonzero(chunk[col].isna().to_numpy())[0])
-        raise DataError(f"{path}:{first_line + i}: column {col}: non-numeric value "
-                        f"{chunk[col].iloc[i]!r}")
+        if bad.size:
+            i = int(bad[0])
+            raise DataError(f"{path}:{lines[i]}: column {col}: non-numeric value "
+                            f"{chunk[col].iloc[i]!r}")
+        chunk = chunk.assign(**{col: num.astype(np.float64)})
     for col in chunk.columns:
         if col == "Location":
             continue
         nan = np.flatnonzero(chunk[col].isna().to_numpy())
         if nan.size:
-            raise DataError(f"{path}:{first_line + int(nan[0])}: column {col}: empty cell")
+            raise DataError(f"{path}:{lines[int(nan[0])]}: column {col}: empty cell")
+    return chunk
 
 
 def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
     """Read an NGSIM trajectory file of any public layout (see the module docstring).
 
     Args:
-        path: the file.
+        path: the file (a regular file, or a pipe such as ``<(zcat f.csv.gz)``).
         location: the site to keep in the combined layout (e.g. ``i-80``); default: the only
             one present.
 
@@ -162,41 +310,42 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
             that do not exist (not positive integers).
     """
     path = Path(path)
-    layout, header = detect_layout(path)
-    if location is not None and layout != "combined_csv":
+    src = _open(path)
+    layout = _detect(src)
+    if location is not None and layout.name != "combined_csv":
         raise DataError(f"{path}: --location picks a site of the combined CSV layout; this "
-                        f"is a one-site file ({layout})")
-    compression = _compression(path)
-    # Every column is parsed (no usecols): pandas then rejects a row with more or fewer
-    # fields than the header, which usecols would let through silently.
-    if layout == "text":
-        names = list(SITE_COLUMNS)
-        wanted = list(NEEDED)
-        reader = pd.read_csv(path, sep=r"\s+", header=None, names=names,
-                             chunksize=CHUNK_ROWS, engine="c", compression=compression)
-        header_lines = 0
-    else:
-        canon = {c.lower(): c for c in NEEDED}
-        canon["location"] = "Location"
-        names = [canon.get(c.lower(), c) for c in header]
-        wanted = list(NEEDED) + (["Location"] if layout == "combined_csv" else [])
-        reader = pd.read_csv(path, header=0, names=names, chunksize=CHUNK_ROWS, engine="c",
-                             skipinitialspace=True, compression=compression,
-                             dtype={"Location": str} if layout == "combined_csv" else None,
-                             low_memory=False)
-        header_lines = 1
-    parts = []
-    locations: set[str] = set()
-    line0 = header_lines + 1
+                        f"is a one-site file ({layout.name})")
+    data, compression = src.for_pandas()
+    # Every column is parsed (no usecols): pandas then rejects a row with more fields than
+    # the header, which usecols would let through silently. Blank lines are kept as rows of
+    # NaN and dropped here, so that line numbers in messages are those of the file.
+    common = dict(chunksize=CHUNK_ROWS, engine="c", compression=compression,
+                  encoding="utf-8-sig", encoding_errors="replace", skip_blank_lines=False)
     try:
+        if layout.name == "text":
+            names = list(SITE_COLUMNS)
+            wanted = list(NEEDED)
+            reader = pd.read_csv(data, sep=layout.sep, header=None, names=names, **common)
+            line0 = 1
+        else:
+            names = _column_names(layout, path, src)
+            wanted = list(NEEDED) + (["Location"] if layout.name == "combined_csv" else [])
+            reader = pd.read_csv(data, sep=layout.sep, header=0, names=names,
+                                 skiprows=layout.skip, skipinitialspace=True,
+                                 dtype={"Location": str} if layout.name == "combined_csv"
+                                 else None, low_memory=False, **common)
+            line0 = layout.skip + 2
+        parts = []
+        locations: set[str] = set()
         for chunk in reader:
-            if chunk.empty:
-                continue
-            chunk = chunk[wanted]
-            _check_numeric(chunk, path, line0)
             lines = np.arange(line0, line0 + len(chunk), dtype=np.int64)
             line0 += len(chunk)
-            if layout == "combined_csv":
+            filled = ~chunk.isna().all(axis=1).to_numpy()
+            chunk, lines = chunk[wanted][filled], lines[filled]
+            if chunk.empty:
+                continue
+            chunk = _check_numeric(chunk, path, lines)
+            if layout.name == "combined_csv":
                 loc = chunk["Location"].astype(str).str.strip()
                 locations.update(loc.unique())
                 if location is not None:
@@ -205,15 +354,13 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
             parts.append(_compact(chunk, lines))
     except pd.errors.ParserError as exc:
         raise DataError(f"{path}: cannot parse ({' '.join(str(exc).split())})") from None
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a text file") from None
     except (OSError, EOFError) as exc:  # e.g. a truncated gzip file
-        raise DataError(f"{path}: cannot read ({exc})") from None
+        raise DataError(f"{path}: cannot read ({_gzip_problem(exc)})") from None
     raw = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
-    if raw.empty and layout != "combined_csv":
+    if raw.empty and layout.name != "combined_csv":
         raise DataError(f"{path}: no data rows")
     loc_name = None
-    if layout == "combined_csv":
+    if layout.name == "combined_csv":
         present = sorted(locations)
         if location is None:
             if len(present) != 1:
@@ -227,7 +374,7 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
             loc_name = location
         if raw.empty:
             raise DataError(f"{path}: no data rows for location {loc_name!r}")
-    return Trajectories(path=path, layout=layout, location=loc_name,
+    return Trajectories(path=path, layout=layout.name, location=loc_name,
                         table=_finish(raw, path))
 
 
@@ -248,30 +395,31 @@ def _compact(chunk: pd.DataFrame, lines: np.ndarray) -> pd.DataFrame:
 def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
     for col in ("vehicle", "frame"):
         x = raw[col].to_numpy()
-        bad = np.flatnonzero((x != np.round(x)) | (x < 0))
+        bad = np.flatnonzero((x != np.round(x)) | (x < 0) | (x > MAX_ID))
         if bad.size:
             i = int(bad[0])
             raise DataError(f"{path}:{raw['line'].iat[i]}: column "
                             f"{'Vehicle_ID' if col == 'vehicle' else 'Frame_ID'}: "
-                            f"{x[i]!r} is not a non-negative integer")
+                            f"{float(x[i]):.15g} is not an integer from 0 to {MAX_ID}")
     lane = raw["lane"].to_numpy()
     bad = np.flatnonzero((lane != np.round(lane)) | (lane < 1))
     if bad.size:
         i = int(bad[0])
-        raise DataError(f"{path}:{raw['line'].iat[i]}: column Lane_ID: lane {lane[i]!r} does "
-                        f"not exist (lane ids are integers from 1)")
+        raise DataError(f"{path}:{raw['line'].iat[i]}: column Lane_ID: lane "
+                        f"{float(lane[i]):g} does not exist (lane ids are integers from 1)")
     y = raw["y_front"].to_numpy()
     bad = np.flatnonzero(~np.isfinite(y))
     if bad.size:
         i = int(bad[0])
-        raise DataError(f"{path}:{raw['line'].iat[i]}: column Local_Y: {y[i] / FT!r} is not "
-                        f"a finite position")
+        raise DataError(f"{path}:{raw['line'].iat[i]}: column Local_Y: {float(y[i]) / FT:g} is "
+                        f"not a finite position")
     for col, name in (("v", "v_Vel"), ("length", "v_Length"), ("width", "v_Width")):
         x = raw[col].to_numpy()
         bad = np.flatnonzero(~np.isfinite(x) | (x < 0))
         if bad.size:
             i = int(bad[0])
-            raise DataError(f"{path}:{raw['line'].iat[i]}: column {name}: negative value "
+            what = "negative value" if np.isfinite(x[i]) else "not a finite value:"
+            raise DataError(f"{path}:{raw['line'].iat[i]}: column {name}: {what} "
                             f"{float(x[i]) / FT:g}")
     table = pd.DataFrame({
         "vehicle": raw["vehicle"].to_numpy().astype(np.int64),
