@@ -433,6 +433,7 @@ _BAD_CONFIGS = [
     (b"[planner]\nmax_iter = 0\n", "planner.max_iter"),
     (b"[planner]\ntol = -1\n", "planner.tol"),
     (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
+    (b"[coordination]\nn_cavs = 7\n", "coordination.n_cavs must be in 2..6"),
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
     (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
     (b"[planner]\nbrake_jerk = -2\n", "planner.brake_jerk"),
@@ -470,6 +471,15 @@ def _scene_files(tmp_path):
     deep = tmp_path / "deep.json"
     deep.write_text("[" * 100_000 + "]" * 100_000)
     cases.append((str(deep), "nested too deeply"))
+    inf = tmp_path / "inf.json"
+    inf.write_text(json.dumps(good).replace('"frame": null', '"frame": Infinity'))
+    cases.append((str(inf), "frame must be an integer, got inf"))
+    seven = json.loads(json.dumps(good))
+    seven["vehicles"] += [{"id": 900 + k, "role": "cav", "cav_index": 4 + k, "lane": "OL",
+                           "s": -100.0 - 10 * k, "v": 10.0, "length": 4.47, "width": 2.0}
+                          for k in range(4)]
+    (tmp_path / "seven.json").write_text(json.dumps(seven))
+    cases.append((str(tmp_path / "seven.json"), "7 CAVs"))
     lines = tmp_path / "s.jsonl"
     lines.write_text(json.dumps(good) + "\n")
     cases.append((f"{lines}:²", "no scene with id"))  # not an index: a scene id (none such)

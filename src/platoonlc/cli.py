@@ -31,7 +31,7 @@ from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strateg
 from platoonlc.errors import ConfigError, DataError, PlatoonLCError
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
-from platoonlc.scenarios.scene import Scene, load_scene
+from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
 from platoonlc.simulation.simulator import RunResult, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
@@ -235,8 +235,6 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
 
 
 SOURCES = ("synthetic", "ngsim")
-#: Platoon sizes the scene sources draw (a platoon has a facilitator and followers).
-MIN_CAVS, MAX_CAVS = 2, 6
 
 
 def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,

@@ -28,6 +28,7 @@ from platoonlc.errors import ConfigError
 from platoonlc.models.plant import PlantParams
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
+from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS
 from platoonlc.traffic.eidm import EIDMParams
 from platoonlc.traffic.human import TrafficParams
 
@@ -335,8 +336,9 @@ class CoordinationParams:
     sequence_from_crossing: bool = False
 
     def __post_init__(self) -> None:
-        if self.n_cavs < 1:
-            raise ConfigError(f"coordination.n_cavs must be >= 1, got {self.n_cavs!r}")
+        if not MIN_CAVS <= self.n_cavs <= MAX_CAVS:
+            raise ConfigError(f"coordination.n_cavs must be in {MIN_CAVS}..{MAX_CAVS}, "
+                              f"got {self.n_cavs!r}")
         for f in ("complete_tol_y", "complete_tol_psi", "complete_tol_v_lat", "slot_tol"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"coordination.{f} must be > 0, got {getattr(self, f)!r}")

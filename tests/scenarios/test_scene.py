@@ -32,8 +32,18 @@ def test_json_round_trip(tmp_path):
 @pytest.mark.parametrize("mutate,needle", [
     (lambda d: d.pop("v_des"), "v_des"),
     (lambda d: d["vehicles"][0].update(lane="XL"), "lane"),
-    (lambda d: d["vehicles"][0].update(s="abc"), "bad value"),
+    (lambda d: d["vehicles"][0].update(s="abc"), r"vehicles\[0\].s must be a number"),
     (lambda d: d["vehicles"][1].update(s=d["vehicles"][0]["s"]), "overlap|increase"),
+    (lambda d: d.update(frame=float("inf")), "frame must be an integer, got inf"),
+    (lambda d: d.update(draws=-1), "draws must be >= 0"),
+    (lambda d: d.update(v_des=1e-9), r"v_des must be in 1\.\.70 m/s"),
+    (lambda d: d["vehicles"][0].update(width=12.0), "12 m wide"),
+    (lambda d: d["vehicles"][0].update(v=1e6), "bad s or v"),
+    (lambda d: d.update(vehicles="many"), "vehicles must be a list of objects"),
+    (lambda d: d["vehicles"].extend(
+        {"id": 900 + k, "role": "cav", "cav_index": 4 + k, "lane": "OL",
+         "s": -100.0 - 10 * k, "v": 10.0, "length": 4.47, "width": 2.0} for k in range(4)),
+     "7 CAVs; a platoon has 2..6"),
 ])
 def test_bad_scenes(tmp_path, mutate, needle):
     d = builtin_scene().to_dict()

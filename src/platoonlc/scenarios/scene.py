@@ -30,6 +30,15 @@ from platoonlc.models.vehicle import VehicleParams
 #: (length, width) [m] of the paper's car (Table 2: l_f = l_r = 2.235 m, w = 2 m): the body
 #: every scene source gives its CAVs ("3 CAVs with identical lengths", Section 5).
 CAV_BODY = (VehicleParams().length, VehicleParams().width)
+#: Platoon sizes a scene may hold (a facilitator and its followers; the scene sources and
+#: ``coordination.n_cavs`` keep the same bounds).
+MIN_CAVS, MAX_CAVS = 2, 6
+#: The largest body accepted [m]: a US tractor-trailer is about 22 m long and at most 2.6 m
+#: wide (23 CFR 658); anything beyond is a damaged or foreign file.
+MAX_LENGTH, MAX_WIDTH = 30.0, 3.0
+#: The speeds accepted [m/s]: a desired speed below walking pace makes no traffic, and
+#: 70 m/s (252 km/h) is beyond any road's.
+MIN_V_DES, MAX_SPEED = 1.0, 70.0
 
 
 @dataclass(frozen=True)
@@ -122,24 +131,30 @@ class Scene:
             vehicles = tuple(
                 VehicleSpec(id=_integer(v["id"], "vehicle id"), role=str(v["role"]),
                             cav_index=None if v.get("cav_index") is None
-                            else _integer(v["cav_index"], "cav_index"),
-                            lane=str(v["lane"]), s=float(v["s"]), v=float(v["v"]),
-                            length=float(v["length"]), width=float(v["width"]),
-                            l_f=None if v.get("l_f") is None else float(v["l_f"]),
-                            l_r=None if v.get("l_r") is None else float(v["l_r"]))
-                for v in d["vehicles"])
-            return cls(id=str(d["id"]), source=str(d.get("source", "unknown")),
-                       v_des=float(d["v_des"]), vehicles=vehicles,
-                       frame=None if d.get("frame") is None else int(d["frame"]),
-                       lanes=d.get("lanes"),
-                       draws=None if d.get("draws") is None else int(d["draws"]),
-                       target_side=_integer(d.get("target_side", 1), "target_side"))
+                            else _integer(v["cav_index"], f"vehicles[{i}].cav_index"),
+                            lane=str(v["lane"]), s=_number(v["s"], f"vehicles[{i}].s"),
+                            v=_number(v["v"], f"vehicles[{i}].v"),
+                            length=_number(v["length"], f"vehicles[{i}].length"),
+                            width=_number(v["width"], f"vehicles[{i}].width"),
+                            l_f=None if v.get("l_f") is None
+                            else _number(v["l_f"], f"vehicles[{i}].l_f"),
+                            l_r=None if v.get("l_r") is None
+                            else _number(v["l_r"], f"vehicles[{i}].l_r"))
+                for i, v in enumerate(_list(d["vehicles"], "vehicles")))
+            fields = dict(
+                v_des=_number(d["v_des"], "v_des"),
+                frame=None if d.get("frame") is None else _integer(d["frame"], "frame"),
+                draws=None if d.get("draws") is None else _integer(d["draws"], "draws"),
+                target_side=_integer(d.get("target_side", 1), "target_side"))
+            sid = str(d["id"])
         except KeyError as exc:
             raise SceneError(f"{where}: missing field {exc.args[0]!r}") from None
+        except SceneError as exc:
+            raise SceneError(f"{where}: {exc}") from None
         except (TypeError, ValueError) as exc:
-            if isinstance(exc, SceneError):
-                raise
             raise SceneError(f"{where}: bad value ({exc})") from None
+        return cls(id=sid, source=str(d.get("source", "unknown")), vehicles=vehicles,
+                   lanes=d.get("lanes"), **fields)
 
 
 def as_vehicle(spec: VehicleSpec, length: float, width: float) -> VehicleSpec:
@@ -156,10 +171,27 @@ def _integer(value, what: str) -> int:
     return int(value)
 
 
+def _number(value, what: str) -> float:
+    """``value`` as a float if it is a JSON number (not a string or true)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise SceneError(f"{what} must be a number, got {value!r}")
+    return float(value)
+
+
+def _list(value, what: str) -> list:
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise SceneError(f"{what} must be a list of objects")
+    return value
+
+
 def validate_scene(scene: Scene) -> None:
     """Raise :class:`SceneError` unless the scene is usable."""
-    if not (math.isfinite(scene.v_des) and scene.v_des > 0):
-        raise SceneError(f"scene {scene.id}: v_des must be > 0, got {scene.v_des!r}")
+    if not (math.isfinite(scene.v_des) and MIN_V_DES <= scene.v_des <= MAX_SPEED):
+        raise SceneError(f"scene {scene.id}: v_des must be in {MIN_V_DES:g}..{MAX_SPEED:g} "
+                         f"m/s, got {scene.v_des!r}")
+    for name, value in (("frame", scene.frame), ("draws", scene.draws)):
+        if value is not None and value < 0:
+            raise SceneError(f"scene {scene.id}: {name} must be >= 0, got {value!r}")
     if scene.target_side not in (-1, 1):
         raise SceneError(f"scene {scene.id}: target_side must be 1 (left) or -1 (right), "
                          f"got {scene.target_side!r}")
@@ -173,20 +205,26 @@ def validate_scene(scene: Scene) -> None:
             raise SceneError(f"scene {scene.id}: vehicle {v.id} has role {v.role!r}")
         if v.lane not in ("OL", "TL"):
             raise SceneError(f"scene {scene.id}: vehicle {v.id} has lane {v.lane!r}")
-        if not (v.length > 0 and v.width > 0):
-            raise SceneError(f"scene {scene.id}: vehicle {v.id} has a non-positive size")
+        if not (0 < v.length <= MAX_LENGTH and 0 < v.width <= MAX_WIDTH):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} is {v.length:g} m long and "
+                             f"{v.width:g} m wide (a body is 0..{MAX_LENGTH:g} m long and "
+                             f"0..{MAX_WIDTH:g} m wide)")
         l_f, l_r = v.axles
         if not (l_f > 0 and l_r > 0 and l_f + l_r <= v.length):
             raise SceneError(f"scene {scene.id}: vehicle {v.id} needs axle distances l_f, l_r "
                              f"> 0 with l_f + l_r <= its length, got {l_f!r}, {l_r!r}")
-        if not (math.isfinite(v.s) and math.isfinite(v.v) and v.v >= 0):
-            raise SceneError(f"scene {scene.id}: vehicle {v.id} has bad s or v")
+        if not (math.isfinite(v.s) and math.isfinite(v.v) and 0 <= v.v <= MAX_SPEED):
+            raise SceneError(f"scene {scene.id}: vehicle {v.id} has bad s or v (s finite, "
+                             f"v in 0..{MAX_SPEED:g} m/s; got {v.s!r}, {v.v!r})")
         if v.role == "cav":
             if v.lane != "OL":
                 raise SceneError(f"scene {scene.id}: CAV {v.id} must start in the OL")
             cav_idx.append(v.cav_index)
     if not cav_idx:
         raise SceneError(f"scene {scene.id}: no CAVs")
+    if not MIN_CAVS <= len(cav_idx) <= MAX_CAVS:
+        raise SceneError(f"scene {scene.id}: {len(cav_idx)} CAVs; a platoon has "
+                         f"{MIN_CAVS}..{MAX_CAVS}")
     if sorted(cav_idx) != list(range(1, len(cav_idx) + 1)):
         raise SceneError(f"scene {scene.id}: cav_index must be 1..n, got {sorted(cav_idx)}")
     for lane in ("OL", "TL"):
