@@ -18,6 +18,19 @@ from pathlib import Path
 FILE_MODE = 0o666
 
 
+#: the random characters :func:`tempfile.mkstemp` puts in a name
+RANDOM_CHARS = 8
+#: the longest file name where the file system does not say (Linux's NAME_MAX) [bytes]
+NAME_MAX = 255
+
+
+def _name_max(folder: Path) -> int:
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return NAME_MAX
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -37,9 +50,12 @@ def atomic_path(path: Path) -> Iterator[Path]:
     """A temporary path to write ``path``'s content to; on leaving the block it becomes
     ``path`` (atomically, durably), or is removed if the block raised."""
     path = Path(path)
-    # The temporary name keeps the target's extension (writers that pick a format from it).
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
-                                dir=path.parent)
+    # The temporary name keeps the target's extension (writers that pick a format from it)
+    # and fits the file system's limit on a name: a long target's name is shortened in it.
+    suffix = f".tmp{path.suffix}"
+    room = _name_max(path.parent) - len(suffix.encode()) - RANDOM_CHARS - 2
+    stem = path.name.encode()[:max(room, 0)].decode(errors="ignore")
+    fd, name = tempfile.mkstemp(prefix=f".{stem}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     os.chmod(tmp, FILE_MODE & ~_umask())  # mkstemp makes 0600; results are for reading

@@ -78,3 +78,38 @@ def test_cli_rejects_a_folder_without_results_and_a_broken_store(tmp_path):
     r = run("compare", str(tmp_path), str(tmp_path))
     assert r.returncode == 2 and "not a readable benchmark store" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_damaged_stores_and_scene_files_get_one_line(tmp_path):
+    import shutil
+    import sqlite3
+
+    out = tmp_path / "ok"
+    args = ["benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+            "--strategies", "passive"]
+    assert run(*args, "--out", str(out)).returncode == 0
+
+    def damaged(name, statement=None, scenes=None):
+        folder = tmp_path / name
+        shutil.copytree(out, folder)
+        if statement:
+            db = sqlite3.connect(folder / "results.sqlite")
+            db.execute(statement)
+            db.commit()
+            db.close()
+        if scenes:
+            text = (folder / "scenes.jsonl").read_text()
+            (folder / "scenes.jsonl").write_text(text[: len(text) // 2])
+        return folder
+
+    cases = [
+        (["compare", str(out), str(damaged("cut", scenes=True))], "scenes.jsonl:1: not a scene"),
+        (["compare", str(out), str(damaged("nojson", "UPDATE runs SET summary = '{'"))],
+         "is not JSON"),
+        ([*args, "--resume", "--out", str(damaged(
+            "renamed", "ALTER TABLE runs RENAME COLUMN summary TO s"))], "lacks column"),
+    ]
+    for argv, says in cases:
+        r = run(*argv)
+        assert r.returncode == 2 and says in r.stderr, (argv, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr

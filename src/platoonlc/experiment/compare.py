@@ -42,11 +42,19 @@ def _scene_digests(out: Path) -> dict[str, str]:
     if not path.is_file():
         return {}
     digests = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not UTF-8 text") from None
+    for n, line in enumerate(text.splitlines(), 1):
         if line.strip():
-            d = json.loads(line)
-            digests[str(d["id"])] = hashlib.sha256(
-                json.dumps(d, sort_keys=True).encode()).hexdigest()
+            try:
+                d = json.loads(line)
+                sid = str(d["id"])
+            except (json.JSONDecodeError, RecursionError, TypeError, KeyError):
+                raise DataError(f"{path}:{n}: not a scene (cut off or damaged; the "
+                                f"benchmark writes the file whole at its end)") from None
+            digests[sid] = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
     return digests
 
 

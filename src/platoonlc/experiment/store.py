@@ -50,6 +50,11 @@ SELECT_INPUTS = "SELECT scene_id, strategy, inputs FROM runs WHERE inputs IS NOT
 SELECT_ERRORS = ("SELECT scene_index, scene_id, strategy, message FROM errors "
                  "ORDER BY scene_index, strategy")
 LOCK_NAME = ".lock"  #: the lock file of a benchmark folder
+#: The columns each table of a store must have (an older store may lack runs.inputs, which
+#: is added on opening).
+COLUMNS = {"meta": {"key", "value"},
+           "runs": {"scene_index", "scene_id", "strategy", "summary"},
+           "errors": {"scene_index", "scene_id", "strategy", "message"}}
 
 
 def pack_inputs(inputs: np.ndarray) -> bytes:
@@ -79,13 +84,24 @@ class ResultStore:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.executescript(SCHEMA)
+            for table, needed in COLUMNS.items():
+                columns = {row[1] for row in self._db.execute(f"PRAGMA table_info({table})")}
+                if needed - columns:
+                    raise sqlite3.DatabaseError(f"table {table} lacks column(s) "
+                                                f"{', '.join(sorted(needed - columns))}")
             columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
             if "inputs" not in columns:  # a store written before input trajectories were kept
                 self._db.execute("ALTER TABLE runs ADD COLUMN inputs BLOB")
         except sqlite3.DatabaseError as exc:
+            self._db_close()
             self._unlock()
             raise StoreError(f"{path}: not a benchmark store ({exc}); move it away or "
                              f"choose another --out") from None
+
+    def _db_close(self) -> None:
+        db = getattr(self, "_db", None)
+        if db is not None:
+            db.close()
 
     @staticmethod
     def _take_lock(out: Path) -> int:
@@ -146,25 +162,33 @@ class ResultStore:
         """Keys (scene_index, strategy) of the finished runs."""
         return {(i, s) for i, s in self._db.execute("SELECT scene_index, strategy FROM runs")}
 
+    def _write(self, statements: list[tuple[str, tuple]]) -> None:
+        """Run ``statements`` as one transaction; a store that cannot take it (a full disk,
+        a read-only folder) is a StoreError, and the transaction leaves nothing."""
+        try:
+            with self._db:
+                self._db.execute("BEGIN IMMEDIATE")
+                for sql, args in statements:
+                    self._db.execute(sql, args)
+        except sqlite3.OperationalError as exc:
+            raise StoreError(f"{self.path}: cannot store a run ({exc}); the runs stored so "
+                             f"far are kept: make room and continue with --resume") from None
+
     def add(self, scene_index: int, scene_id: str, strategy: str, summary: dict,
             inputs: bytes | None = None) -> None:
         """Store one finished run (its summary and its packed CAV inputs), atomically."""
-        with self._db:
-            self._db.execute("BEGIN IMMEDIATE")
-            self._db.execute(
-                "INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary, inputs) "
-                "VALUES (?, ?, ?, ?, ?)",
-                (scene_index, scene_id, strategy, json.dumps(summary), inputs))
-            self._db.execute("DELETE FROM errors WHERE scene_index = ? AND strategy = ?",
-                             (scene_index, strategy))
+        self._write([
+            ("INSERT OR REPLACE INTO runs (scene_index, scene_id, strategy, summary, inputs) "
+             "VALUES (?, ?, ?, ?, ?)",
+             (scene_index, scene_id, strategy, json.dumps(summary), inputs)),
+            ("DELETE FROM errors WHERE scene_index = ? AND strategy = ?",
+             (scene_index, strategy))])
 
     def add_error(self, scene_index: int, scene_id: str, strategy: str, message: str) -> None:
         """Record a run that failed with an error (``--resume`` runs it again)."""
-        with self._db:
-            self._db.execute("BEGIN IMMEDIATE")
-            self._db.execute(
-                "INSERT OR REPLACE INTO errors (scene_index, scene_id, strategy, message) "
-                "VALUES (?, ?, ?, ?)", (scene_index, scene_id, strategy, message))
+        self._write([("INSERT OR REPLACE INTO errors (scene_index, scene_id, strategy, "
+                      "message) VALUES (?, ?, ?, ?)", (scene_index, scene_id, strategy,
+                                                       message))])
 
     @staticmethod
     def _error_rows(rows) -> list[dict]:
@@ -182,8 +206,14 @@ class ResultStore:
 
     @staticmethod
     def _read_only(path: Path, query: str) -> list[tuple]:
+        """``query`` on the store ``path``, read-only. A store in a folder this process
+        cannot write (a read-only mount) cannot take the shared-memory file its write-ahead
+        log needs; it is then opened immutable, which is right there: nobody can write it."""
+        uri = f"{path.resolve().as_uri()}?mode=ro"
+        if not os.access(path.parent, os.W_OK):
+            uri += "&immutable=1"
         try:
-            db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30.0)
+            db = sqlite3.connect(uri, uri=True, timeout=30.0)
             try:
                 return list(db.execute(query))
             finally:
@@ -194,11 +224,7 @@ class ResultStore:
     @staticmethod
     def read_rows(path: Path) -> list[tuple[int, str, str, dict]]:
         """The runs stored in ``path``, read-only (a benchmark may be writing to it)."""
-        rows = ResultStore._read_only(path, SELECT_RUNS)
-        try:
-            return [(i, sid, s, json.loads(js)) for i, sid, s, js in rows]
-        except json.JSONDecodeError as exc:
-            raise StoreError(f"{path}: not a readable benchmark store ({exc})") from None
+        return _decoded(path, ResultStore._read_only(path, SELECT_RUNS))
 
     @staticmethod
     def read_inputs(path: Path) -> dict[tuple[str, str], np.ndarray]:
@@ -212,8 +238,25 @@ class ResultStore:
 
     def rows(self) -> list[tuple[int, str, str, dict]]:
         """Every stored run, ordered by scene and strategy."""
-        return [(i, sid, s, json.loads(js)) for i, sid, s, js in self._db.execute(SELECT_RUNS)]
+        return _decoded(self.path, self._db.execute(SELECT_RUNS))
 
     def close(self) -> None:
-        self._db.close()
+        self._db_close()
         self._unlock()
+
+
+def _decoded(path: Path, rows) -> list[tuple[int, str, str, dict]]:
+    """Stored runs with their summaries decoded (a summary that is not a JSON object is a
+    damaged store, named)."""
+    out = []
+    for i, sid, s, js in rows:
+        try:
+            summary = json.loads(js)
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise StoreError(f"{path}: the stored summary of {sid} ({s}) is not JSON "
+                             f"({exc}); the store is damaged") from None
+        if not isinstance(summary, dict):
+            raise StoreError(f"{path}: the stored summary of {sid} ({s}) is not a JSON "
+                             f"object; the store is damaged")
+        out.append((i, sid, s, summary))
+    return out
