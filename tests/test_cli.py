@@ -261,6 +261,8 @@ def _ngsim_cases(tmp_path):
     (tmp_path / "twice.csv").write_text("\n".join(
         [text[0].replace("Time_Headway", "Local_Y")] + text[1:]) + "\n")
     cases["twice.csv"] = "column Local_Y appears 2 times"
+    write_site_csv(tmp_path / "jump.csv", ROWS[:4] + [(2, 11, 5133.3, 0.0, 0.0, 33.0, 2)])
+    cases["jump.csv"] = "jump.csv:6: vehicle 2 moves 1525.0 m between frames 10 and 11"
     return cases
 
 
@@ -268,6 +270,8 @@ FT_M = 0.3048
 
 
 def test_bad_ngsim_files_get_one_line_and_exit_2(tmp_path):
+    from tests.scenarios.test_ngsim import ROWS, write_site_csv
+
     for name, says in _ngsim_cases(tmp_path).items():
         r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / name), "--count", "1",
                 "--out", str(tmp_path / "s.jsonl"))
@@ -280,6 +284,13 @@ def test_bad_ngsim_files_get_one_line_and_exit_2(tmp_path):
     r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / "real.csv.gz"), "--count",
             "1", "--out", str(tmp_path / "s.jsonl"))
     assert r.returncode == 2 and "qualified" in r.stderr, r.stderr
+    # Data that reads but looks wrong: one warning line naming it, then the run goes on.
+    write_site_csv(tmp_path / "overlap.csv", [*ROWS, (4, 10, 101.0, 0.0, 0.0, 30.0, 2)])
+    r = run("scenes", "--source", "ngsim", "--data", str(tmp_path / "overlap.csv"),
+            "--count", "1", "--out", str(tmp_path / "s.jsonl"))
+    warning, error = r.stderr.strip().splitlines()
+    assert warning.startswith("platoonlc: warning: ") and "vehicles 1 and 4" in warning
+    assert r.returncode == 2 and "qualified" in error, r.stderr
 
 
 def test_no_subcommand_prints_the_help_and_python_m_works():

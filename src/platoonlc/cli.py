@@ -12,6 +12,7 @@ import json
 import signal
 import sys
 import threading
+import warnings
 from pathlib import Path
 
 import click
@@ -28,7 +29,7 @@ from platoonlc.config import (
     preset_config,
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
-from platoonlc.errors import ConfigError, DataError, PlatoonLCError
+from platoonlc.errors import ConfigError, DataError, DataWarning, PlatoonLCError
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene
@@ -661,6 +662,21 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    with warnings.catch_warnings():
+        python_shows = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None) -> None:
+            """A platoonlc warning as one line on stderr; others as Python shows them."""
+            if issubclass(category, DataWarning):
+                click.echo(f"platoonlc: warning: {' '.join(str(message).split())}", err=True)
+            else:
+                python_shows(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _run(argv)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         status = cli.main(args=argv, prog_name="platoonlc", standalone_mode=False)
     except click.exceptions.Exit as exc:

@@ -19,3 +19,8 @@ class SceneError(PlatoonLCError):
 
 class DataError(PlatoonLCError):
     """A trajectory data file cannot be read."""
+
+
+class DataWarning(UserWarning):
+    """Input that is read but looks wrong (vehicles that overlap, speeds that look like
+    metres); the CLI prints it as one line."""

@@ -244,3 +244,31 @@ def test_damaged_files_get_one_line_naming_the_problem(tmp_path, make, message):
         read_ngsim(path)
     text = str(err.value)
     assert "\n" not in text and "np." not in text and str(path) in text
+
+
+def test_a_vehicle_that_jumps_is_refused_naming_it(tmp_path):
+    rows = list(ROWS)
+    rows[4] = (2, 11, 5133.3, 0.0, 0.0, 33.0, 2)  # 5000 ft in a tenth of a second
+    with pytest.raises(DataError, match=r"jump.csv:6: vehicle 2 moves 1525.0 m between "
+                                        r"frames 10 and 11 \(15250 m/s\)"):
+        read_ngsim(write_site_csv(tmp_path / "jump.csv", rows))
+
+
+def test_wrong_looking_data_is_named_in_a_warning(tmp_path):
+    from platoonlc.errors import DataWarning
+
+    # a vehicle on top of vehicle 1 in lane 2 at frame 10
+    rows = [*ROWS, (4, 10, 101.0, 0.0, 0.0, 30.0, 2)]
+    with pytest.warns(DataWarning, match=r"1 times two vehicles overlap.*vehicles 1 and 4 in "
+                                         r"lane 2 at frame 10"):
+        read_ngsim(write_site_csv(tmp_path / "overlap.csv", rows))
+    # a file in metres without lengths: slow once read as feet
+    slow = [(v, f, y * FT, 0.0, 0.0, sp * FT, lane) for v, f, y, _, _, sp, lane in ROWS]
+    with pytest.warns(DataWarning, match="is the file in metres"):
+        read_ngsim(write_site_csv(tmp_path / "metres.csv", slow))
+    # the plain fixture warns of nothing
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_ngsim(write_site_csv(tmp_path / "plain.csv"))

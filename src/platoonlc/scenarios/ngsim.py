@@ -28,13 +28,14 @@ from __future__ import annotations
 import gzip
 import io
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from platoonlc.errors import DataError
+from platoonlc.errors import DataError, DataWarning
 
 FT = 0.3048  #: metres per foot
 #: Length of a vehicle whose recorded length is 0 [m]: the mean passenger-car length of the
@@ -54,6 +55,15 @@ MAX_LINE_BYTES = 4096
 SCAN_BLOCK = 1 << 20
 NEWLINE = ord("\n")
 BOM = "\ufeff"
+#: NGSIM's frame period [s] (10 frames per second).
+FRAME_S = 0.1
+#: The fastest a vehicle may move between two of its frames [m/s]: beyond it a row is
+#: damaged (a position off by thousands of feet), not driven.
+MAX_IMPLIED_SPEED = 70.0
+#: When no length is recorded the unit check falls back on speeds: a highway file whose
+#: 99th-percentile speed is below this once read as feet [m/s] (29 km/h) is probably in
+#: metres (the I-80 camera-6 file: 20.4 m/s).
+MIN_P99_SPEED = 8.0
 #: The largest vehicle or frame id accepted (NGSIM ids are below 10^5; a larger one is a
 #: damaged cell).
 MAX_ID = 2**31 - 1
@@ -447,4 +457,49 @@ def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
                                        & (table["frame"].to_numpy() == frame)][0]
         raise DataError(f"{path}:{raw['line'].iat[i]}: duplicated row for vehicle {vid} in "
                         f"frame {frame} (first at line {first})")
-    return table.sort_values(["frame", "lane", "s"], kind="stable").reset_index(drop=True)
+    _check_motion(table, raw["line"].to_numpy(), path)
+    if not recorded.size and table.size:
+        p99 = float(np.percentile(table["v"].to_numpy(), 99))
+        if p99 < MIN_P99_SPEED:
+            warnings.warn(f"{path}: no vehicle length is recorded and the 99th-percentile "
+                          f"speed is {p99:.1f} m/s once read as feet; is the file in metres? "
+                          f"(NGSIM files are in feet)", DataWarning, stacklevel=3)
+    table = table.sort_values(["frame", "lane", "s"], kind="stable").reset_index(drop=True)
+    _warn_overlaps(table, path)
+    return table
+
+
+def _check_motion(table: pd.DataFrame, lines: np.ndarray, path: Path) -> None:
+    """Refuse a vehicle that moves faster than :data:`MAX_IMPLIED_SPEED` between two of
+    its frames (a damaged position), naming it, the frames and the line."""
+    order = np.lexsort((table["frame"].to_numpy(), table["vehicle"].to_numpy()))
+    veh = table["vehicle"].to_numpy()[order]
+    frame = table["frame"].to_numpy()[order]
+    s = table["s"].to_numpy()[order]
+    same = veh[1:] == veh[:-1]
+    frames = np.where(same, np.diff(frame), 1)  # > 0 within a vehicle (no duplicates)
+    speed = np.abs(np.diff(s)) / (frames * FRAME_S)
+    bad = np.flatnonzero(same & (speed > MAX_IMPLIED_SPEED))
+    if bad.size:
+        i = int(bad[0])
+        raise DataError(f"{path}:{lines[order[i + 1]]}: vehicle {veh[i]} moves "
+                        f"{abs(s[i + 1] - s[i]):.1f} m between frames {frame[i]} and "
+                        f"{frame[i + 1]} ({speed[i]:.0f} m/s): a damaged position")
+
+
+def _warn_overlaps(table: pd.DataFrame, path: Path) -> None:
+    """Warn, naming the first, when two vehicles overlap in a lane in a frame (``table``
+    sorted by frame, lane, s). Scenes with such a pair are not drawn (a scene refuses
+    overlapping vehicles)."""
+    frame, lane = table["frame"].to_numpy(), table["lane"].to_numpy()
+    s, length = table["s"].to_numpy(), table["length"].to_numpy()
+    same = (frame[1:] == frame[:-1]) & (lane[1:] == lane[:-1])
+    gap = s[1:] - s[:-1] - 0.5 * (length[1:] + length[:-1])
+    bad = np.flatnonzero(same & (gap < 0))
+    if bad.size:
+        i = int(bad[0])
+        veh = table["vehicle"].to_numpy()
+        warnings.warn(f"{path}: {bad.size} times two vehicles overlap in a lane (first: "
+                      f"vehicles {veh[i]} and {veh[i + 1]} in lane {lane[i]} at frame "
+                      f"{frame[i]}, by {-gap[i]:.2f} m); no scene is drawn where they do",
+                      DataWarning, stacklevel=3)
