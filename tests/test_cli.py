@@ -412,6 +412,21 @@ def test_fault_campaign_from_a_fault_file(tmp_path):
         assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_upper_bounds_on_counts_and_workers(tmp_path):
+    r = run("scenes", "--count", str(10**12), "--out", str(tmp_path / "s.jsonl"))
+    assert r.returncode == 2 and "--count must be in 1..100000" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    # More workers than CPUs: a warning line, and no more workers than runs are started.
+    import os
+
+    many = 50 * (os.cpu_count() or 1)
+    r = run("benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+            "--strategies", "passive", "--workers", str(many), "--out", str(tmp_path / "b"))
+    assert r.returncode == 0, r.stderr
+    warning = [ln for ln in r.stderr.splitlines() if ln.startswith("platoonlc: warning:")]
+    assert len(warning) == 1 and f"--workers {many} on" in warning[0], r.stderr
+
+
 def test_faults_in_the_config_are_named_in_every_report(tmp_path):
     cfg = tmp_path / "lossy.toml"
     cfg.write_text("[faults]\nv2v_loss = 0.3\n")
@@ -445,6 +460,8 @@ _BAD_CONFIGS = [
     (b"[planner]\ntol = -1\n", "planner.tol"),
     (b"[faults]\nv2v_loss = 1.5\n", "faults.v2v_loss"),
     (b"[coordination]\nn_cavs = 7\n", "coordination.n_cavs must be in 2..6"),
+    (b"[planner]\nhorizon = 10000\n", "planner.horizon must be in 2..400"),
+    (b"[planner]\nhorizon = 9223372036854775807\n", "planner.horizon must be in 2..400"),
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
     (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
     (b"[planner]\nbrake_jerk = -2\n", "planner.brake_jerk"),

@@ -29,7 +29,7 @@ from platoonlc.config import (
     preset_config,
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
-from platoonlc.errors import ConfigError, DataError, DataWarning, PlatoonLCError
+from platoonlc.errors import ConfigError, DataError, PlatoonLCError, PlatoonLCWarning
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene
@@ -238,6 +238,10 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
 SOURCES = ("synthetic", "ngsim")
 
 
+#: The most scenes one command draws (the study has 200; a million runs is years of CPU).
+MAX_SCENES = 100_000
+
+
 def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,
                 max_gap: float, n_cavs: int, side: str = "both") -> tuple[list[Scene], int, str]:
     """Scenes of a source: (scenes, draws made, a label of the source)."""
@@ -246,8 +250,8 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
     from platoonlc.scenarios.extract import ExtractionRule, extract_scenes
     from platoonlc.scenarios.ngsim import read_ngsim
 
-    if count < 1:
-        raise ConfigError(f"--count must be >= 1, got {count}")
+    if not 1 <= count <= MAX_SCENES:
+        raise ConfigError(f"--count must be in 1..{MAX_SCENES}, got {count}")
     if not MIN_CAVS <= n_cavs <= MAX_CAVS:
         raise ConfigError(f"--n-cavs must be in {MIN_CAVS}..{MAX_CAVS}, got {n_cavs}")
     if seed < 0:
@@ -667,7 +671,7 @@ def _main(argv: list[str] | None) -> int:
 
         def show(message, category, filename, lineno, file=None, line=None) -> None:
             """A platoonlc warning as one line on stderr; others as Python shows them."""
-            if issubclass(category, DataWarning):
+            if issubclass(category, PlatoonLCWarning):
                 click.echo(f"platoonlc: warning: {' '.join(str(message).split())}", err=True)
             else:
                 python_shows(message, category, filename, lineno, file, line)

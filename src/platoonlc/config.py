@@ -52,6 +52,11 @@ SAFE_DISTANCES = ("comfort", "rss")
 GR_SPEED_REFS = ("reference", "v_des")
 
 
+#: The longest prediction horizon accepted [steps]: 20 s at the default step, five times
+#: the default car's; beyond it one solve takes seconds and a run hours.
+MAX_HORIZON = 400
+
+
 @dataclass(frozen=True)
 class PlannerParams:
     """MPC path planner of eq. (6) (paper, Table 2, "Planner Parameters").
@@ -203,8 +208,9 @@ class PlannerParams:
         return self.safe_distance == "rss"
 
     def __post_init__(self) -> None:
-        if self.horizon < 2:
-            raise ConfigError(f"planner.horizon must be >= 2, got {self.horizon!r}")
+        if not 2 <= self.horizon <= MAX_HORIZON:
+            raise ConfigError(f"planner.horizon must be in 2..{MAX_HORIZON}, "
+                              f"got {self.horizon!r}")
         for f in ("dt", "terminal_brake", "heading_max", "rti_tol", "c_s_terminal"):
             if not getattr(self, f) > 0:
                 raise ConfigError(f"planner.{f} must be > 0, got {getattr(self, f)!r}")

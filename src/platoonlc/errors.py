@@ -21,6 +21,10 @@ class DataError(PlatoonLCError):
     """A trajectory data file cannot be read."""
 
 
-class DataWarning(UserWarning):
+class PlatoonLCWarning(UserWarning):
+    """Something that runs but looks wrong; the CLI prints it as one line on stderr."""
+
+
+class DataWarning(PlatoonLCWarning):
     """Input that is read but looks wrong (vehicles that overlap, speeds that look like
     metres); the CLI prints it as one line."""

@@ -14,6 +14,7 @@ import json
 import os
 import socket
 import sys
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -24,7 +25,7 @@ from pathlib import Path
 
 from platoonlc import __version__, progress
 from platoonlc.config import Config
-from platoonlc.errors import ConfigError
+from platoonlc.errors import ConfigError, PlatoonLCWarning
 from platoonlc.experiment.store import ResultStore, pack_inputs
 from platoonlc.scenarios.scene import Scene
 from platoonlc.simulation.tracks import run_file_name, write_parquet
@@ -147,7 +148,9 @@ def _pool_round(todo: deque, scenes: list[Scene], cfg: Config, workers: int, on_
     """Run the jobs of the queue ``todo`` on one pool; True if a worker died (the jobs
     left in ``todo`` want a fresh pool)."""
     broken = False
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+    # No more workers than runs: each worker costs a process start and its own solvers.
+    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))),
+                             mp_context=get_context("spawn"),
                              initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
         running = {}
 
@@ -257,6 +260,11 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    cpus = os.cpu_count() or 1
+    if backend == "local" and workers > cpus:
+        warnings.warn(f"--workers {workers} on {cpus} CPUs: the runs share the cores (each "
+                      f"takes longer, the whole no less) and every worker holds its own "
+                      f"solvers in memory", PlatoonLCWarning, stacklevel=2)
     if ray_address is not None:
         # Checked before the store is opened, so a bad address writes nothing.
         if backend != "ray":
