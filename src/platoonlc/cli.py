@@ -469,9 +469,13 @@ def compare_cmd(ref, other, as_json) -> None:
         compare_runs,
         load_inputs,
         load_runs,
+        mismatches,
     )
 
-    result = compare_runs(load_runs(ref), load_runs(other), load_inputs(ref), load_inputs(other))
+    ref_runs, other_runs = load_runs(ref), load_runs(other)
+    for what in mismatches(ref, other, ref_runs, other_runs):
+        warnings.warn(f"not like for like: {what}", PlatoonLCWarning, stacklevel=1)
+    result = compare_runs(ref_runs, other_runs, load_inputs(ref), load_inputs(other))
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
@@ -530,10 +534,16 @@ def _load_run(run_dir: Path, run: str | None):
         scene_id, sep, strategy = run.rpartition(":")
         if not sep or not scene_id:
             raise ConfigError(f"--run must be SCENE_ID:STRATEGY, got {run!r}")
-        path = run_dir / "trajectories" / run_file_name(scene_id, strategy_name(strategy))
+        folder = run_dir / "trajectories"
+        path = folder / run_file_name(scene_id, strategy_name(strategy))
         if not path.is_file():
-            raise DataError(f"{run_dir}: no saved trajectories of {run} (run the benchmark "
-                            f"with --save-trajectories)")
+            saved = sorted(folder.glob("*.parquet")) if folder.is_dir() else []
+            if not saved:
+                raise DataError(f"{run_dir}: no saved trajectories (run the benchmark with "
+                                f"--save-trajectories)")
+            example = saved[0].stem.replace("__", ":", 1)
+            raise DataError(f"{run_dir}: no saved run {run}; {len(saved)} runs are saved "
+                            f"there, e.g. {example}")
         log, meta = read_parquet(path)
         return (log, road_of(meta["road"]), meta["title"], meta["facilitator"],
                 meta["completion_s"], None)

@@ -113,3 +113,24 @@ def test_damaged_stores_and_scene_files_get_one_line(tmp_path):
         r = run(*argv)
         assert r.returncode == 2 and says in r.stderr, (argv, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_unlike_folders_are_compared_with_a_warning(tmp_path):
+    args = ["benchmark", "--source", "synthetic", "--strategies", "passive"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run(*args, "--count", "1", "--duration", "0.5", "--save-trajectories",
+               "--out", str(a)).returncode == 0
+    assert run(*args, "--count", "2", "--duration", "1", "--out", str(b)).returncode == 0
+    assert not (a / ".lock").exists()  # a finished benchmark leaves no lock behind
+    r = run("compare", str(a), str(b))
+    assert r.returncode == 0, r.stderr
+    warned = [ln for ln in r.stderr.splitlines() if ln.startswith("platoonlc: warning:")]
+    assert len(warned) == 2, r.stderr
+    assert "simulation.duration 0.5 vs 1.0" in warned[0]
+    assert "0 only in a, 1 only in b" in warned[1]
+    r = run("compare", str(a), str(a))
+    assert "warning" not in r.stderr, r.stderr
+    # A run that is not there, in a folder that saved its runs: named, with one that is.
+    r = run("replay", str(a), "--run", "nope:passive", "--out", str(tmp_path / "r.html"))
+    assert r.returncode == 2 and "no saved run nope:passive" in r.stderr, r.stderr
+    assert "e.g. synthetic-0000:passive" in r.stderr and "--save-trajectories" not in r.stderr

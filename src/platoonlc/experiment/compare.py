@@ -71,6 +71,45 @@ def load_runs(out: Path) -> pd.DataFrame:
     return df
 
 
+def _flat(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+#: How many differing config fields a mismatch warning names.
+NAMED_FIELDS = 4
+
+
+def mismatches(ref: Path, other: Path, ref_runs: pd.DataFrame,
+               other_runs: pd.DataFrame) -> list[str]:
+    """What makes two benchmark folders not like for like: other platoonlc versions, other
+    configs (the fields that differ, e.g. the duration or the preset's), other scene sets.
+    Stores written before the version and config were kept are checked on scenes only."""
+    found = []
+    a, b = ResultStore.read_meta(_store(ref)), ResultStore.read_meta(_store(other))
+    if a.get("version") and b.get("version") and a["version"] != b["version"]:
+        found.append(f"the folders were run by platoonlc {a['version']} and {b['version']}")
+    if a.get("config") and b.get("config"):
+        fa, fb = _flat(json.loads(a["config"])), _flat(json.loads(b["config"]))
+        diff = sorted(k for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k))
+        if diff:
+            named = ", ".join(f"{k} {fa.get(k)!r} vs {fb.get(k)!r}"
+                              for k in diff[:NAMED_FIELDS])
+            more = f" and {len(diff) - NAMED_FIELDS} more" if len(diff) > NAMED_FIELDS else ""
+            found.append(f"the configs differ in {len(diff)} field(s): {named}{more}")
+    sa, sb = set(ref_runs["scene_id"]), set(other_runs["scene_id"])
+    if sa != sb:
+        found.append(f"the folders hold other scenes ({len(sa - sb)} only in {ref.name}, "
+                     f"{len(sb - sa)} only in {other.name}); the {len(sa & sb)} in both are "
+                     f"compared")
+    return found
+
+
 def load_inputs(out: Path) -> dict:
     """{(scene_id, strategy): CAV inputs (steps, n_cav, 2)} of the runs of ``out`` that kept
     them (every run of this version does)."""

@@ -274,6 +274,9 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
         require_ray()  # before the store is opened: a missing extra writes nothing
     strategies = list(strategies)
     store = ResultStore.open(out, fingerprint(scenes, cfg), resume)
+    # What the runs were made with, for compare (the fingerprint only says whether).
+    store.set_meta("version", __version__)
+    store.set_meta("config", json.dumps(cfg.to_dict(), sort_keys=True, default=str))
     done = store.done()
     jobs = [Job(i, s) for i in range(len(scenes)) for s in strategies if (i, s) not in done]
     total = len(scenes) * len(strategies)

@@ -14,6 +14,7 @@ while the store is open) refuses a second benchmark on the same folder.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import io
 import json
@@ -120,6 +121,10 @@ class ResultStore:
 
     def _unlock(self) -> None:
         if self._lock is not None:
+            # The file goes first, while the lock still holds (no stale PID is left); a
+            # benchmark that opened it meanwhile finds it locked and says so.
+            with contextlib.suppress(OSError):
+                os.unlink(self.path.parent / LOCK_NAME)
             os.close(self._lock)  # closing the descriptor releases the flock
             self._lock = None
 
@@ -220,6 +225,11 @@ class ResultStore:
                 db.close()
         except sqlite3.Error as exc:
             raise StoreError(f"{path}: not a readable benchmark store ({exc})") from None
+
+    @staticmethod
+    def read_meta(path: Path) -> dict[str, str]:
+        """The meta table of the store ``path`` (fingerprint, version, config), read-only."""
+        return dict(ResultStore._read_only(path, "SELECT key, value FROM meta"))
 
     @staticmethod
     def read_rows(path: Path) -> list[tuple[int, str, str, dict]]:
