@@ -115,6 +115,10 @@ class PlannerParams:
         r_da: input-rate weight on a_k - a_{k-1} [s^2/m].
         r_ddelta: input-rate weight on delta_k - delta_{k-1} [1/rad].
         sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
+        npc_lc_v_lat: lateral speed above which an NPC is taken to be changing lanes and
+            predicted on sideways to the next lane's centre [m/s]; 0: every NPC keeps its
+            lane, as eq. (3) (deviation 57). A human lane change of 3.8 m in 3-5 s moves
+            sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
         solver: planner backend: ``fast`` (real-time SQP iterations with HPIPM) or
             ``ipopt`` (the reference, solved to convergence); see
             :mod:`platoonlc.planning.backends`.
@@ -186,6 +190,7 @@ class PlannerParams:
     r_da: float = 5.0
     r_ddelta: float = 50.0
     sigma2: float = 0.2
+    npc_lc_v_lat: float = 0.3
     solver: str = "fast"
     qp_solver: str = "auto"
     codegen: bool = False
@@ -240,7 +245,7 @@ class PlannerParams:
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
-                  "r_da", "r_ddelta", "sigma2"):
+                  "r_da", "r_ddelta", "sigma2", "npc_lc_v_lat"):
             if getattr(self, f) < 0:
                 raise ConfigError(f"planner.{f} must be >= 0, got {getattr(self, f)!r}")
 

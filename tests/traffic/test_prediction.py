@@ -28,3 +28,32 @@ def test_vectorised_over_npcs():
     p = predict_npc(np.array([0.0, 50.0]), np.zeros(2), np.array([10.0, 5.0]), 0.0, 0.1, 5, 0.2)
     assert p.s_mean.shape == (2, 6)
     assert p.s_mean[1, -1] == pytest.approx(52.5)
+
+
+def test_an_npc_moving_sideways_is_predicted_into_the_lane_it_enters():
+    from platoonlc.coordination.perception import Snapshot, occupies, predict_all
+    from platoonlc.models.road import Road
+
+    road = Road()  # the TL left of the OL, centred at tl_offset
+    tl = road.tl_offset
+    n, dt = 40, 0.05
+    # Row 0: an NPC in the TL heading for the OL at 1 m/s sideways; row 1: a lane keeper in
+    # the TL; row 2: one drifting at 0.1 m/s (sway, below the threshold).
+    v = np.array([10.0, 10.0, 10.0])
+    e_psi = np.array([-np.arcsin(1.0 / 10.0), 0.0, -np.arcsin(0.1 / 10.0)]) * np.sign(tl)
+    snap = Snapshot(s=np.array([50.0, 80.0, 110.0]), e_y=np.full(3, tl), e_psi=e_psi, v=v,
+                    a=np.zeros(3), delta=np.zeros(3), length=np.full(3, 4.5),
+                    width=np.full(3, 1.9), is_cav=np.zeros(3, bool), cav_index=np.zeros(3, int))
+    pred = predict_all(snap, None, 0, n, dt, road, 0.2, lc_v_lat=0.3)
+    # moving on at 1 m/s: 2 m across in the 2-s horizon, towards the OL centre
+    np.testing.assert_allclose(pred.e_y[0], tl - np.sign(tl) * np.arange(n + 1) * dt,
+                               atol=1e-9)
+    np.testing.assert_array_equal(pred.e_y[1:], tl)  # the others keep their lane
+    ol = road.lane_bounds(0.0)
+    assert occupies(pred, np.arange(3), snap.width, ol).tolist() == [True, False, False]
+    # Eq. (3) as printed: every NPC keeps its offset.
+    pred = predict_all(snap, None, 0, n, dt, road, 0.2, lc_v_lat=0.0)
+    np.testing.assert_array_equal(pred.e_y, tl)
+    # The move stops at the lane's centre (and at the road's edge lanes).
+    long = predict_all(snap, None, 0, 200, dt, road, 0.2, lc_v_lat=0.3)
+    assert long.e_y[0, -1] == 0.0 and np.all(np.abs(long.e_y[0]) <= abs(tl))

@@ -46,11 +46,26 @@ class Predictions:
 
 
 def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
-                sigma2: float) -> Predictions:
-    """NPCs by the mean of eq. (3); CAVs by their latest V2V plan."""
+                sigma2: float, lc_v_lat: float = 0.0) -> Predictions:
+    """NPCs by the mean of eq. (3); CAVs by their latest V2V plan.
+
+    An NPC moving sideways faster than ``lc_v_lat`` [m/s] (0: never) is taken to be
+    changing lanes: its e_y is predicted on at that lateral speed, v sin(e_psi), up to the
+    centre of the lane it moves towards (the road's two lanes bound it), so that the
+    lane it enters sees it ahead from the moment the move is seen, not only once its
+    footprint reaches in (deviation 57)."""
     npc = ~snap.is_cav
     ps = np.empty((snap.s.size, n + 1))
     pe = np.repeat(snap.e_y[:, None], n + 1, axis=1)
+    if lc_v_lat > 0:
+        v_lat = snap.v * np.sin(snap.e_psi)
+        moving = np.flatnonzero(npc & (np.abs(v_lat) > lc_v_lat))
+        if moving.size:
+            lo, hi = min(0.0, road.tl_offset), max(0.0, road.tl_offset)
+            k = np.arange(n + 1) * dt
+            ahead = snap.e_y[moving, None] + v_lat[moving, None] * k
+            pe[moving] = np.clip(ahead, np.minimum(lo, snap.e_y[moving, None]),
+                                 np.maximum(hi, snap.e_y[moving, None]))
     ps[npc] = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt, n,
                           sigma2).s_mean
     pv = np.repeat(snap.v[:, None], n + 1, axis=1)
