@@ -317,8 +317,9 @@ def test_progress_bars_only_on_a_terminal(tmp_path):
     progress.set_quiet(False)
 
 
-def _stderr_on_a_terminal(*args) -> str:
-    """Run the CLI with its standard error on a pseudo-terminal; what it drew there."""
+def _stderr_on_a_terminal(*args, size=(24, 100)) -> str:
+    """Run the CLI with its standard error on a pseudo-terminal of ``size`` (lines,
+    columns); what it drew there."""
     import os
     import pty
 
@@ -327,7 +328,7 @@ def _stderr_on_a_terminal(*args) -> str:
     import struct
     import termios
 
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # 100 columns
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", *size, 0, 0))
     proc = subprocess.Popen([EXE, *args], stdout=subprocess.DEVNULL, stderr=slave)
     os.close(slave)
     chunks = []
@@ -348,9 +349,14 @@ def test_progress_bars_are_drawn_on_a_terminal_unless_quiet(tmp_path):
     drawn = _stderr_on_a_terminal("simulate", "--strategy", "passive", "--duration", "0.2",
                                   "--out", str(tmp_path / "a"))
     assert "step" in drawn and "100%" in drawn, drawn
+    # a terminal that reports a size of 0 x 0 (script -qc) gets a bar of 80 columns
+    drawn = _stderr_on_a_terminal("simulate", "--strategy", "passive", "--duration", "0.2",
+                                  "--out", str(tmp_path / "zero"), size=(0, 0))
+    assert "100%" in drawn, drawn
     quiet = _stderr_on_a_terminal("--quiet", "simulate", "--strategy", "passive",
                                   "--duration", "0.2", "--out", str(tmp_path / "b"))
     assert "step" not in quiet, quiet
+    assert (tmp_path / "b" / "summary.json").exists()  # it ran, without a bar
 
 
 def test_a_run_folder_is_not_overwritten_without_force(tmp_path):

@@ -7,6 +7,7 @@ turns them off everywhere.
 
 from __future__ import annotations
 
+import os
 import sys
 
 from tqdm import tqdm
@@ -25,6 +26,29 @@ def shown() -> bool:
     return not _quiet and sys.stderr.isatty()
 
 
+#: The size of a terminal that reports none (a pseudo-terminal of 0 x 0, as ``script -qc``
+#: makes; tqdm would draw nothing there) [characters, lines].
+FALLBACK_SIZE = (80, 24)
+
+
+def _size() -> dict:
+    """``ncols`` and ``nrows`` for tqdm where standard error is a terminal that reports a
+    size of 0, else nothing (tqdm measures the terminal itself)."""
+    try:
+        size = os.get_terminal_size(sys.stderr.fileno())
+    except (OSError, ValueError, AttributeError):
+        return {}
+    out = {}
+    if size.columns == 0:
+        out["ncols"] = FALLBACK_SIZE[0]
+    if size.lines == 0:
+        out["nrows"] = FALLBACK_SIZE[1]
+    return out
+
+
 def bar(iterable=None, *, show: bool = True, **kwargs) -> tqdm:
     """A tqdm bar on standard error, disabled unless ``show`` and :func:`shown`."""
-    return tqdm(iterable, disable=not (show and shown()), file=sys.stderr, **kwargs)
+    on = show and shown()
+    if on:
+        kwargs = {**_size(), **kwargs}
+    return tqdm(iterable, disable=not on, file=sys.stderr, **kwargs)
