@@ -612,3 +612,28 @@ def test_empty_paths_and_zero_step_runs_are_refused(tmp_path, args, says):
     assert r.returncode == 2 and says in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_benchmark_runs_the_scenes_of_a_file(tmp_path):
+    scenes = tmp_path / "s.jsonl"
+    assert run("scenes", "--count", "2", "--seed", "3", "--out", str(scenes)).returncode == 0
+    ids = [json.loads(line)["id"] for line in scenes.read_text().splitlines()]
+    out = tmp_path / "b"
+    r = run("benchmark", "--scenes", str(scenes), "--count", "1", "--strategies", "passive",
+            "--duration", "0.5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert pd.read_csv(out / "results.csv")["scene_id"].tolist() == ids[:1]
+    for argv, says in ((["--count", "3"], "--count must be in 1..2"),
+                       (["--source", "ngsim"], "takes no --source"),
+                       (["--n-cavs", "4"], "pass --n-cavs to match")):
+        r = run("benchmark", "--scenes", str(scenes), *argv, "--out", str(tmp_path / "x"))
+        assert r.returncode == 2 and says in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    r = run("benchmark", "--out", str(tmp_path / "y"))
+    assert r.returncode == 2 and "--count is required" in r.stderr, r.stderr
+    # several scenes in a file named .json: named as such, not "Extra data"
+    two = tmp_path / "two.json"
+    two.write_text(scenes.read_text())
+    r = run("simulate", "--strategy", "passive", "--scene", str(two), "--out",
+            str(tmp_path / "z"))
+    assert r.returncode == 2 and "holds 2 scenes: name one" in r.stderr, r.stderr

@@ -32,7 +32,7 @@ from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strateg
 from platoonlc.errors import ConfigError, DataError, PlatoonLCError, PlatoonLCWarning
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
-from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene
+from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene, load_scenes
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
 from platoonlc.simulation.simulator import RunResult, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
@@ -242,14 +242,47 @@ SOURCES = ("synthetic", "ngsim")
 MAX_SCENES = 100_000
 
 
-def make_scenes(source: str, data: Path | None, location: str | None, count: int, seed: int,
-                max_gap: float, n_cavs: int, side: str = "both") -> tuple[list[Scene], int, str]:
+def _scenes_file_option(fn):
+    return click.option("--scenes", "scenes_file", type=_Path(dir_okay=False, path_type=Path),
+                        default=None,
+                        help="Run the scenes of this file (JSON lines, as `platoonlc scenes` "
+                             "writes; the first --count of them if given) instead of "
+                             "drawing them.")(fn)
+
+
+def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
+               location: str | None, count: int | None, seed: int, max_gap: float,
+               n_cavs: int, side: str) -> tuple[list[Scene], int, str]:
+    """The scenes of a command: those of ``scenes_file``, or drawn (:func:`make_scenes`)."""
+    if scenes_file is None:
+        return make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
+    if data is not None or source != "synthetic":
+        raise ConfigError("--scenes FILE runs the scenes of a file: it takes no --source or "
+                          "--data")
+    scenes = load_scenes(scenes_file)
+    if count is not None:
+        if not 1 <= count <= len(scenes):
+            raise ConfigError(f"--count must be in 1..{len(scenes)} (the scenes of "
+                              f"{scenes_file}), got {count}")
+        scenes = scenes[:count]
+    sizes = {len(sc.cavs) for sc in scenes}
+    if sizes != {n_cavs}:
+        raise ConfigError(f"{scenes_file}: its scenes have {', '.join(map(str, sorted(sizes)))} "
+                          f"CAVs; pass --n-cavs to match")
+    return scenes, sum(sc.draws or 1 for sc in scenes), f"scenes of {scenes_file.name}"
+
+
+def make_scenes(source: str, data: Path | None, location: str | None, count: int | None,
+                seed: int, max_gap: float, n_cavs: int,
+                side: str = "both") -> tuple[list[Scene], int, str]:
     """Scenes of a source: (scenes, draws made, a label of the source)."""
     import numpy as np
 
     from platoonlc.scenarios.extract import ExtractionRule, extract_scenes
     from platoonlc.scenarios.ngsim import read_ngsim
 
+    if count is None:
+        raise ConfigError("--count is required: how many scenes to draw")
     if not 1 <= count <= MAX_SCENES:
         raise ConfigError(f"--count must be in 1..{MAX_SCENES}, got {count}")
     if not MIN_CAVS <= n_cavs <= MAX_CAVS:
@@ -288,7 +321,8 @@ def _source_options(fn):
     fn = click.option("--max-gap", type=float, default=9.0, show_default=True,
                       help="Every bumper gap inside the platoon is below this [m].")(fn)
     fn = click.option("--seed", type=int, default=0, show_default=True)(fn)
-    fn = click.option("--count", type=int, required=True, help="Number of scenes.")(fn)
+    fn = click.option("--count", type=int, default=None,
+                      help="Number of scenes (required, but with --scenes FILE).")(fn)
     fn = click.option("--location", default=None,
                       help="Site of a combined NGSIM file (default: the only one).")(fn)
     fn = click.option("--data", type=_Path(dir_okay=False, path_type=Path), default=None,
@@ -327,6 +361,7 @@ def _strategy_list(spec: str) -> list[str]:
 
 @cli.command("benchmark")
 @_source_options
+@_scenes_file_option
 @click.option("--strategies", default="passive,facilitator", show_default=True,
               help="Comma-separated strategies, or all: " + STRATEGY_HELP)
 @click.option("--workers", type=int, default=1, show_default=True)
@@ -344,9 +379,9 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--save-trajectories", is_flag=True,
               help="Keep every run's trajectories as OUT/trajectories/SCENE__STRATEGY.parquet "
                    "(for replay --run and animate --run).")
-def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, strategies, workers,
-                  backend, ray_address, out, resume, preset, config, duration, solver,
-                  faults, save_trajectories) -> None:
+def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, scenes_file,
+                  strategies, workers, backend, ray_address, out, resume, preset, config,
+                  duration, solver, faults, save_trajectories) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -366,7 +401,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
             click.echo(f"platoonlc: warning: the configuration already injects faults "
                        f"({cfg.faults.describe()}); every fault row, the nominal one too, "
                        f"runs with them (faults.md says so)", err=True)
-    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
+    scenes, draws, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
+                                      n_cavs, side)
     t0 = time.perf_counter()
     if faults is not None:
         run_fault_campaign(scenes, names, rows, out, workers, resume=resume, backend=backend,
@@ -400,6 +436,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
 
 @cli.command("ablation")
 @_source_options
+@_scenes_file_option
 @click.option("--variants", default="all", show_default=True,
               help="Comma-separated variants (see docs/results.md), or all.")
 @click.option("--strategies", default="passive,facilitator", show_default=True,
@@ -408,8 +445,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, st
 @click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, variants, strategies,
-                 workers, out, resume, duration) -> None:
+def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, scenes_file,
+                 variants, strategies, workers, out, resume, duration) -> None:
     """Every deviation from the paper undone one at a time, and the presets, on the same
     scenes: one benchmark per variant and OUT/ablation.md with a row per variant."""
     from platoonlc.experiment.ablation import ablation_markdown, parse_variants, run_ablation
@@ -420,7 +457,8 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, var
     if duration is not None:
         _check_duration(duration)
         base["simulation"] = {"duration": duration}
-    scenes, _, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
+    scenes, _, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
+                                  n_cavs, side)
     table = run_ablation(scenes, names, chosen, out, workers, base, resume)
     _write_jsonl(out / "scenes.jsonl", scenes)
     click.echo(f"# Ablation: {label}, seed {seed}, {len(scenes)} scenes\n")

@@ -247,6 +247,39 @@ def _line_id(line: str) -> str | None:
     return str(data.get("id")) if isinstance(data, dict) else None
 
 
+def load_scenes(path: Path) -> list[Scene]:
+    """Every scene of a JSON-lines file (as ``platoonlc scenes`` writes), in file order."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines:
+        raise SceneError(f"scene file {p} holds no scene")
+    scenes = [_parse(raw, f"{p}:{i}") for i, raw in enumerate(lines)]
+    ids = [sc.id for sc in scenes]
+    if len(set(ids)) < len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise SceneError(f"scene file {p}: scene ids repeat ({', '.join(dup[:3])})")
+    return scenes
+
+
+def _parse(raw: str, where: str) -> Scene:
+    try:
+        data = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
+    except RecursionError:
+        raise SceneError(f"{where}: JSON nested too deeply to be a scene") from None
+    if not isinstance(data, dict):
+        raise SceneError(f"{where}: a scene must be a JSON object")
+    return Scene.from_dict(data, where)
+
+
 def load_scene(spec: str) -> Scene:
     """Load ``FILE.jsonl:INDEX`` (0-based line), ``FILE.jsonl:SCENE_ID`` (the scene of that
     id, as ``benchmark`` names its runs), or ``FILE.json`` (or a one-scene ``.jsonl``) into
@@ -275,17 +308,9 @@ def load_scene(spec: str) -> Scene:
         if not found:
             raise SceneError(f"{p} has no scene with id {key!r}")
         raw, where = found[0], f"{p}:{key}"
-    elif len(lines) > 1 and p.suffix == ".jsonl":
+    elif len(lines) > 1 and (p.suffix == ".jsonl" or _line_id(lines[0]) is not None):
         raise SceneError(f"{p} holds {len(lines)} scenes: name one, {p}:INDEX (0-based) "
                          f"or {p}:SCENE_ID")
     else:
         raw, where = text, str(p)
-    try:
-        data = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
-    except RecursionError:
-        raise SceneError(f"{where}: JSON nested too deeply to be a scene") from None
-    if not isinstance(data, dict):
-        raise SceneError(f"{where}: a scene must be a JSON object")
-    return Scene.from_dict(data, where)
+    return _parse(raw, where)
