@@ -166,6 +166,7 @@ def test_profile_says_where_the_time_goes():
     (["scenes", "--count", "2", "--n-cavs", "1"], "--n-cavs must be in 2..6"),
     (["scenes", "--count", "2", "--n-cavs", "-2"], "--n-cavs must be in 2..6"),
     (["scenes", "--count", "2", "--seed", "-1"], "--seed must be >= 0"),
+    (["scenes", "--count", "2", "--distinct-platoons"], "--distinct-platoons is for --source"),
     (["simulate", "--strategy", "passive", "--duration", "inf"], "--duration must be in"),
     (["simulate", "--strategy", "passive", "--duration", "nan"], "--duration must be in"),
 ])

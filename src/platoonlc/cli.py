@@ -252,13 +252,14 @@ def _scenes_file_option(fn):
 
 def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
                location: str | None, count: int | None, seed: int, max_gap: float,
-               n_cavs: int, side: str) -> tuple[list[Scene], int, str]:
+               n_cavs: int, side: str, distinct: bool = False) -> tuple[list[Scene], int, str]:
     """The scenes of a command: those of ``scenes_file``, or drawn (:func:`make_scenes`)."""
     if scenes_file is None:
-        return make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
-    if data is not None or source != "synthetic":
-        raise ConfigError("--scenes FILE runs the scenes of a file: it takes no --source or "
-                          "--data")
+        return make_scenes(source, data, location, count, seed, max_gap, n_cavs, side,
+                           distinct)
+    if data is not None or source != "synthetic" or distinct:
+        raise ConfigError("--scenes FILE runs the scenes of a file: it takes no --source, "
+                          "--data or --distinct-platoons")
     scenes = load_scenes(scenes_file)
     if count is not None:
         if not 1 <= count <= len(scenes):
@@ -273,12 +274,12 @@ def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
 
 
 def make_scenes(source: str, data: Path | None, location: str | None, count: int | None,
-                seed: int, max_gap: float, n_cavs: int,
-                side: str = "both") -> tuple[list[Scene], int, str]:
+                seed: int, max_gap: float, n_cavs: int, side: str = "both",
+                distinct: bool = False) -> tuple[list[Scene], int, str]:
     """Scenes of a source: (scenes, draws made, a label of the source)."""
     import numpy as np
 
-    from platoonlc.scenarios.extract import ExtractionRule, extract_scenes
+    from platoonlc.scenarios.extract import ExtractionRule, extract_scenes, platoon_of
     from platoonlc.scenarios.ngsim import read_ngsim
 
     if count is None:
@@ -291,6 +292,9 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
         raise ConfigError(f"--seed must be >= 0, got {seed}")
     if not max_gap > 0:
         raise ConfigError(f"--max-gap must be > 0, got {max_gap}")
+    if source == "synthetic" and distinct:
+        raise ConfigError("--distinct-platoons is for --source ngsim (synthetic platoons are "
+                          "all distinct)")
     if source == "synthetic":
         if data is not None:
             raise ConfigError("--data is for --source ngsim")
@@ -302,9 +306,11 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
         raise ConfigError("--side is for --source synthetic (an NGSIM scene's side is its "
                           "lane pair's)")
     traj = read_ngsim(data, location)
-    rule = ExtractionRule(n_cavs=n_cavs, max_gap=max_gap)
+    rule = ExtractionRule(n_cavs=n_cavs, max_gap=max_gap, distinct_platoons=distinct)
     scenes, draws = extract_scenes(traj, count, np.random.default_rng(seed), rule)
-    return scenes, draws, f"NGSIM {data.name}" + (f" ({traj.location})" if traj.location else "")
+    platoons = len({platoon_of(sc) for sc in scenes})
+    return scenes, draws, (f"NGSIM {data.name}" + (f" ({traj.location})" if traj.location else "")
+                           + f", {platoons} distinct platoons")
 
 
 def _write_jsonl(path: Path, scenes: list[Scene]) -> None:
@@ -313,6 +319,9 @@ def _write_jsonl(path: Path, scenes: list[Scene]) -> None:
 
 
 def _source_options(fn):
+    fn = click.option("--distinct-platoons", is_flag=True,
+                      help="NGSIM scenes: no two with the same data vehicles as CAVs (the "
+                           "paper's rule allows it).")(fn)
     fn = click.option("--side", type=click.Choice(SIDES), default="both", show_default=True,
                       help="Synthetic scenes: the Target Lane left or right of the OL, or "
                            "both (drawn per scene).")(fn)
@@ -336,9 +345,11 @@ def _source_options(fn):
 @_source_options
 @click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), required=True,
               help="Scenes file to write (JSON lines).")
-def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, side, out) -> None:
+def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, side, distinct_platoons,
+               out) -> None:
     """Draw scenes by the paper's rule (NGSIM) or from the calibrated generator."""
-    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side)
+    scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side,
+                                       distinct_platoons)
     _write_jsonl(out, scenes)
     click.echo(f"wrote {len(scenes)} scenes to {out} ({label}; {draws} draws)")
 
@@ -379,7 +390,8 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--save-trajectories", is_flag=True,
               help="Keep every run's trajectories as OUT/trajectories/SCENE__STRATEGY.parquet "
                    "(for replay --run and animate --run).")
-def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, scenes_file,
+def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
+                  distinct_platoons, scenes_file,
                   strategies, workers, backend, ray_address, out, resume, preset, config,
                   duration, solver, faults, save_trajectories) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
@@ -402,7 +414,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, sc
                        f"({cfg.faults.describe()}); every fault row, the nominal one too, "
                        f"runs with them (faults.md says so)", err=True)
     scenes, draws, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
-                                      n_cavs, side)
+                                      n_cavs, side, distinct_platoons)
     t0 = time.perf_counter()
     if faults is not None:
         run_fault_campaign(scenes, names, rows, out, workers, resume=resume, backend=backend,
@@ -445,7 +457,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side, sc
 @click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
-def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, scenes_file,
+def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
+                 distinct_platoons, scenes_file,
                  variants, strategies, workers, out, resume, duration) -> None:
     """Every deviation from the paper undone one at a time, and the presets, on the same
     scenes: one benchmark per variant and OUT/ablation.md with a row per variant."""
@@ -458,7 +471,7 @@ def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side, sce
         _check_duration(duration)
         base["simulation"] = {"duration": duration}
     scenes, _, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
-                                  n_cavs, side)
+                                  n_cavs, side, distinct_platoons)
     table = run_ablation(scenes, names, chosen, out, workers, base, resume)
     _write_jsonl(out / "scenes.jsonl", scenes)
     click.echo(f"# Ablation: {label}, seed {seed}, {len(scenes)} scenes\n")

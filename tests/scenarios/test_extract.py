@@ -61,6 +61,18 @@ def test_rule_on_a_fixture():
         assert [c.id for c in sc.cavs] == [103, 102, 101]
 
 
+def test_distinct_platoons_on_request():
+    from platoonlc.scenarios.extract import platoon_of
+
+    # the fixture holds one tight trio: every scene has the same platoon ...
+    scenes, _ = extract_scenes(fixture_traj(), 3, np.random.default_rng(3))
+    assert {platoon_of(sc) for sc in scenes} == {(103, 102, 101)}
+    # ... so a second scene with other CAVs cannot be found
+    with pytest.raises(DataError, match="only 1 of 2 scenes qualified"):
+        extract_scenes(fixture_traj(), 2, np.random.default_rng(3),
+                       ExtractionRule(distinct_platoons=True, max_draws=200))
+
+
 def test_same_seed_same_scenes_and_draws_are_reported():
     a, da = extract_scenes(fixture_traj(), 4, np.random.default_rng(7))
     b, db = extract_scenes(fixture_traj(), 4, np.random.default_rng(7))
@@ -83,3 +95,8 @@ def test_rule_on_the_shared_i80_file():
         check_rule(sc, traj, 9.0)
         assert sc.lanes["original"] in range(1, 6) and sc.lanes["target"] in range(1, 6)
     assert draws == sum(s.draws for s in scenes)
+    from platoonlc.scenarios.extract import platoon_of
+
+    distinct, _ = extract_scenes(traj, 25, np.random.default_rng(0),
+                                 ExtractionRule(distinct_platoons=True))
+    assert len({platoon_of(s) for s in distinct}) == 25 > len({platoon_of(s) for s in scenes})

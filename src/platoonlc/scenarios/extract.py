@@ -37,6 +37,9 @@ class ExtractionRule:
             (default: the paper's car); None keeps the data set's sizes. The gap rule is
             applied to the data set's vehicles; a draw whose CAV body then overlaps a
             neighbour is discarded.
+        distinct_platoons: discard a draw whose CAVs are the same data vehicles as those
+            of a scene drawn before (the paper's rule does not: nearby frames often give
+            the same platoon; on the I-80 camera-6 file 200 scenes hold 112 platoons).
     """
 
     n_cavs: int = 3
@@ -44,6 +47,7 @@ class ExtractionRule:
     lanes: tuple[int, ...] = I80_MAIN_LANES
     max_draws: int = 100_000
     cav_body: tuple[float, float] | None = CAV_BODY
+    distinct_platoons: bool = False
 
 
 def _best_triple(s: np.ndarray, length: np.ndarray, n: int) -> tuple[float, int, float] | None:
@@ -82,6 +86,7 @@ def extract_scenes(traj: Trajectories, count: int, rng: np.random.Generator,
     src = source or f"ngsim:{traj.path.name}"
     scenes: list[Scene] = []
     seen: set[tuple[int, int]] = set()
+    platoons: set[tuple[int, ...]] = set()
     draws = 0
     last = 0
     while len(scenes) < count:
@@ -109,9 +114,18 @@ def extract_scenes(traj: Trajectories, count: int, rng: np.random.Generator,
         scene = _make_scene(rows, ol, tl, j, rule, int(frames[fi]), src, draws - last)
         if scene is None:
             continue
+        platoon = platoon_of(scene)
+        if rule.distinct_platoons and platoon in platoons:
+            continue
+        platoons.add(platoon)
         scenes.append(scene)
         last = draws
     return scenes, draws
+
+
+def platoon_of(scene: Scene) -> tuple[int, ...]:
+    """The data vehicle ids of a scene's CAVs, front-most first."""
+    return tuple(v.id for v in scene.cavs)
 
 
 def _make_scene(rows, ol: int, tl: int, j: int, rule: ExtractionRule, frame: int,
