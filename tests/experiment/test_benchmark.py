@@ -370,3 +370,30 @@ def test_killing_the_benchmark_leaves_no_process_behind(uninterrupted, tmp_path,
     r = run(*ARGS, "--workers", "2", "--out", str(out), "--resume")
     assert r.returncode == 0, r.stderr
     pd.testing.assert_frame_equal(results(out), results(uninterrupted[0]))
+
+
+def test_sigterm_stops_a_benchmark_mid_run_within_seconds(tmp_path):
+    # One run of 120 s takes half a minute of CPU or more: SIGTERM must not wait for it.
+    out = tmp_path / "long"
+    proc = subprocess.Popen([EXE, "benchmark", "--source", "synthetic", "--count", "1",
+                             "--seed", "4", "--duration", "120", "--strategies", "passive",
+                             "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 240
+    workers: list[int] = []
+    while not workers and time.monotonic() < deadline and proc.poll() is None:
+        workers = _workers_of(proc.pid)
+        time.sleep(0.05)
+    assert workers, "the benchmark started no worker"
+    time.sleep(2.0)  # the worker is in its run now
+    children = _children_of(proc.pid)
+    sent = time.monotonic()
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    took = time.monotonic() - sent
+    assert proc.returncode == 130 and "aborted" in err, err
+    assert took < 5.0, f"the parent took {took:.1f} s to stop"
+    left = [c for c in children if _alive(c)]
+    assert not left, f"processes left behind: {left}"
+    assert not (out / "results.csv").exists()  # nothing of the unfinished run

@@ -147,46 +147,73 @@ def _pool_round(todo: deque, scenes: list[Scene], cfg: Config, workers: int, on_
                 on_error, save: bool = False) -> bool:
     """Run the jobs of the queue ``todo`` on one pool; True if a worker died (the jobs
     left in ``todo`` want a fresh pool)."""
-    broken = False
     # No more workers than runs: each worker costs a process start and its own solvers.
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))),
-                             mp_context=get_context("spawn"),
-                             initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
-        running = {}
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))),
+                               mp_context=get_context("spawn"),
+                               initializer=_die_with_parent, initargs=(os.getpid(),))
+    try:
+        broken = _drain(pool, todo, scenes, cfg, workers, on_done, on_error, save)
+    except BaseException:  # Ctrl-C, SIGTERM, a store that cannot take a run: stop now
+        _stop_now(pool)
+        raise
+    pool.shutdown(wait=True)
+    return broken
 
-        def submit() -> bool:
-            """Hand the next job to the pool; False if the pool broke (the job goes back)."""
-            if not todo:
-                return True
-            job = todo.popleft()
-            try:
-                running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
-                                    cfg, save)] = job
-            except BrokenProcessPool:  # a worker died since the last result came in
-                todo.appendleft(job)
-                return False
+
+def _stop_now(pool: ProcessPoolExecutor) -> None:
+    """End a pool at once: its workers are terminated mid-run (nothing of an unfinished run
+    is stored), instead of the executor waiting for the runs in flight to finish."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.join(timeout=STOP_JOIN_S)
+
+
+#: How long a terminated worker is waited for [s].
+STOP_JOIN_S = 5.0
+
+
+def _drain(pool: ProcessPoolExecutor, todo: deque, scenes: list[Scene], cfg: Config,
+           workers: int, on_done, on_error, save: bool) -> bool:
+    """Run the jobs of ``todo`` on ``pool``; True if a worker died."""
+    broken = False
+    running = {}
+
+    def submit() -> bool:
+        """Hand the next job to the pool; False if the pool broke (the job goes back)."""
+        if not todo:
             return True
+        job = todo.popleft()
+        try:
+            running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
+                                cfg, save)] = job
+        except BrokenProcessPool:  # a worker died since the last result came in
+            todo.appendleft(job)
+            return False
+        return True
 
-        for _ in range(2 * workers):
-            if not submit():
+    for _ in range(2 * workers):
+        if not submit():
+            broken = True
+            break
+    while running:
+        finished, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in finished:
+            job = running.pop(fut)
+            try:
+                result = fut.result()
+            except BrokenProcessPool:
                 broken = True
-                break
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                job = running.pop(fut)
-                try:
-                    result = fut.result()
-                except BrokenProcessPool:
-                    broken = True
-                    on_error(job, WORKER_DIED)
-                    continue
-                except Exception as exc:  # noqa: BLE001 - any failure of one run
-                    on_error(job, _error_text(exc))
-                else:
-                    on_done(job, result)
-                if not broken and not submit():
-                    broken = True
+                on_error(job, WORKER_DIED)
+                continue
+            except Exception as exc:  # noqa: BLE001 - any failure of one run
+                on_error(job, _error_text(exc))
+            else:
+                on_done(job, result)
+            if not broken and not submit():
+                broken = True
     return broken
 
 
