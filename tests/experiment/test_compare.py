@@ -134,3 +134,5 @@ def test_unlike_folders_are_compared_with_a_warning(tmp_path):
     r = run("replay", str(a), "--run", "nope:passive", "--out", str(tmp_path / "r.html"))
     assert r.returncode == 2 and "no saved run nope:passive" in r.stderr, r.stderr
     assert "e.g. synthetic-0000:passive" in r.stderr and "--save-trajectories" not in r.stderr
+    r = run("replay", str(b), "--run", "synthetic-0000:passive")  # b saved none
+    assert r.returncode == 2 and "run the benchmark with --save-trajectories" in r.stderr

@@ -147,8 +147,8 @@ def test_benchmark_trajectories_as_parquet_and_replay_of_one_run(tmp_path):
     r = run("replay", str(out), "--run", "synthetic-0001:passive")
     assert r.returncode == 0, r.stderr
     assert (out / "replay-synthetic-0001__passive.html").exists()
-    r = run("replay", str(out), "--run", "synthetic-0009:passive")
-    assert r.returncode == 2 and "--save-trajectories" in r.stderr
+    r = run("replay", str(out), "--run", "synthetic-0009:passive")  # saved, but not run
+    assert r.returncode == 2 and "no saved run synthetic-0009:passive" in r.stderr, r.stderr
     r = run("replay", str(out))
     assert r.returncode == 2 and "--run" in r.stderr
 
