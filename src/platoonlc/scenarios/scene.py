@@ -250,14 +250,7 @@ def _line_id(line: str) -> str | None:
 def load_scenes(path: Path) -> list[Scene]:
     """Every scene of a JSON-lines file (as ``platoonlc scenes`` writes), in file order."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    _, lines = _read_lines(p)
     if not lines:
         raise SceneError(f"scene file {p} holds no scene")
     scenes = [_parse(raw, f"{p}:{i}") for i, raw in enumerate(lines)]
@@ -266,6 +259,18 @@ def load_scenes(path: Path) -> list[Scene]:
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise SceneError(f"scene file {p}: scene ids repeat ({', '.join(dup[:3])})")
     return scenes
+
+
+def _read_lines(p: Path) -> tuple[str, list[str]]:
+    """The text of the scene file ``p`` and its non-blank lines."""
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
+    return text, [ln for ln in text.splitlines() if ln.strip()]
 
 
 def _parse(raw: str, where: str) -> Scene:
@@ -290,14 +295,7 @@ def load_scene(spec: str) -> Scene:
     else:
         path, key = spec, ""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
-    lines = [ln for ln in text.splitlines() if ln.strip()]
+    text, lines = _read_lines(p)
     if key.isascii() and key.isdigit():
         i = int(key)
         if i >= len(lines):
