@@ -166,8 +166,9 @@ def _gzip_problem(exc: Exception) -> str:
             else str(exc) or type(exc).__name__)
 
 
-def _scan(src: _Source) -> tuple[str, int]:
-    """The first non-blank line and the number of blank lines before it, once every line of
+def _scan(src: _Source) -> tuple[str, int, str | None]:
+    """The first non-blank line, the number of blank lines before it and the line after it
+    (None if there is none), once every line of
     the file is checked to be at most :data:`MAX_LINE_BYTES` long and its first block to
     hold no NUL byte (a binary file). The check runs over the raw bytes in blocks, so a
     file of one endless line is refused before the parser would try to hold it."""
@@ -198,7 +199,8 @@ def _scan(src: _Source) -> tuple[str, int]:
                 if i == 0:
                     line = line.removeprefix(BOM)
                 if line.strip():
-                    return line, i
+                    after = next(fh, None)
+                    return line, i, None if after is None else after.decode("utf-8", "replace")
     except (OSError, EOFError) as exc:
         raise DataError(f"{src.path}: cannot read ({_gzip_problem(exc)})") from None
     raise DataError(f"{src.path}: empty file")
@@ -207,13 +209,15 @@ def _scan(src: _Source) -> tuple[str, int]:
 @dataclass(frozen=True)
 class _Layout:
     """How a file is laid out: ``name`` (``site_csv``, ``text`` or ``combined_csv``), the
-    column ``sep``, the ``header`` (None for the headerless text layout) and the number of
-    blank lines before the first line (``skip``)."""
+    column ``sep``, the ``header`` (None for the headerless text layout), the number of
+    blank lines before the first line (``skip``) and the line after the first (``after``,
+    None if there is none)."""
 
     name: str
     sep: str
     header: list[str] | None
     skip: int
+    after: str | None = None
 
 
 def detect_layout(path: Path) -> tuple[str, list[str] | None]:
@@ -223,7 +227,7 @@ def detect_layout(path: Path) -> tuple[str, list[str] | None]:
 
 
 def _detect(src: _Source) -> _Layout:
-    line, skip = _scan(src)
+    line, skip, after = _scan(src)
     line = line.strip()
     sep = "," if "," in line else "\t" if re.search(r"[A-Za-z]", line) and "\t" in line else None
     if sep is None:
@@ -234,7 +238,7 @@ def _detect(src: _Source) -> _Layout:
             raise DataError(f"{src.path}:{skip + 1}: expected a CSV header or "
                             f"{len(SITE_COLUMNS)} whitespace-separated columns, found "
                             f"{len(fields)} fields (not {what})")
-        return _Layout("text", r"\s+", None, skip)
+        return _Layout("text", r"\s+", None, skip, after)
     header = [c.strip().strip('"') for c in line.split(sep)]
     lower = [c.lower() for c in header]
     if not any(re.search(r"[a-z]", c) for c in lower):
@@ -248,10 +252,10 @@ def _detect(src: _Source) -> _Layout:
             raise DataError(f"{src.path}:{skip + 1}: column {c} appears "
                             f"{len(at)} times (columns {', '.join(map(str, at))})")
     layout = "combined_csv" if "location" in lower else "site_csv"
-    return _Layout(layout, sep, header, skip)
+    return _Layout(layout, sep, header, skip, after)
 
 
-def _column_names(layout: _Layout, path: Path, src: _Source) -> list[str]:
+def _column_names(layout: _Layout) -> list[str]:
     """The names pandas gets for a CSV header: the needed columns spelt as in
     :data:`NEEDED`, every other one made unique (an unnamed column, as a spreadsheet's
     trailing separators leave, or a repeated one); and one more unnamed column when the
@@ -265,23 +269,11 @@ def _column_names(layout: _Layout, path: Path, src: _Source) -> list[str]:
             name = f"{name}_{i + 1}"
         seen.add(name)
         names.append(name)
-    row = _second_line(src, layout.skip)
+    row = layout.after
     if row is not None and row.rstrip("\r\n").endswith(layout.sep) and (
             len(row.split(layout.sep)) == len(names) + 1):
         names.append("_trailing_separator")
     return names
-
-
-def _second_line(src: _Source, skip: int) -> str | None:
-    """The first line after the header (None if there is none)."""
-    try:
-        with src.binary() as fh:
-            for i, raw in enumerate(fh):
-                if i > skip:
-                    return raw.decode("utf-8", "replace")
-    except (OSError, EOFError):
-        return None  # _scan has read it whole already; cannot happen but for a race
-    return None
 
 
 def _check_numeric(chunk: pd.DataFrame, path: Path, lines: np.ndarray) -> pd.DataFrame:
@@ -338,7 +330,7 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
             reader = pd.read_csv(data, sep=layout.sep, header=None, names=names, **common)
             line0 = 1
         else:
-            names = _column_names(layout, path, src)
+            names = _column_names(layout)
             wanted = list(NEEDED) + (["Location"] if layout.name == "combined_csv" else [])
             reader = pd.read_csv(data, sep=layout.sep, header=0, names=names,
                                  skiprows=layout.skip, skipinitialspace=True,
