@@ -25,6 +25,7 @@ import numpy as np
 import tomli_w
 
 from platoonlc.errors import ConfigError
+from platoonlc.fileio import read_utf8
 from platoonlc.models.plant import PlantParams
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
@@ -665,13 +666,7 @@ def load_config(path: str | Path | None, base: Config | None = None) -> Config:
     if path is None:
         return cfg
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"config file {p} is not UTF-8 text ({exc.reason} at byte "
-                          f"{exc.start})") from None
+    text = read_utf8(p, ConfigError, "config file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

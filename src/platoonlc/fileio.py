@@ -80,3 +80,15 @@ def savefig_atomic(fig, path: Path, **kwargs) -> None:
     kwargs.setdefault("format", Path(path).suffix.lstrip(".") or "png")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, **kwargs)
+
+
+def read_utf8(path: Path, error: type[Exception], what: str) -> str:
+    """The UTF-8 text of ``path``; a file that cannot be read, or is not UTF-8, raises
+    ``error`` with one line naming it as ``what`` (e.g. "config file")."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} {path} is not UTF-8 text ({exc.reason} at byte "
+                    f"{exc.start})") from None

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from platoonlc.errors import SceneError
+from platoonlc.fileio import read_utf8
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
 
@@ -263,13 +264,7 @@ def load_scenes(path: Path) -> list[Scene]:
 
 def _read_lines(p: Path) -> tuple[str, list[str]]:
     """The text of the scene file ``p`` and its non-blank lines."""
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SceneError(f"cannot read scene file {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SceneError(f"scene file {p} is not UTF-8 text ({exc.reason} at byte "
-                         f"{exc.start})") from None
+    text = read_utf8(p, SceneError, "scene file")
     return text, [ln for ln in text.splitlines() if ln.strip()]
 
 
