@@ -335,6 +335,14 @@ def _children_of(pid: int) -> list[int]:
     return out
 
 
+def _cmdline(pid: int) -> str:
+    """The command line of ``pid``, for a message (empty once it has ended)."""
+    try:
+        return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
 def _alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie waiting for its reaper has ended)."""
     try:
@@ -394,6 +402,11 @@ def test_sigterm_stops_a_benchmark_mid_run_within_seconds(tmp_path):
     took = time.monotonic() - sent
     assert proc.returncode == 130 and "aborted" in err, err
     assert took < 5.0, f"the parent took {took:.1f} s to stop"
-    left = [c for c in children if _alive(c)]
-    assert not left, f"processes left behind: {left}"
+    # Its children end within the same 5 s: the worker is terminated, and multiprocessing's
+    # resource tracker ends when it reads the end of its pipe, a moment after the parent.
+    names = {c: _cmdline(c) for c in children}
+    while any(_alive(c) for c in children) and time.monotonic() < sent + 5.0:
+        time.sleep(0.05)
+    left = [names[c] for c in children if _alive(c)]
+    assert not left, f"processes left behind 5 s after SIGTERM: {left}"
     assert not (out / "results.csv").exists()  # nothing of the unfinished run
