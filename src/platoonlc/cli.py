@@ -29,7 +29,7 @@ from platoonlc.config import (
     preset_config,
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
-from platoonlc.errors import ConfigError, DataError, PlatoonLCError, PlatoonLCWarning
+from platoonlc.errors import ConfigError, DataError, DataWarning, PlatoonLCError, PlatoonLCWarning
 from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene, load_scenes
@@ -76,6 +76,24 @@ def _solver_option(fn):
     return click.option(
         "--solver", type=click.Choice(SOLVERS), default=None,
         help="Planner backend (default: planner.solver of the config, 'fast').")(fn)
+
+
+NPC_HELP = ("How the NPCs move: by the traffic model, or (NGSIM scenes) along their "
+            "recorded tracks, not reacting (replay) or until a CAV comes within reach "
+            "ahead of them (replay-reactive); docs/traffic.md.")
+
+
+def _npc_option(fn):
+    from platoonlc.traffic.human import NPC_MODES
+
+    return click.option("--npc", type=click.Choice(NPC_MODES), default=None,
+                        help=NPC_HELP + " Default: traffic.npc of the config, 'model'.")(fn)
+
+
+def _with_npc(cfg: Config, npc: str | None) -> Config:
+    if npc is None:
+        return cfg
+    return cfg.replace(traffic=dataclasses.replace(cfg.traffic, npc=npc))
 
 
 def _config_options(fn):
@@ -221,16 +239,21 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
               help="Scene FILE.jsonl:INDEX (0-based), FILE.jsonl:SCENE_ID or FILE.json "
                    "(default: the built-in scene).")
 @_solver_option
+@_npc_option
 @_force_option
 def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
                  config: Path | None, scene_spec: str | None, solver: str | None,
-                 force: bool) -> None:
+                 npc: str | None, force: bool) -> None:
     """Run one strategy on one scene and write its results."""
     _claim(out, force, ["summary.json", "trajectories.csv"])
-    cfg = _with_options(_load(preset, config), duration, solver)
+    cfg = _with_npc(_with_options(_load(preset, config), duration, solver), npc)
     if scene_spec is not None and not scene_spec.strip():
         raise ConfigError("--scene must not be empty (leave it out for the built-in scene)")
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
+    if cfg.traffic.npc != "model" and scene.recorded is None:
+        raise ConfigError(f"--npc {cfg.traffic.npc} replays the recorded tracks of an NGSIM "
+                          f"scene; scene {scene.id} has none (write scenes with `platoonlc "
+                          f"scenes --source ngsim --recorded`)")
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
 
@@ -252,11 +275,14 @@ def _scenes_file_option(fn):
 
 def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
                location: str | None, count: int | None, seed: int, max_gap: float,
-               n_cavs: int, side: str, distinct: bool = False) -> tuple[list[Scene], int, str]:
-    """The scenes of a command: those of ``scenes_file``, or drawn (:func:`make_scenes`)."""
+               n_cavs: int, side: str, distinct: bool = False,
+               recorded: tuple[float, float] | None = None) -> tuple[list[Scene], int, str]:
+    """The scenes of a command: those of ``scenes_file``, or drawn (:func:`make_scenes`).
+    ``recorded``: (duration [s], lane width [m]) of the NGSIM tracks the scenes must
+    carry (``--npc replay``)."""
     if scenes_file is None:
         return make_scenes(source, data, location, count, seed, max_gap, n_cavs, side,
-                           distinct)
+                           distinct, recorded)
     if data is not None or source != "synthetic" or distinct:
         raise ConfigError("--scenes FILE runs the scenes of a file: it takes no --source, "
                           "--data or --distinct-platoons")
@@ -270,13 +296,22 @@ def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
     if sizes != {n_cavs}:
         raise ConfigError(f"{scenes_file}: its scenes have {', '.join(map(str, sorted(sizes)))} "
                           f"CAVs; pass --n-cavs to match")
+    if recorded is not None:
+        bare = [sc.id for sc in scenes if sc.recorded is None]
+        if bare:
+            raise ConfigError(f"{scenes_file}: --npc replays recorded tracks, and scene "
+                              f"{bare[0]} has none (write scenes with `platoonlc scenes "
+                              f"--source ngsim --recorded`)")
     return scenes, sum(sc.draws or 1 for sc in scenes), f"scenes of {scenes_file.name}"
 
 
 def make_scenes(source: str, data: Path | None, location: str | None, count: int | None,
                 seed: int, max_gap: float, n_cavs: int, side: str = "both",
-                distinct: bool = False) -> tuple[list[Scene], int, str]:
-    """Scenes of a source: (scenes, draws made, a label of the source)."""
+                distinct: bool = False, recorded: tuple[float, float] | None = None,
+                ) -> tuple[list[Scene], int, str]:
+    """Scenes of a source: (scenes, draws made, a label of the source); with ``recorded``
+    = (duration [s], lane width [m]) NGSIM scenes carry their NPCs' recorded tracks
+    (:mod:`platoonlc.scenarios.recorded`)."""
     import numpy as np
 
     from platoonlc.scenarios.extract import ExtractionRule, extract_scenes, platoon_of
@@ -295,6 +330,9 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
     if source == "synthetic" and distinct:
         raise ConfigError("--distinct-platoons is for --source ngsim (synthetic platoons are "
                           "all distinct)")
+    if source == "synthetic" and recorded is not None:
+        raise ConfigError("recorded tracks (--npc replay, --recorded) come from NGSIM data: "
+                          "use --source ngsim")
     if source == "synthetic":
         if data is not None:
             raise ConfigError("--data is for --source ngsim")
@@ -308,6 +346,16 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
     traj = read_ngsim(data, location)
     rule = ExtractionRule(n_cavs=n_cavs, max_gap=max_gap, distinct_platoons=distinct)
     scenes, draws = extract_scenes(traj, count, np.random.default_rng(seed), rule)
+    if recorded is not None:
+        from platoonlc.scenarios.recorded import lane_centres, recorded_tracks
+
+        centres = lane_centres(traj)
+        if not centres:
+            warnings.warn(f"{data}: no lateral positions (Local_X absent or one value "
+                          f"everywhere): the replayed lane changes are reconstructed from "
+                          f"the frames where Lane_ID changes", DataWarning, stacklevel=2)
+        scenes = [sc.with_recorded(recorded_tracks(traj, sc, *recorded, centres=centres))
+                  for sc in scenes]
     platoons = len({platoon_of(sc) for sc in scenes})
     return scenes, draws, (f"NGSIM {data.name}" + (f" ({traj.location})" if traj.location else "")
                            + f", {platoons} distinct platoons")
@@ -345,11 +393,21 @@ def _source_options(fn):
 @_source_options
 @click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), required=True,
               help="Scenes file to write (JSON lines).")
+@click.option("--recorded", is_flag=True,
+              help="NGSIM scenes: keep what their NPCs did next in the data, over --duration "
+                   "(for simulate --npc replay).")
+@click.option("--duration", type=float, default=None,
+              help="With --recorded: the seconds of track to keep (default 25).")
+@_config_options
 def scenes_cmd(source, data, location, count, seed, max_gap, n_cavs, side, distinct_platoons,
-               out) -> None:
+               out, recorded, duration, preset, config) -> None:
     """Draw scenes by the paper's rule (NGSIM) or from the calibrated generator."""
+    if duration is not None and not recorded:
+        raise ConfigError("--duration is for --recorded (the seconds of track to keep)")
+    cfg = _with_options(_load(preset, config), duration)
+    keep = (cfg.simulation.duration, cfg.road.lane_width) if recorded else None
     scenes, draws, label = make_scenes(source, data, location, count, seed, max_gap, n_cavs, side,
-                                       distinct_platoons)
+                                       distinct_platoons, keep)
     _write_jsonl(out, scenes)
     click.echo(f"wrote {len(scenes)} scenes to {out} ({label}; {draws} draws)")
 
@@ -390,10 +448,11 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--save-trajectories", is_flag=True,
               help="Keep every run's trajectories as OUT/trajectories/SCENE__STRATEGY.parquet "
                    "(for replay --run and animate --run).")
+@_npc_option
 def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                   distinct_platoons, scenes_file,
                   strategies, workers, backend, ray_address, out, resume, preset, config,
-                  duration, solver, faults, save_trajectories) -> None:
+                  duration, solver, faults, save_trajectories, npc) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -403,8 +462,14 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
     names = _strategy_list(strategies)
     for name in names:
         make_strategy(name, n_cavs)
-    cfg = _with_options(_load(preset, config), duration, solver)
+    cfg = _with_npc(_with_options(_load(preset, config), duration, solver), npc)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
+    keep = None if cfg.traffic.npc == "model" else (cfg.simulation.duration,
+                                                    cfg.road.lane_width)
+    if keep is not None and cfg.faults.hard_brake_events or (keep is not None
+                                                             and faults is not None):
+        raise ConfigError(f"--npc {cfg.traffic.npc}: fault campaigns drive NPCs by the "
+                          f"model, which a replay does not; use --npc model")
     if faults is not None:
         from platoonlc.experiment.faults import load_fault_rows, run_fault_campaign
 
@@ -414,7 +479,9 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                        f"({cfg.faults.describe()}); every fault row, the nominal one too, "
                        f"runs with them (faults.md says so)", err=True)
     scenes, draws, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
-                                      n_cavs, side, distinct_platoons)
+                                      n_cavs, side, distinct_platoons, keep)
+    if keep is not None:
+        label += f", NPCs: {cfg.traffic.npc}"
     t0 = time.perf_counter()
     if faults is not None:
         run_fault_campaign(scenes, names, rows, out, workers, resume=resume, backend=backend,

@@ -82,6 +82,9 @@ COMBINED_EXTRA = ("O_Zone", "D_Zone", "Int_ID", "Section_ID", "Direction", "Move
 #: Columns read, and the name each gets.
 NEEDED = {"Vehicle_ID": "vehicle", "Frame_ID": "frame", "Local_Y": "y_front",
           "v_Length": "length", "v_Width": "width", "v_Vel": "v", "Lane_ID": "lane"}
+#: Read where present: the lateral position of the front centre (for replayed tracks,
+#: :mod:`platoonlc.scenarios.recorded`); without it the table's ``x`` is NaN.
+OPTIONAL = {"Local_X": "x"}
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,9 @@ class Trajectories:
         location: the site (combined layout only), else None.
         table: one row per vehicle and frame, columns ``vehicle`` (int), ``frame`` (int),
             ``lane`` (int), ``s`` (centre position [m]), ``v`` [m/s], ``length`` [m],
-            ``width`` [m]; sorted by frame, lane, s.
+            ``width`` [m], ``x`` (lateral position across the road [m], growing towards
+            the higher lane ids; NaN where the file has no Local_X or the cell is not
+            finite); sorted by frame, lane, s.
     """
 
     path: Path
@@ -260,7 +265,7 @@ def _column_names(layout: _Layout) -> list[str]:
     :data:`NEEDED`, every other one made unique (an unnamed column, as a spreadsheet's
     trailing separators leave, or a repeated one); and one more unnamed column when the
     rows end in a separator the header does not (a trailing comma on every row)."""
-    canon = {c.lower(): c for c in NEEDED}
+    canon = {c.lower(): c for c in (*NEEDED, *OPTIONAL)}
     canon["location"] = "Location"
     names, seen = [], set()
     for i, c in enumerate(layout.header):
@@ -326,12 +331,13 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
     try:
         if layout.name == "text":
             names = list(SITE_COLUMNS)
-            wanted = list(NEEDED)
+            wanted = list(NEEDED) + list(OPTIONAL)
             reader = pd.read_csv(data, sep=layout.sep, header=None, names=names, **common)
             line0 = 1
         else:
             names = _column_names(layout)
             wanted = list(NEEDED) + (["Location"] if layout.name == "combined_csv" else [])
+            wanted += [c for c in OPTIONAL if c.lower() in {h.lower() for h in layout.header}]
             reader = pd.read_csv(data, sep=layout.sep, header=0, names=names,
                                  skiprows=layout.skip, skipinitialspace=True,
                                  dtype={"Location": str} if layout.name == "combined_csv"
@@ -389,6 +395,8 @@ def _compact(chunk: pd.DataFrame, lines: np.ndarray) -> pd.DataFrame:
         "v": (chunk["v_Vel"].to_numpy(np.float64) * FT).astype(np.float32),
         "length": (chunk["v_Length"].to_numpy(np.float64) * FT).astype(np.float32),
         "width": (chunk["v_Width"].to_numpy(np.float64) * FT).astype(np.float32),
+        "x": ((chunk["Local_X"].to_numpy(np.float64) * FT).astype(np.float32)
+              if "Local_X" in chunk else np.full(len(chunk), np.nan, np.float32)),
         "line": lines,
     })
     return out
@@ -441,6 +449,8 @@ def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
     table["v"] = raw["v"].to_numpy()
     table["length"] = length
     table["width"] = width
+    x = raw["x"].to_numpy() if "x" in raw else np.full(len(raw), np.nan, np.float32)
+    table["x"] = np.where(np.isfinite(x), x, np.nan).astype(np.float32)
     dup = table.duplicated(["vehicle", "frame"], keep="first").to_numpy()
     if dup.any():
         i = int(np.flatnonzero(dup)[0])

@@ -27,6 +27,7 @@ from platoonlc.errors import SceneError
 from platoonlc.fileio import read_utf8
 from platoonlc.models.road import Road
 from platoonlc.models.vehicle import VehicleParams
+from platoonlc.scenarios.recorded import RecordedTracks
 
 #: (length, width) [m] of the paper's car (Table 2: l_f = l_r = 2.235 m, w = 2 m): the body
 #: every scene source gives its CAVs ("3 CAVs with identical lengths", Section 5).
@@ -96,6 +97,9 @@ class Scene:
         lanes: data-set lane ids {"original": .., "target": ..} (None if not from data).
         draws: draws the scene rule took to find this scene (None if not drawn).
         target_side: +1 if the Target Lane is left of the OL, -1 if right.
+        recorded: what the NPCs did next in the data
+            (:class:`~platoonlc.scenarios.recorded.RecordedTracks`), for ``--npc replay``;
+            None unless asked for.
     """
 
     id: str
@@ -106,9 +110,15 @@ class Scene:
     lanes: dict | None = field(default=None, hash=False)
     draws: int | None = None
     target_side: int = 1
+    recorded: RecordedTracks | None = field(default=None, hash=False, compare=False,
+                                            repr=False)
 
     def __post_init__(self) -> None:
         validate_scene(self)
+        if self.recorded is not None:
+            npcs = {v.id for v in self.vehicles if v.role == "npc"}
+            if set(self.recorded.ids) != npcs or len(self.recorded.ids) != len(npcs):
+                raise SceneError(f"scene {self.id}: recorded.ids must be its NPCs' ids")
 
     def road(self, base: Road) -> Road:
         """The road of this scene's run: ``base`` with the scene's target side."""
@@ -124,7 +134,13 @@ class Scene:
         return {"id": self.id, "source": self.source, "frame": self.frame,
                 "lanes": self.lanes, "v_des": self.v_des, "draws": self.draws,
                 "target_side": self.target_side,
-                "vehicles": [v.to_dict() for v in self.vehicles]}
+                "vehicles": [v.to_dict() for v in self.vehicles],
+                **({"recorded": self.recorded.to_dict()} if self.recorded is not None
+                   else {})}
+
+    def with_recorded(self, recorded: RecordedTracks | None) -> Scene:
+        """This scene with these recorded tracks."""
+        return replace(self, recorded=recorded)
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "scene") -> Scene:
@@ -146,7 +162,9 @@ class Scene:
                 v_des=_number(d["v_des"], "v_des"),
                 frame=None if d.get("frame") is None else _integer(d["frame"], "frame"),
                 draws=None if d.get("draws") is None else _integer(d["draws"], "draws"),
-                target_side=_integer(d.get("target_side", 1), "target_side"))
+                target_side=_integer(d.get("target_side", 1), "target_side"),
+                recorded=None if d.get("recorded") is None
+                else RecordedTracks.from_dict(d["recorded"]))
             sid = str(d["id"])
         except KeyError as exc:
             raise SceneError(f"{where}: missing field {exc.args[0]!r}") from None

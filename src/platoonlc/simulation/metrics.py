@@ -62,6 +62,11 @@ class TrafficStats:
         cut_ins_between_cavs: ... and between two CAVs (into a gap the platoon opened) [-].
         lane_changes: each of them: time [s], the NPC's id, whether towards the TL, its
             new leader's and follower's ids.
+        replay: with ``traffic.npc`` replaying NGSIM tracks
+            (:class:`~platoonlc.traffic.replay.ReplayTraffic`): the mode, how many tracks,
+            how many were replayed to the run's end, released as their track ended or as
+            they reacted to a CAV, the recorded lane changes replayed, and each release
+            (id, time [s], why); None otherwise.
     """
 
     npc_delay_s: float
@@ -71,9 +76,12 @@ class TrafficStats:
     cut_ins_ahead_of_cav: int = 0
     cut_ins_between_cavs: int = 0
     lane_changes: list = field(default_factory=list)
+    replay: dict | None = None
 
     def to_dict(self) -> dict:
         d = asdict(self)
+        if d["replay"] is None:
+            del d["replay"]
         if not np.isfinite(d["min_ttc_cav_npc_s"]):
             d["min_ttc_cav_npc_s"] = None
         return d

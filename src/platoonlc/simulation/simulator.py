@@ -15,6 +15,7 @@ import pandas as pd
 from platoonlc.config import Config, FaultParams, preset_config
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
+from platoonlc.errors import ConfigError
 from platoonlc.models import geometry
 from platoonlc.models.plant import Plant
 from platoonlc.models.vehicle import euler_step
@@ -26,6 +27,7 @@ from platoonlc.simulation.motion import motion_stats
 from platoonlc.simulation.safety import emergency_braking, lane_leaders
 from platoonlc.traffic.human import HumanTraffic, draw_drivers, drivers_rng
 from platoonlc.traffic.model import IdealisedTraffic, TrafficModel, TrafficScene
+from platoonlc.traffic.replay import ReplayTraffic
 
 LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
                "delta", "length", "width", "mode", "x", "y", "heading"]
@@ -205,7 +207,11 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         if plant is not None:
             z[:, cav_rows] = plant.step(u[:, cav_rows], lambda _s: curvature, dt,
                                         direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
+        traffic.settle(t + dt, z)
+        replayed = traffic.replayed()
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
+            if replayed is not None and replayed[i] and replayed[j]:
+                continue  # two recorded tracks touching: the data's, not the run's
             key = (int(ids[i]), int(ids[j]))
             if key not in collided:
                 collided[key] = round(t + dt, 6)
@@ -254,12 +260,28 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     drivers drawn per (seed, scene), so that every strategy meets the same drivers."""
     sim = cfg.simulation
     if cfg.traffic.model == "eidm":
-        return IdealisedTraffic(ts, cfg.eidm, sim.npc_max_brake, sim.npc_lateral_gain,
-                                sim.npc_heading_gain, sim.npc_accel_noise, rng)
-    drivers = draw_drivers(cfg.eidm, scene.v_des, cfg.traffic, ts.is_cav,
-                           drivers_rng(sim.seed, scene.id))
-    return HumanTraffic(ts, drivers, cfg.traffic, sim.npc_max_brake, sim.npc_lateral_gain,
-                        sim.npc_heading_gain, sim.dt, drivers_rng(sim.seed, scene.id, 2))
+        model: TrafficModel = IdealisedTraffic(ts, cfg.eidm, sim.npc_max_brake,
+                                               sim.npc_lateral_gain, sim.npc_heading_gain,
+                                               sim.npc_accel_noise, rng)
+    else:
+        drivers = draw_drivers(cfg.eidm, scene.v_des, cfg.traffic, ts.is_cav,
+                               drivers_rng(sim.seed, scene.id))
+        model = HumanTraffic(ts, drivers, cfg.traffic, sim.npc_max_brake,
+                             sim.npc_lateral_gain, sim.npc_heading_gain, sim.dt,
+                             drivers_rng(sim.seed, scene.id, 2))
+    if cfg.traffic.npc == "model":
+        return model
+    # NGSIM traffic as recorded (traffic.npc): the NPCs replayed, ``model`` behind them.
+    if scene.recorded is None:
+        raise ConfigError(f"traffic.npc = {cfg.traffic.npc!r} replays recorded tracks, and "
+                          f"scene {scene.id} has none (NGSIM scenes get them with --npc "
+                          f"replay or replay-reactive)")
+    if cfg.faults.hard_brake_events:
+        raise ConfigError(f"traffic.npc = {cfg.traffic.npc!r}: hard-braking faults drive an "
+                          f"NPC by the model, which a replay does not")
+    row_of = {v.id: r for r, v in enumerate(scene.vehicles) if v.role == "npc"}
+    rows = np.array([row_of[i] for i in scene.recorded.ids], int)
+    return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
 
 
 def collision_record(t: float, z: np.ndarray, i: int, j: int, rear: int, ids: np.ndarray,

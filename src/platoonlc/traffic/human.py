@@ -40,7 +40,7 @@ import numpy as np
 from platoonlc.errors import ConfigError
 from platoonlc.models import geometry
 from platoonlc.traffic.eidm import EIDMParams, eidm_acceleration
-from platoonlc.traffic.model import TrafficModel, TrafficScene, lane_keeping_steer
+from platoonlc.traffic.model import TrafficModel, TrafficScene, lane_keeping_steer, nearest_lane
 
 #: Lane-change speeds below this are taken as this for the path's heading [m/s].
 LC_PATH_V_MIN = 1.0
@@ -48,6 +48,8 @@ LC_PATH_V_MIN = 1.0
 SETTLED_Y = 0.3
 #: The error processes' seed stream, beside the drivers' (one per scene, not per strategy).
 _DRIVERS, _ERRORS = 1, 2
+#: How the NPCs move (TrafficParams.npc).
+NPC_MODES = ("model", "replay", "replay-reactive")
 
 
 @dataclass(frozen=True)
@@ -98,6 +100,15 @@ class TrafficParams:
             phase of its own), not at every step.
         lc_gain_y, lc_gain_psi: the lateral [rad/m] and heading [rad/rad] feedback of
             the lane-change steering, beside its feed-forward.
+        npc: how the NPCs move (``--npc``): ``"model"`` (by ``model``), or, for NGSIM
+            scenes with their recorded tracks, ``"replay"`` (along the tracks as
+            recorded, not reacting; a vehicle whose track ends, as it leaves the camera
+            view, goes on by ``model``) or ``"replay-reactive"`` (as recorded until a CAV
+            comes within ``react_headway`` ahead of it, then by ``model``)
+            (:mod:`platoonlc.traffic.replay`).
+        react_headway: the bumper gap [s of the NPC's speed] to a CAV ahead of it in its
+            lane below which a replayed NPC starts to drive by the model ...
+        react_gap: ... or this gap [m], whichever is larger.
     """
 
     model: str = "eidm"
@@ -126,10 +137,16 @@ class TrafficParams:
     decision_period: float = 0.5
     lc_gain_y: float = 0.1
     lc_gain_psi: float = 1.0
+    npc: str = "model"
+    react_headway: float = 3.0
+    react_gap: float = 10.0
 
     def __post_init__(self) -> None:
         if self.model not in ("eidm", "human"):
             raise ConfigError(f"traffic.model must be 'eidm' or 'human', got {self.model!r}")
+        if self.npc not in NPC_MODES:
+            raise ConfigError(f"traffic.npc must be one of {', '.join(NPC_MODES)}, got "
+                              f"{self.npc!r}")
         for lo, hi in (("reaction_min", "reaction_max"), ("politeness_min", "politeness_max"),
                        ("lc_min", "lc_max")):
             if not 0 <= getattr(self, lo) <= getattr(self, hi):
@@ -141,7 +158,7 @@ class TrafficParams:
                 raise ConfigError(f"traffic.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("distance_error", "speed_error", "cv_T", "cv_s0", "cv_a", "cv_b",
                      "cv_v0", "threshold", "accept_time", "lc_cooldown", "lc_gain_y",
-                     "lc_gain_psi"):
+                     "lc_gain_psi", "react_headway", "react_gap"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"traffic.{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -372,6 +389,14 @@ class HumanTraffic(TrafficModel):
             self.changes.append({"t": round(float(t), 6), "row": int(i),
                                  "from": float(self.home[i]), "to": float(target),
                                  "leader": int(lead_n[i]), "follower": int(fol_n[i])})
+
+    def suspend(self, rows):
+        self.npc[rows] = False
+
+    def release(self, rows, z):
+        self.npc[rows] = True
+        self.home[rows] = nearest_lane(z[1][rows], self.sc.lanes)
+        self.lc_from[rows] = self.lc_to[rows] = self.lc_t0[rows] = np.nan
 
     def report(self, ids):
         """The drivers' lane changes, and which of them cut in ahead of a CAV (the new

@@ -64,6 +64,23 @@ class TrafficModel:
     def report(self, ids: np.ndarray) -> dict:
         return {}
 
+    def settle(self, t: float, z: np.ndarray) -> None:
+        """Called with the state ``z`` of every vehicle at time ``t`` [s] once a step has
+        been integrated, before collisions are checked: a model that moves some NPCs
+        itself (a replay of recorded tracks) writes their columns. By default nothing."""
+
+    def replayed(self) -> np.ndarray | None:
+        """Per vehicle, True while it is moved along a recorded track (None: nobody)."""
+        return None
+
+    def suspend(self, rows: np.ndarray) -> None:
+        """The NPCs ``rows`` are moved by something else (a replay) until :meth:`release`:
+        they make no decisions of their own (no lane changes). By default nothing."""
+
+    def release(self, rows: np.ndarray, z: np.ndarray) -> None:
+        """The NPCs ``rows`` drive by this model from the state ``z`` on, keeping the lane
+        of :attr:`TrafficScene.lanes` nearest to them."""
+
 
 def lane_keeping_steer(z: np.ndarray, kappa: np.ndarray, wheelbase: np.ndarray,
                        y_ref: np.ndarray, lateral_gain: float, heading_gain: float,
@@ -90,12 +107,13 @@ class IdealisedTraffic(TrafficModel):
         self.gains = (lateral_gain, heading_gain)
         self.noise = accel_noise
         self.rng = rng
-        half = 0.5 * scene.lane_width
-        self.band = (scene.home - half, scene.home + half)
+        self.home = scene.home.astype(float).copy()  # the lane each driver keeps [m]
 
     def decide(self, t, z, u, kappa):
         sc = self.sc
-        lead, gap = geometry.leaders(z[0], z[1], sc.width, sc.length, *self.band)
+        half = 0.5 * sc.lane_width
+        lead, gap = geometry.leaders(z[0], z[1], sc.width, sc.length, self.home - half,
+                                     self.home + half)
         has = lead >= 0
         v_lead = np.where(has, z[3][lead], z[3])
         a_lead = np.where(has, u[0][lead], 0.0)
@@ -103,4 +121,13 @@ class IdealisedTraffic(TrafficModel):
         if self.noise > 0:
             a = a + self.rng.normal(0.0, self.noise, z.shape[1])
         a = np.maximum(a, -self.max_brake)
-        return a, lane_keeping_steer(z, kappa, sc.wheelbase, sc.home, *self.gains)
+        return a, lane_keeping_steer(z, kappa, sc.wheelbase, self.home, *self.gains)
+
+    def release(self, rows, z):
+        self.home[rows] = nearest_lane(z[1][rows], self.sc.lanes)
+
+
+def nearest_lane(e_y: np.ndarray, lanes: tuple[float, ...]) -> np.ndarray:
+    """The centre of the lane of ``lanes`` nearest to each ``e_y`` [m]."""
+    centres = np.asarray(lanes, float)
+    return centres[np.argmin(np.abs(np.asarray(e_y, float)[:, None] - centres), axis=1)]
