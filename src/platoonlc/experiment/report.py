@@ -57,8 +57,9 @@ def _flatten(summary: dict) -> dict:
         if k in ("collision_pairs", "mode_time_s"):
             row[k] = json.dumps(v)
         elif k == "first_collision":
-            for sk in ("t", "rear_id", "front_id", "cav_at_fault", "closing_speed"):
-                row[f"first_collision_{sk}"] = None if v is None else v[sk]
+            for sk in ("t", "rear_id", "front_id", "at_fault_id", "cut_in", "cav_at_fault",
+                       "closing_speed"):
+                row[f"first_collision_{sk}"] = None if v is None else v.get(sk)
         elif k == "cav_completion_s":
             for i, t in enumerate(v, start=1):
                 row[f"cav{i}_completion_s"] = t

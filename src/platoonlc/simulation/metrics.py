@@ -100,11 +100,15 @@ class RunSummary:
         completion_time_s: time from the start until the last CAV completed [s] (None if not).
         cav_completion_s: completion time of each CAV [s] (None where not completed).
         collisions: number of distinct colliding vehicle pairs [-].
-        collisions_cav_at_fault: of those, the pairs where a CAV was the rear vehicle [-].
+        collisions_cav_at_fault: of those, the pairs where a CAV is at fault: it was the
+            rear vehicle, unless the one ahead had cut in (entered their shared lane within
+            ``CUT_IN_WINDOW_S`` before the contact, after the rear one), when the one that
+            cut in is at fault [-] (:func:`platoonlc.simulation.simulator.collision_fault`).
         collision_pairs: [id_a, id_b, first time s] of each.
         first_collision: the run's first collision (None if none): ``t`` [s], ``rear_id``
-            and ``front_id``, ``cav_at_fault`` (a CAV was the rear vehicle) and
-            ``closing_speed`` [m/s]; the run ends there (simulation.stop_at_collision).
+            and ``front_id``, ``at_fault_id``, ``cut_in`` (the one at fault cut in),
+            ``cav_at_fault`` and ``closing_speed`` [m/s]; the run ends there
+            (simulation.stop_at_collision).
         min_gap_m: smallest bumper gap to the vehicle ahead in the same lane, all vehicles [m].
         min_ttc_s: smallest time-to-collision to the vehicle ahead, all vehicles [s].
         min_gap_cav_m, min_ttc_cav_s: the same over pairs involving a CAV.

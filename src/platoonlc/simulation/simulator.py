@@ -130,6 +130,12 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
     # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
     rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
                  cfg.worst_case_brake(is_cav)) if cfg.planner.rss else None)
+    # Who is at fault in a collision (collision_fault): when each vehicle's body last
+    # began to overlap each lane [s] (-inf: it was there from the start).
+    lane_lo = np.array(lanes) - 0.5 * road.lane_width
+    in_lane = geometry.lateral_overlap(z[1][:, None], width[:, None], lane_lo,
+                                       lane_lo + road.lane_width)
+    entered = np.full(in_lane.shape, -np.inf)
     wall0 = time.perf_counter()
     end_step = n_steps
     for step in range(n_steps):
@@ -208,6 +214,10 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             z[:, cav_rows] = plant.step(u[:, cav_rows], lambda _s: curvature, dt,
                                         direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
         traffic.settle(t + dt, z)
+        now_in = geometry.lateral_overlap(z[1][:, None], width[:, None], lane_lo,
+                                          lane_lo + road.lane_width)
+        entered[now_in & ~in_lane] = t + dt
+        in_lane = now_in
         replayed = traffic.replayed()
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
             if replayed is not None and replayed[i] and replayed[j]:
@@ -216,10 +226,13 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             if key not in collided:
                 collided[key] = round(t + dt, 6)
                 rear = i if z[0][i] < z[0][j] else j
-                if is_cav[rear]:  # the CAV ran into the vehicle ahead of it: at fault
+                front = j if rear == i else i
+                fault, cut_in = collision_fault(rear, front, in_lane, entered, t + dt)
+                if is_cav[fault]:
                     cav_at_fault.add(key)
                 if first_collision is None:
-                    first_collision = collision_record(t + dt, z, i, j, rear, ids, is_cav)
+                    first_collision = collision_record(t + dt, z, i, j, rear, ids, is_cav,
+                                                       fault, cut_in)
         if progress:
             progress(step + 1, n_steps)
         if first_collision is not None and sim.stop_at_collision:
@@ -284,16 +297,39 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
 
 
+#: A collision within this long after the front vehicle's body began to enter the lane
+#: the two share is the front vehicle's fault: it cut in closer than the rear one could
+#: answer (a response time of about 1 s and a braking build-up) [s].
+CUT_IN_WINDOW_S = 3.0
+
+
+def collision_fault(rear: int, front: int, in_lane: np.ndarray, entered: np.ndarray,
+                    t: float) -> tuple[int, bool]:
+    """(the row at fault, whether it cut in) of a collision between ``rear`` and ``front``
+    at time ``t`` [s]: the rear vehicle, unless the front one entered a lane both occupy
+    after the rear one did and at most :data:`CUT_IN_WINDOW_S` before the contact.
+    ``in_lane`` (vehicles x lanes) says which lanes each body overlaps, ``entered`` since
+    when [s]."""
+    shared = in_lane[rear] & in_lane[front]
+    cut = shared & (entered[front] > entered[rear]) & (t - entered[front] <= CUT_IN_WINDOW_S)
+    return (front, True) if bool(cut.any()) else (rear, False)
+
+
 def collision_record(t: float, z: np.ndarray, i: int, j: int, rear: int, ids: np.ndarray,
-                     is_cav: np.ndarray) -> dict:
-    """The first collision of a run: time [s], the two vehicle ids (rear one first), whether
-    a CAV was the rear vehicle (at fault), and the closing speed [m/s], the magnitude of the
-    two bodies' relative velocity in the road frame at contact."""
+                     is_cav: np.ndarray, fault: int | None = None,
+                     cut_in: bool = False) -> dict:
+    """The first collision of a run: time [s], the two vehicle ids (rear one first), the id
+    of the vehicle at fault (``fault``; default the rear one) and whether it is because it
+    cut in (:func:`collision_fault`), whether a CAV is at fault, and the closing speed
+    [m/s], the magnitude of the two bodies' relative velocity in the road frame at
+    contact."""
     front = j if rear == i else i
+    fault = rear if fault is None else fault
     vel = z[3] * np.stack([np.cos(z[2]), np.sin(z[2])])
     closing = float(np.hypot(*(vel[:, rear] - vel[:, front])))
     return {"t": round(float(t), 6), "rear_id": int(ids[rear]), "front_id": int(ids[front]),
-            "cav_at_fault": bool(is_cav[rear]), "closing_speed": round(closing, 4)}
+            "at_fault_id": int(ids[fault]), "cut_in": bool(cut_in),
+            "cav_at_fault": bool(is_cav[fault]), "closing_speed": round(closing, 4)}
 
 
 def _executed_plan(agent, n: int) -> np.ndarray:
