@@ -199,3 +199,24 @@ def test_a_scene_file_with_tracks_runs_with_npc_replay(tmp_path):
     assert summary["config"]["traffic"]["npc"] == "replay-reactive"
     log = pd.read_csv(out / "trajectories.csv")
     assert set(log["vehicle_id"]) >= set(_scene_with_tracks().recorded.ids)
+
+
+DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim-i80-cam6" / \
+    "i80-0400-0415-camera6.csv"
+
+
+@pytest.mark.skipif(not DATA.is_file(), reason=f"the shared I-80 data is not at {DATA}")
+def test_a_benchmark_of_replayed_i80_scenes_reports_the_replay(tmp_path):
+    out = tmp_path / "bench"
+    r = subprocess.run([EXE, "benchmark", "--source", "ngsim", "--data", str(DATA), "--count",
+                        "1", "--seed", "0", "--npc", "replay-reactive", "--duration", "3",
+                        "--strategies", "passive", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    md = (out / "summary.md").read_text()
+    assert "NPCs: replay-reactive" in md and "| replayed tracks |" in md
+    df = pd.read_csv(out / "results.csv")
+    rep = json.loads(df["traffic_replay"].iloc[0])
+    scene = json.loads((out / "scenes.jsonl").read_text().splitlines()[0])
+    assert rep["tracks"] == len(scene["recorded"]["ids"]) > 0
+    assert rep["mode"] == "replay-reactive"

@@ -69,7 +69,7 @@ def _flatten(summary: dict) -> dict:
             row["faults_hard_brakes"] = json.dumps(v.get("hard_brakes", []))
         elif k in ("solver", "comfort", "traffic", "motion"):
             for sk, sv in v.items():
-                row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, list) else sv
+                row[f"{k}_{sk}"] = json.dumps(sv) if isinstance(sv, (list, dict)) else sv
         else:
             row[k] = v
     return row
@@ -138,11 +138,26 @@ def traffic_figures(runs: pd.DataFrame) -> dict:
     delay = runs["traffic_npc_delay_s"].astype(float)
     brake = runs["traffic_npc_max_brake"].astype(float)
     ttc = runs["traffic_min_ttc_cav_npc_s"].astype(float).dropna()
-    return {"npc_delay_mean_s": round(float(delay.mean()), 3),
-            "npc_brake_p90": round(float(np.percentile(brake, 90)), 3),
-            "npc_brake_max": round(float(brake.max()), 3),
-            "runs_npc_hard_braking": int((brake > HARD_BRAKE).sum()),
-            "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None}
+    out = {"npc_delay_mean_s": round(float(delay.mean()), 3),
+           "npc_brake_p90": round(float(np.percentile(brake, 90)), 3),
+           "npc_brake_max": round(float(brake.max()), 3),
+           "runs_npc_hard_braking": int((brake > HARD_BRAKE).sum()),
+           "min_ttc_cav_npc_s": round(float(ttc.min()), 3) if len(ttc) else None}
+    # The human drivers' lane changes (traffic.model = "human") and cut-ins.
+    for name in ("npc_lane_changes", "cut_ins_ahead_of_cav", "cut_ins_between_cavs"):
+        col = f"traffic_{name}"
+        if col in runs:
+            out[name] = int(runs[col].fillna(0).astype(int).sum())
+    if "traffic_cut_ins_between_cavs" in runs:
+        out["runs_with_cut_in_between_cavs"] = int(
+            (runs["traffic_cut_ins_between_cavs"].fillna(0).astype(int) > 0).sum())
+    # Replayed NGSIM tracks (traffic.npc).
+    if "traffic_replay" in runs and runs["traffic_replay"].notna().any():
+        reps = [json.loads(c) for c in runs["traffic_replay"].dropna()]
+        out["replay"] = {k: int(sum(r[k] for r in reps)) for k in (
+            "tracks", "replayed_to_the_end", "released_track_ended", "released_reacted",
+            "recorded_lane_changes")}
+    return out
 
 
 def _paired_figures(df: pd.DataFrame, strategies: list[str], out: dict) -> None:
@@ -236,6 +251,26 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                              f"{_fmt(t.get('npc_delay_vs_passive_s'), 1)} | "
                              f"{_fmt(t['npc_brake_p90'])} / {_fmt(t['npc_brake_max'])} | "
                              f"{t['runs_npc_hard_braking']} | {_fmt(t['min_ttc_cav_npc_s'])} |")
+    if any(t.get("npc_lane_changes") or t.get("replay") for t in traffic.values()):
+        lines += ["", "The NPCs' lane changes: by the human drivers' model (those that ended "
+                  "right ahead of a CAV, and between two CAVs, into a gap of the platoon), "
+                  "and of replayed NGSIM tracks (tracks, the recorded lane changes replayed, "
+                  "tracks released to the model as a CAV came within reach, or as the track "
+                  "ended):", "",
+                  "| strategy | model lane changes | ahead of a CAV | between two CAVs "
+                  "(runs) | replayed tracks | recorded lane changes | released: reacted | "
+                  "released: track ended |", "|---|---|---|---|---|---|---|---|"]
+        for s, t in traffic.items():
+            if not t:
+                continue
+            rep = t.get("replay") or {}
+            lines.append(f"| {s} | {t.get('npc_lane_changes', 0)} | "
+                         f"{t.get('cut_ins_ahead_of_cav', 0)} | "
+                         f"{t.get('cut_ins_between_cavs', 0)} "
+                         f"({t.get('runs_with_cut_in_between_cavs', 0)}) | "
+                         f"{rep.get('tracks', '-')} | {rep.get('recorded_lane_changes', '-')} | "
+                         f"{rep.get('released_reacted', '-')} | "
+                         f"{rep.get('released_track_ended', '-')} |")
     dom = summary.get("dominance")
     if dom:
         names = list(dom)
