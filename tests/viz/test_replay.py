@@ -185,3 +185,60 @@ def test_commonroad_export_reads_back(tmp_path):
         assert st.time_step == k
         np.testing.assert_allclose(st.position, [mine.x[k], mine.y[k]], atol=1e-3)
         assert st.velocity == pytest.approx(mine.v[k], abs=1e-3)
+
+
+def _lane_change_log(frames=60, dt=0.05):
+    """A log of one CAV in the OL and one human driver that moves from the OL into the TL
+    (3.8 m) between frames 20 and 40."""
+    import pandas as pd
+
+    rows = []
+    for f in range(frames):
+        tau = min(max((f - 20) / 20, 0.0), 1.0)
+        y = 3.8 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        for vid, cav, s, e_y in ((1, 1, 10.0 + 0.75 * f, 0.0), (7, None, 30.0 + 0.75 * f, y)):
+            rows.append({"t": round(f * dt, 6), "vehicle_id": vid,
+                         "role": "cav" if cav else "npc", "cav_index": cav, "lane": "OL",
+                         "s": s, "e_y": e_y, "e_psi": 0.0, "v": 15.0, "a": 0.0, "delta": 0.0,
+                         "length": 4.5, "width": 1.9, "mode": "LK" if cav else ""})
+    return pd.DataFrame(rows)
+
+
+def test_a_human_drivers_lane_change_is_marked_in_the_data():
+    data = replay_data(_lane_change_log(), Config().road, "t", None, None)
+    npc = next(v for v in data["vehicles"] if v["cav"] is None)
+    first, last = npc["lc"][0]
+    # off the lane centres by more than 0.3 m: a stretch inside the move of frames 20-40
+    assert npc["lc"] == [[first, last]] and 20 < first < 30 < last < 40
+    assert "lc" not in next(v for v in data["vehicles"] if v["cav"] == 1)
+
+
+def test_the_page_marks_lane_changes_says_why_no_plans_and_jumps_on_a_click(tmp_path):
+    path = tmp_path / "lc.html"
+    write_replay(path, replay_data(_lane_change_log(), Config().road, "lc", None, None))
+    sync_playwright = _browser()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                    args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(path.resolve().as_uri())
+            page.wait_for_function("window.replay && window.replay.frames === 60")
+            assert page.evaluate("window.replay.npcLaneChanges") == 1
+            assert "human driver changing lanes (1" in page.inner_text("#legend-lc")
+            assert "did not record them" in page.inner_text("#legend-plans")
+            page.evaluate("window.replay.show(5)")
+            assert page.evaluate("window.replay.npcChanging") == []
+            page.evaluate("window.replay.show(30)")
+            assert page.evaluate("window.replay.npcChanging") == [7]
+            # a click on a panel, three quarters along its plot area, jumps there
+            canvas = page.locator("#panels canvas").first
+            box = canvas.bounding_box()
+            left = box["x"] + 40  # the panel's left margin (CSS pixels)
+            page.mouse.click(left + 0.75 * (box["x"] + box["width"] - left), box["y"] + 30)
+            assert abs(page.evaluate("window.replay.frame") - round(0.75 * 59)) <= 1
+            assert errors == []
+        finally:
+            browser.close()
