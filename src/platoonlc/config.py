@@ -120,6 +120,11 @@ class PlannerParams:
             predicted on sideways to the next lane's centre [m/s]; 0: every NPC keeps its
             lane, as eq. (3) (deviation 57). A human lane change of 3.8 m in 3-5 s moves
             sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
+        chance_risk: the risk level epsilon of the chance-constrained safety rows [-]: an
+            NPC's predicted position enters the rows to a CAV ahead of it and behind it as
+            its mean moved by z_(1-epsilon) times its standard deviation under eq. (3)
+            (``sigma2``), so that each row holds with probability 1 - epsilon under the
+            prediction's own noise; 0: the mean alone, as eq. (6) (deviation 58).
         solver: planner backend: ``fast`` (real-time SQP iterations with HPIPM) or
             ``ipopt`` (the reference, solved to convergence); see
             :mod:`platoonlc.planning.backends`.
@@ -192,6 +197,7 @@ class PlannerParams:
     r_ddelta: float = 50.0
     sigma2: float = 0.2
     npc_lc_v_lat: float = 0.3
+    chance_risk: float = 0.0
     solver: str = "fast"
     qp_solver: str = "auto"
     codegen: bool = False
@@ -245,6 +251,9 @@ class PlannerParams:
             raise ConfigError(f"planner.tol must be > 0, got {self.tol!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
+        if not 0 <= self.chance_risk < 0.5:
+            raise ConfigError(f"planner.chance_risk must be in [0, 0.5), got "
+                              f"{self.chance_risk!r}")
         for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
                   "r_da", "r_ddelta", "sigma2", "npc_lc_v_lat"):
             if getattr(self, f) < 0:

@@ -57,3 +57,36 @@ def test_an_npc_moving_sideways_is_predicted_into_the_lane_it_enters():
     # The move stops at the lane's centre (and at the road's edge lanes).
     long = predict_all(snap, None, 0, 200, dt, road, 0.2, lc_v_lat=0.3)
     assert long.e_y[0, -1] == 0.0 and np.all(np.abs(long.e_y[0]) <= abs(tl))
+
+
+def test_the_chance_margin_is_z_times_the_predicted_spread_and_tightens_the_rows():
+    from platoonlc.coordination.perception import Snapshot, front_bound, predict_all, rear_bound
+    from platoonlc.models.road import Road
+
+    road = Road()
+    n, dt, sigma2, risk = 40, 0.05, 0.2, 0.05
+    # Row 0: the CAV (me); row 1: an NPC ahead of it; row 2: one behind it; same lane.
+    snap = Snapshot(s=np.array([50.0, 80.0, 20.0]), e_y=np.zeros(3), e_psi=np.zeros(3),
+                    v=np.full(3, 10.0), a=np.zeros(3), delta=np.zeros(3),
+                    length=np.full(3, 4.5), width=np.full(3, 1.9),
+                    is_cav=np.array([True, False, False]), cav_index=np.array([1, 0, 0]))
+
+    class Bus:  # the CAV's own plan: constant speed
+        def prediction(self, index, step, n, dt, s, e_y, v):
+            k = np.arange(n + 1) * dt
+            return s + v * k, np.full(n + 1, e_y), np.full(n + 1, v)
+
+    mean = predict_all(snap, Bus(), 0, n, dt, road, sigma2)
+    risky = predict_all(snap, Bus(), 0, n, dt, road, sigma2, risk=risk)
+    assert mean.s_margin is None
+    z = 1.6448536269514722  # the 95 % quantile of the standard normal
+    std = np.sqrt(predict_npc(80.0, 0.0, 10.0, 0.0, dt, n, sigma2).s_var)
+    np.testing.assert_allclose(risky.s_margin[1], z * std)
+    np.testing.assert_array_equal(risky.s_margin[0], 0.0)  # a CAV's plan is known
+    # z sqrt(dt^4 sigma2 (N - 1) N (2N - 1) / 6) at N = 40: 0.26 m at 2 s
+    assert risky.s_margin[1, -1] == pytest.approx(0.2636, abs=1e-4)
+    rows = np.array([1, 2])
+    np.testing.assert_allclose(front_bound(0, rows, snap, risky, 2.0),
+                               front_bound(0, rows, snap, mean, 2.0) - z * std)
+    np.testing.assert_allclose(rear_bound(0, rows, snap, risky, 2.0),
+                               rear_bound(0, rows, snap, mean, 2.0) + z * std)

@@ -542,7 +542,8 @@ class Coordinator:
         self._step = step
         self.snapshot = snap
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
-                           self.cfg.planner.sigma2, self.cfg.planner.npc_lc_v_lat)
+                           self.cfg.planner.sigma2, self.cfg.planner.npc_lc_v_lat,
+                           self.cfg.planner.chance_risk)
         self._occ = {}
         self.update_slots(snap)
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}

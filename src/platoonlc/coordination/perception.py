@@ -4,6 +4,7 @@ horizon (eq. 3 for NPCs, V2V plans for CAVs) and the bounds they put on its plan
 from __future__ import annotations
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -38,16 +39,24 @@ class Snapshot:
 
 @dataclass
 class Predictions:
-    """Predicted s [m], e_y [m] and v [m/s] of every vehicle, shape (n_vehicles, N+1)."""
+    """Predicted s [m], e_y [m] and v [m/s] of every vehicle, shape (n_vehicles, N+1);
+    ``s_margin`` [m] (same shape, or None: 0) is how far the safety rows move each
+    predicted s towards the CAV they bound (the chance-constrained margin, 0 for CAVs)."""
 
     s: np.ndarray
     e_y: np.ndarray
     v: np.ndarray
+    s_margin: np.ndarray | None = None
 
 
 def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
-                sigma2: float, lc_v_lat: float = 0.0) -> Predictions:
+                sigma2: float, lc_v_lat: float = 0.0, risk: float = 0.0) -> Predictions:
     """NPCs by the mean of eq. (3); CAVs by their latest V2V plan.
+
+    With ``risk`` epsilon > 0 an NPC's ``s_margin`` is z_(1-epsilon) times the standard
+    deviation of its s under eq. (3): a row ``s_i <= s_j - margin - d_safe`` then holds with
+    probability 1 - epsilon for a leader j whose s is normal with that mean and variance
+    (deviation 58).
 
     An NPC moving sideways faster than ``lc_v_lat`` [m/s] (0: never) is taken to be
     changing lanes: its e_y is predicted on at that lateral speed, v sin(e_psi), up to the
@@ -66,13 +75,18 @@ def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
             ahead = snap.e_y[moving, None] + v_lat[moving, None] * k
             pe[moving] = np.clip(ahead, np.minimum(lo, snap.e_y[moving, None]),
                                  np.maximum(hi, snap.e_y[moving, None]))
-    ps[npc] = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt, n,
-                          sigma2).s_mean
+    npc_pred = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt, n,
+                           sigma2)
+    ps[npc] = npc_pred.s_mean
+    margin = None
+    if risk > 0:
+        margin = np.zeros_like(ps)
+        margin[npc] = NormalDist().inv_cdf(1.0 - risk) * np.sqrt(npc_pred.s_var)
     pv = np.repeat(snap.v[:, None], n + 1, axis=1)
     for r in np.nonzero(snap.is_cav)[0]:
         ps[r], pe[r], pv[r] = bus.prediction(int(snap.cav_index[r]), step, n, dt,
                                              snap.s[r], snap.e_y[r], snap.v[r])
-    return Predictions(ps, pe, pv)
+    return Predictions(ps, pe, pv, margin)
 
 
 def d_safe(d_gap: float, length_i: float, length_j) -> np.ndarray:
@@ -115,6 +129,8 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
         return np.full(pred.s.shape[1], np.inf)
     ds = d_safe(d_gap, snap.length[me], snap.length[ahead])
     bound = pred.s[ahead] - ds[:, None]
+    if pred.s_margin is not None:
+        bound = bound - pred.s_margin[ahead]
     out = np.min(bound, axis=0)
     if brake is not None:
         b = np.asarray(brake, float)
@@ -135,7 +151,10 @@ def rear_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     if behind.size == 0:
         return np.full(pred.s.shape[1], -np.inf)
     ds = d_safe(d_gap, snap.length[me], snap.length[behind])
-    return np.max(pred.s[behind] + ds[:, None], axis=0)
+    rows = pred.s[behind] + ds[:, None]
+    if pred.s_margin is not None:
+        rows = rows + pred.s_margin[behind]
+    return np.max(rows, axis=0)
 
 
 def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
@@ -148,6 +167,8 @@ def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predict
     if behind.size == 0:
         return 0.0
     gap = s_end - pred.s[behind, -1] - d_safe(d_gap, snap.length[me], snap.length[behind])
+    if pred.s_margin is not None:
+        gap = gap - pred.s_margin[behind, -1]
     closing = pred.v[behind, -1] - v_end
     if np.any((gap <= 0) & (closing >= 0)):
         return float("inf")
