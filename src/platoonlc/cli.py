@@ -570,9 +570,13 @@ def calibrate_cmd(data: Path, location: str | None, out: Path, lc_scenes: int,
         click.echo(f"lane changes per vehicle-hour: I-80 {rates['ngsim']['per_vehicle_hour']}, "
                    f"synthetic {rates['synthetic']['per_vehicle_hour']} "
                    f"(ratio {rates['ratio']})")
+    d = res["drivers"]
+    click.echo("drivers (median, split-half CV): " + ", ".join(
+        f"{k} {d[k].get('median', '-')} ({d[k].get('split_half_cv', '-')})" for k in d)
+        + " (drivers.md)")
     click.echo(f"embedded model {'matches' if res['embedded_model_matches'] else 'differs'}; "
-               f"wrote {out}/model.json, comparison.md, comparison.png"
-               + (", lane_changes.md" if rates else ""))
+               f"wrote {out}/model.json, comparison.md, comparison.png, drivers.md, "
+               f"drivers.json" + (", lane_changes.md" if rates else ""))
 
 
 @cli.command("compare")

@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from platoonlc.config import Config, preset_config  # noqa: E402
+from platoonlc.experiment.drivers import drivers_markdown, fit_drivers  # noqa: E402
 from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 from platoonlc.progress import bar  # noqa: E402
 from platoonlc.scenarios.extract import I80_MAIN_LANES, extract_scenes  # noqa: E402
@@ -123,7 +124,9 @@ def comparison_plot(data: dict, synth: dict, path: Path) -> None:
 def run_calibration(data_path: Path, out: Path, location: str | None = None,
                     n: int = 200, rate_scenes: int = RATE_SCENES,
                     cfg: Config | None = None) -> dict:
-    """Fit, compare, write ``model.json``, ``comparison.md`` and ``comparison.png``; and
+    """Fit, compare, write ``model.json``, ``comparison.md`` and ``comparison.png``; the
+    drivers' EIDM parameters (:mod:`platoonlc.experiment.drivers`), ``drivers.md`` and
+    ``drivers.json``; and
     the human drivers' lane-change rate on ``rate_scenes`` synthetic scenes against the
     data's, ``lane_changes.md`` and ``lane_changes.json`` (0 scenes: not measured)."""
     traj = read_ngsim(data_path, location)
@@ -135,18 +138,23 @@ def run_calibration(data_path: Path, out: Path, location: str | None = None,
     synth = scene_samples(synthetic_scenes(n, 0, model))
     write_text_atomic(out / "comparison.md", comparison_markdown(data, synth, n))
     comparison_plot(data, synth, out / "comparison.png")
+    cfg = cfg or preset_config("default")
+    fit = fit_drivers(traj)
+    write_text_atomic(out / "drivers.json", json.dumps(fit, indent=2) + "\n")
+    write_text_atomic(out / "drivers.md", drivers_markdown(
+        fit, {k: getattr(cfg.traffic, f"cv_{k}") for k in fit}))
     rates = None
     if rate_scenes > 0:
         rates = {"ngsim": ngsim_lane_change_rate(traj)}
         with bar(total=rate_scenes, desc="lane changes", unit="scene") as b:
             rates["synthetic"] = synthetic_lane_change_rate(
-                synthetic_scenes(rate_scenes, 0, model), cfg or preset_config("default"),
+                synthetic_scenes(rate_scenes, 0, model), cfg,
                 lambda k: b.update(1))
         rates["ratio"] = round(rates["synthetic"]["per_vehicle_hour"]
                                / rates["ngsim"]["per_vehicle_hour"], 3)
         write_text_atomic(out / "lane_changes.json", json.dumps(rates, indent=2) + "\n")
         write_text_atomic(out / "lane_changes.md",
                           lane_change_markdown(rates["ngsim"], rates["synthetic"]))
-    return {"model": json.loads(model.to_json()), "lane_changes": rates,
+    return {"model": json.loads(model.to_json()), "lane_changes": rates, "drivers": fit,
             "embedded_model_matches": json.loads(model.to_json()) == json.loads(
                 I80_CAM6.to_json())}
