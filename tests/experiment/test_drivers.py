@@ -4,7 +4,6 @@ come back, and a parameter that belongs to the driver shows in both halves of it
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from platoonlc.experiment.drivers import drivers_markdown, fit_drivers
