@@ -1,5 +1,5 @@
 """Closed-loop simulation of the platoon in traffic."""
 
-from platoonlc.simulation.simulator import RunResult, simulate
+from platoonlc.simulation.simulator import RunResult, Simulation, VehicleStates, simulate
 
-__all__ = ["RunResult", "simulate"]
+__all__ = ["RunResult", "Simulation", "VehicleStates", "simulate"]

@@ -52,93 +52,172 @@ class RunResult:
     plans: dict | None = None
 
 
-def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
-             progress: Callable[[int, int], None] | None = None,
-             recorder: Callable | None = None, record_plans: bool = False) -> RunResult:
-    """Run ``strategy`` on ``scene`` in closed loop.
+@dataclass(frozen=True)
+class VehicleStates:
+    """Every vehicle at one instant (rows = vehicles, in the scene's order), SI units.
+
+    Attributes:
+        t: time [s].
+        ids: vehicle ids.
+        is_cav: True for the CAVs; cav_index: 1..n for CAVs, 0 for NPCs.
+        s, e_y, e_psi, v: Frenet state [m, m, rad, m/s].
+        a, delta: the inputs of the last step [m/s^2, rad].
+        modes: each CAV's planner mode (``LK``, ``LC``, ``GR``), "" for NPCs.
+    """
+
+    t: float
+    ids: np.ndarray
+    is_cav: np.ndarray
+    cav_index: np.ndarray
+    s: np.ndarray
+    e_y: np.ndarray
+    e_psi: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    delta: np.ndarray
+    modes: np.ndarray
+
+
+class Simulation:
+    """One closed-loop run of ``strategy`` on ``scene``, step by step.
+
+    ``step()`` advances one sampling time (every vehicle decides on the same snapshot,
+    then all integrate; collisions are checked), :attr:`state` is every vehicle's state,
+    :attr:`done` says whether the run has ended (its duration, its first collision with
+    ``simulation.stop_at_collision``, or the platoon's completion with
+    ``simulation.stop_when_complete_s``), :meth:`result` gives what :func:`simulate`
+    returns, and :meth:`reset` starts the same run again. ``step(inputs)`` drives CAVs with
+    a controller of the caller's in place of their planners: ``inputs`` maps a CAV index to
+    its (a [m/s^2], delta [rad]) for this step; the planners still plan (their FSMs and V2V
+    go on), the emergency layer still acts, and a CAV's plant applies what it is given.
 
     Args:
         scene: initial condition.
-        strategy: ``facilitator`` or ``passive``.
+        strategy: a strategy name (docs/strategies.md: ``facilitator``, ``passive``, ...).
         cfg: parameters (default: the default preset, :func:`~platoonlc.config.preset_config`).
-        progress: called as ``progress(step, n_steps)`` after every step.
         recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
             (``bench-solver`` replays them).
         record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
-    cfg = cfg or preset_config()
-    cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
-    sim = cfg.simulation
-    rng = np.random.default_rng(sim.seed)
-    road = cfg.road
-    dt = sim.dt
-    veh = list(scene.vehicles)
-    nv = len(veh)
-    ids = np.array([v.id for v in veh])
-    is_cav = np.array([v.role == "cav" for v in veh])
-    cav_index = np.array([v.cav_index or 0 for v in veh])
-    length = np.array([v.length for v in veh])
-    width = np.array([v.width for v in veh])
-    # One geometry per vehicle (VehicleSpec.axles): the simulator moves it, and a CAV's
-    # planner plans it, with these axle distances.
-    l_f, l_r = (np.array(col) for col in zip(*(v.axles for v in veh), strict=True))
-    home = np.array([road.tl_offset if v.lane == "TL" else 0.0 for v in veh])
-    z = np.zeros((4, nv))
-    z[0] = [v.s for v in veh]
-    z[1] = home
-    z[3] = [v.v for v in veh]
-    u = np.zeros((2, nv))
-    cav_rows = [int(np.nonzero(cav_index == i)[0][0]) for i in range(1, cav_index.max() + 1)]
-    faults = cfg.faults
-    fault_rng, events = fault_generators(sim.seed, scene.id, strategy, faults, sim.duration)
-    coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
-                        bodies=[(l_f[r], l_r[r], width[r], length[r]) for r in cav_rows],
-                        fault_rng=fault_rng)
-    if recorder is not None:
-        for agent in coord.agents:
-            agent.planner.recorder = recorder
-    npc = ~is_cav
-    traffic = make_traffic(cfg, scene, TrafficScene(
-        length=length, width=width, wheelbase=l_f + l_r, is_cav=is_cav, home=home,
-        lanes=(0.0, road.tl_offset), lane_width=road.lane_width, v_des=scene.v_des), rng)
-    n_steps = int(round(sim.duration / dt))
-    log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
-    gaps = []
-    cav_u, cav_v = [], []
-    collided: dict[tuple[int, int], float] = {}
-    cav_at_fault: set[tuple[int, int]] = set()
-    first_collision: dict | None = None
-    plans: dict[int, list] = {a.index: [] for a in coord.agents}
-    mode_names = np.array([""] * nv, dtype=object)
-    npc_delay, npc_brake = 0.0, 0.0
-    rows = np.array(cav_rows)
-    veh_p = cfg.vehicle
-    aeb_on = np.zeros(rows.size, bool)  # per CAV: emergency braking in the last step
-    aeb_steps = 0
-    lanes = (0.0, road.tl_offset)  # the original and the target lane's centres [m]
-    # per leader set of the emergency layer and CAV: whether it kept the RSS distance in
-    # the last step
-    rss_ok: list[np.ndarray | None] = [None] * (1 + len(lanes))
-    # per lane set and CAV: whether the lane concerned it in the last step (lane_leaders)
-    lane_concerned = [np.zeros(rows.size, bool)] * (1 + len(lanes))
-    emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
-    # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag, or
-    # the planner's own kinematic bicycle (plant = None).
-    plant = (Plant(cfg.plant, [(l_f[r], l_r[r]) for r in cav_rows], z[:, cav_rows],
-                   u[0, cav_rows]) if cfg.plant.model == "single_track" else None)
-    curvature = road.curvature
-    # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
-    rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
-                 cfg.worst_case_brake(is_cav)) if cfg.planner.rss else None)
-    # Who is at fault in a collision (collision_fault): when each vehicle's body last
-    # began to overlap each lane [s] (-inf: it was there from the start).
-    lane_lo = np.array(lanes) - 0.5 * road.lane_width
-    in_lane = geometry.lateral_overlap(z[1][:, None], width[:, None], lane_lo,
-                                       lane_lo + road.lane_width)
-    entered = np.full(in_lane.shape, -np.inf)
-    wall0 = time.perf_counter()
-    end_step = n_steps
-    for step in range(n_steps):
+
+    def __init__(self, scene: Scene, strategy: str, cfg: Config | None = None,
+                 recorder: Callable | None = None, record_plans: bool = False):
+        self.scene, self.strategy = scene, strategy
+        self._args = (cfg, recorder, record_plans)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the scene's initial state (the same run again: every generator anew)."""
+        scene, strategy = self.scene, self.strategy
+        cfg, recorder, record_plans = self._args
+        cfg = cfg or preset_config()
+        cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
+        self.cfg = cfg
+        self.record_plans = record_plans
+        sim = cfg.simulation
+        self.rng = np.random.default_rng(sim.seed)
+        road = cfg.road
+        self.dt = sim.dt
+        veh = list(scene.vehicles)
+        self.veh = veh
+        nv = len(veh)
+        self.ids = np.array([v.id for v in veh])
+        self.is_cav = np.array([v.role == "cav" for v in veh])
+        self.cav_index = np.array([v.cav_index or 0 for v in veh])
+        self.length = np.array([v.length for v in veh])
+        self.width = np.array([v.width for v in veh])
+        # One geometry per vehicle (VehicleSpec.axles): the simulator moves it, and a CAV's
+        # planner plans it, with these axle distances.
+        self.l_f, self.l_r = (np.array(col) for col in zip(*(v.axles for v in veh), strict=True))
+        l_f, l_r, width, length = self.l_f, self.l_r, self.width, self.length
+        home = np.array([road.tl_offset if v.lane == "TL" else 0.0 for v in veh])
+        self.z = np.zeros((4, nv))
+        self.z[0] = [v.s for v in veh]
+        self.z[1] = home
+        self.z[3] = [v.v for v in veh]
+        self.u = np.zeros((2, nv))
+        cav_index = self.cav_index
+        self.cav_rows = [int(np.nonzero(cav_index == i)[0][0])
+                         for i in range(1, cav_index.max() + 1)]
+        cav_rows = self.cav_rows
+        self.fault_rng, self.events = fault_generators(sim.seed, scene.id, strategy,
+                                                       cfg.faults, sim.duration)
+        self.coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
+                                 bodies=[(l_f[r], l_r[r], width[r], length[r])
+                                         for r in cav_rows],
+                                 fault_rng=self.fault_rng)
+        if recorder is not None:
+            for agent in self.coord.agents:
+                agent.planner.recorder = recorder
+        self.npc = ~self.is_cav
+        self.traffic = make_traffic(cfg, scene, TrafficScene(
+            length=length, width=width, wheelbase=l_f + l_r, is_cav=self.is_cav, home=home,
+            lanes=(0.0, road.tl_offset), lane_width=road.lane_width, v_des=scene.v_des),
+            self.rng)
+        self.n_steps = int(round(sim.duration / self.dt))
+        self.log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
+        self.gaps = []
+        self.cav_u, self.cav_v = [], []
+        self.collided: dict[tuple[int, int], float] = {}
+        self.cav_at_fault: set[tuple[int, int]] = set()
+        self.first_collision: dict | None = None
+        self.plans: dict[int, list] = {a.index: [] for a in self.coord.agents}
+        self.mode_names = np.array([""] * nv, dtype=object)
+        self.npc_delay, self.npc_brake = 0.0, 0.0
+        self.rows = np.array(cav_rows)
+        self.aeb_on = np.zeros(self.rows.size, bool)  # per CAV: emergency braking last step
+        self.aeb_steps = 0
+        self.lanes = (0.0, road.tl_offset)  # the original and the target lane's centres [m]
+        # per leader set of the emergency layer and CAV: whether it kept the RSS distance in
+        # the last step
+        self.rss_ok: list[np.ndarray | None] = [None] * (1 + len(self.lanes))
+        # per lane set and CAV: whether the lane concerned it in the last step (lane_leaders)
+        self.lane_concerned = [np.zeros(self.rows.size, bool)] * (1 + len(self.lanes))
+        self.emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
+        # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag,
+        # or the planner's own kinematic bicycle (plant = None).
+        self.plant = (Plant(cfg.plant, [(l_f[r], l_r[r]) for r in cav_rows],
+                            self.z[:, cav_rows], self.u[0, cav_rows])
+                      if cfg.plant.model == "single_track" else None)
+        # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
+        self.rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
+                          cfg.worst_case_brake(self.is_cav)) if cfg.planner.rss else None)
+        # Who is at fault in a collision (collision_fault): when each vehicle's body last
+        # began to overlap each lane [s] (-inf: it was there from the start).
+        self.lane_lo = np.array(self.lanes) - 0.5 * road.lane_width
+        self.in_lane = geometry.lateral_overlap(self.z[1][:, None], width[:, None],
+                                                self.lane_lo, self.lane_lo + road.lane_width)
+        self.entered = np.full(self.in_lane.shape, -np.inf)
+        self.step_index = 0
+        self.done = self.n_steps == 0
+        self.wall_s = 0.0
+
+    @property
+    def t(self) -> float:
+        """The time of the next step [s]."""
+        return self.step_index * self.dt
+
+    @property
+    def state(self) -> VehicleStates:
+        """Every vehicle's state now."""
+        z, u = self.z, self.u
+        return VehicleStates(t=self.t, ids=self.ids, is_cav=self.is_cav,
+                             cav_index=self.cav_index, s=z[0].copy(), e_y=z[1].copy(),
+                             e_psi=z[2].copy(), v=z[3].copy(), a=u[0].copy(),
+                             delta=u[1].copy(), modes=self.mode_names.copy())
+
+    def step(self, inputs: dict[int, tuple[float, float]] | None = None) -> None:
+        """Advance one step (class docstring); ``inputs``: {cav_index: (a, delta)} in place
+        of those CAVs' planned inputs."""
+        if self.done:
+            raise RuntimeError("the run has ended: reset() starts it again")
+        wall0 = time.perf_counter()
+        cfg, dt, z, u = self.cfg, self.dt, self.z, self.u
+        road, veh_p, faults = cfg.road, cfg.vehicle, cfg.faults
+        rows, cav_rows, npc, is_cav = self.rows, self.cav_rows, self.npc, self.is_cav
+        length, width, coord = self.length, self.width, self.coord
+        step = self.step_index
+        nv = z.shape[1]
         t = step * dt
         a_prev = u[0].copy()
         # A CAV braking harder than its planner may (emergency braking, or its release):
@@ -147,11 +226,17 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         a_prev[beyond] = veh_p.a_min
         snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
                         a=a_prev, delta=u[1].copy(), length=length, width=width,
-                        is_cav=is_cav, cav_index=cav_index)
+                        is_cav=is_cav, cav_index=self.cav_index)
         # Phase 1: every vehicle decides on the same snapshot (the CAVs on what they
         # perceive of it).
         u_new = np.zeros((2, nv))
-        u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, fault_rng), step, t).T
+        u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, self.fault_rng),
+                                        step, t).T
+        for k, (a_k, d_k) in (inputs or {}).items():
+            if not 1 <= int(k) <= len(cav_rows):
+                raise ValueError(f"inputs: no CAV {k} (the CAVs are 1..{len(cav_rows)})")
+            u_new[0, cav_rows[int(k) - 1]], u_new[1, cav_rows[int(k) - 1]] = a_k, d_k
+        aeb_on = self.aeb_on
         if cfg.aeb.enabled:
             # The emergency layer sees each body turned by its heading (a car stopped at an
             # angle mid lane change reaches into the next lane), and the vehicle ahead in
@@ -160,17 +245,17 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             sets = [(*geometry.turned_leaders(z[0], z[1], z[2], width, length), None)]
             sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
                                   road.lane_width, changing & (lane == road.tl_offset))
-                     for lane in lanes]
+                     for lane in self.lanes]
             was_on, on = aeb_on, np.zeros(rows.size, bool)
             for k, (aeb_lead, aeb_gap, concerned) in enumerate(sets):
                 # A lane the CAV has just begun to enter: the gap to the vehicle ahead
                 # there is not an event's (a vehicle cutting in later is one).
-                fresh = None if concerned is None else concerned & ~lane_concerned[k]
-                on_k, rss_ok[k] = emergency_braking(was_on, rows, aeb_lead, aeb_gap, z[3],
-                                                    u[0], veh_p.a_min, cfg.aeb, rss_rule,
-                                                    rss_ok[k], u_new[0, rows], fresh)
+                fresh = None if concerned is None else concerned & ~self.lane_concerned[k]
+                on_k, self.rss_ok[k] = emergency_braking(
+                    was_on, rows, aeb_lead, aeb_gap, z[3], u[0], veh_p.a_min, cfg.aeb,
+                    self.rss_rule, self.rss_ok[k], u_new[0, rows], fresh)
                 if concerned is not None:
-                    lane_concerned[k] = concerned
+                    self.lane_concerned[k] = concerned
                 on |= on_k
             aeb_on = on
             # The brakes build up and release at the actuator's jerk.
@@ -179,14 +264,15 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             release = np.setdiff1d(beyond, braking)
             u_new[0, release] = np.minimum(u_new[0, release],
                                            u[0, release] + cfg.aeb.jerk * dt)
-            aeb_steps += int(aeb_on.sum())
-        emergency.append(aeb_on.copy())
-        if record_plans:
+            self.aeb_steps += int(aeb_on.sum())
+        self.aeb_on = aeb_on
+        self.emergency.append(aeb_on.copy())
+        if self.record_plans:
             for a in coord.agents:
-                plans[a.index].append(_executed_plan(a, coord.n))
+                self.plans[a.index].append(_executed_plan(a, coord.n))
         kap = road.kappa(z[0])
-        a_npc, steer = traffic.decide(t, z, u, kap)
-        for ev in events:
+        a_npc, steer = self.traffic.decide(t, z, u, kap)
+        for ev in self.events:
             ev.apply(t, z, npc, is_cav, a_npc)
         u_new[0, npc] = a_npc[npc]
         u_new[1, npc] = steer[npc]
@@ -196,74 +282,108 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
         if npc.any():
             # What the run costs the traffic (TrafficStats): delay against free flow and
             # the hardest braking.
-            npc_delay += dt * float(np.sum(np.maximum(1.0 - z[3, npc] / scene.v_des, 0.0)))
-            npc_brake = max(npc_brake, -float(np.min(u[0, npc])))
+            self.npc_delay += dt * float(np.sum(np.maximum(1.0 - z[3, npc] / self.scene.v_des,
+                                                           0.0)))
+            self.npc_brake = max(self.npc_brake, -float(np.min(u[0, npc])))
         for a in coord.agents:
-            mode_names[a.row] = a.mode.value
+            self.mode_names[a.row] = a.mode.value
             a.mode_steps[a.mode] += 1
-        _log_step(log, t, z, u, mode_names)
-        cav_u.append(u[:, cav_rows].T.copy())
-        cav_v.append(z[3, cav_rows].copy())
+        _log_step(self.log, t, z, u, self.mode_names)
+        self.cav_u.append(u[:, cav_rows].T.copy())
+        self.cav_v.append(z[3, cav_rows].copy())
         fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
                                              z[1] - 0.5 * width, z[1] + 0.5 * width)
-        gaps.append((fol_lead, fol_gap, z[3].copy()))
+        self.gaps.append((fol_lead, fol_gap, z[3].copy()))
         # Phase 2: all integrate, then collisions are checked.
-        z = euler_step(z, u, kap, dt, l_f, l_r)
+        z = euler_step(z, u, kap, dt, self.l_f, self.l_r)
         z[3] = np.maximum(z[3], 0.0)
-        if plant is not None:
-            z[:, cav_rows] = plant.step(u[:, cav_rows], lambda _s: curvature, dt,
-                                        direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
-        traffic.settle(t + dt, z)
-        now_in = geometry.lateral_overlap(z[1][:, None], width[:, None], lane_lo,
-                                          lane_lo + road.lane_width)
-        entered[now_in & ~in_lane] = t + dt
-        in_lane = now_in
-        replayed = traffic.replayed()
+        if self.plant is not None:
+            curvature = road.curvature
+            z[:, cav_rows] = self.plant.step(u[:, cav_rows], lambda _s: curvature, dt,
+                                             direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
+        self.traffic.settle(t + dt, z)
+        now_in = geometry.lateral_overlap(z[1][:, None], width[:, None], self.lane_lo,
+                                          self.lane_lo + road.lane_width)
+        self.entered[now_in & ~self.in_lane] = t + dt
+        self.in_lane = now_in
+        replayed = self.traffic.replayed()
         for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
             if replayed is not None and replayed[i] and replayed[j]:
                 continue  # two recorded tracks touching: the data's, not the run's
-            key = (int(ids[i]), int(ids[j]))
-            if key not in collided:
-                collided[key] = round(t + dt, 6)
+            key = (int(self.ids[i]), int(self.ids[j]))
+            if key not in self.collided:
+                self.collided[key] = round(t + dt, 6)
                 rear = i if z[0][i] < z[0][j] else j
                 front = j if rear == i else i
-                fault, cut_in = collision_fault(rear, front, in_lane, entered, t + dt)
+                fault, cut_in = collision_fault(rear, front, self.in_lane, self.entered,
+                                                t + dt)
                 if is_cav[fault]:
-                    cav_at_fault.add(key)
-                if first_collision is None:
-                    first_collision = collision_record(t + dt, z, i, j, rear, ids, is_cav,
-                                                       fault, cut_in)
-        if progress:
-            progress(step + 1, n_steps)
-        if first_collision is not None and sim.stop_at_collision:
-            # Bodies do not drive through each other: the run ends at its first collision.
-            end_step = step + 1
-            break
+                    self.cav_at_fault.add(key)
+                if self.first_collision is None:
+                    self.first_collision = collision_record(t + dt, z, i, j, rear, self.ids,
+                                                            is_cav, fault, cut_in)
+        self.z, self.u = z, u
+        self.step_index = step + 1
+        sim = cfg.simulation
         done = [a.completed_at for a in coord.agents]
-        if (sim.stop_when_complete_s >= 0 and all(c is not None for c in done)
-                and t >= max(done) + sim.stop_when_complete_s):
-            end_step = step + 1
-            break
-    wall = time.perf_counter() - wall0
-    frame = _log_frame(log, veh, ids, is_cav, cav_index, length, width, road)
-    inputs = np.array(cav_u).reshape(-1, len(cav_rows), 2)
-    comfort = comfort_stats(inputs[..., 0], inputs[..., 1],
-                            np.array(cav_v).reshape(-1, len(cav_rows)),
-                            (l_f + l_r)[cav_rows], dt, sim.reversal_threshold,
-                            sim.steer_reversal_threshold, sim.chatter_window)
-    motion = motion_stats(frame, dt, road.tl_offset,
-                          np.array(emergency).reshape(-1, len(cav_rows)))
-    summary = summarise(scene=scene, strategy=strategy, cfg=cfg, coord=coord, gaps=gaps,
-                        is_cav=is_cav, collided=collided, steps=end_step, wall_s=wall,
-                        comfort=comfort, npc_delay_s=npc_delay, npc_max_brake=npc_brake,
-                        cav_at_fault=len(cav_at_fault), aeb_steps=aeb_steps,
-                        first_collision=first_collision, motion=motion,
-                        traffic_log=traffic.report(ids),
-                        fault_log={"v2v_sent": coord.bus.sent, "v2v_lost": coord.bus.lost,
-                                   "hard_brakes": [ev.record(ids) for ev in events
-                                                   if ev.row is not None]})
-    return RunResult(summary=summary, log=frame, cav_inputs=inputs,
-                     plans={k: np.array(v) for k, v in plans.items()} if record_plans else None)
+        self.done = (
+            self.step_index >= self.n_steps
+            # Bodies do not drive through each other: the run ends at its first collision.
+            or (self.first_collision is not None and sim.stop_at_collision)
+            or (sim.stop_when_complete_s >= 0 and all(c is not None for c in done)
+                and t >= max(done) + sim.stop_when_complete_s))
+        self.wall_s += time.perf_counter() - wall0
+
+    def result(self) -> RunResult:
+        """The run so far (at its end: what :func:`simulate` returns)."""
+        cfg, sim, road = self.cfg, self.cfg.simulation, self.cfg.road
+        cav_rows = self.cav_rows
+        frame = _log_frame(self.log, self.veh, self.ids, self.is_cav, self.cav_index,
+                           self.length, self.width, road)
+        inputs = np.array(self.cav_u).reshape(-1, len(cav_rows), 2)
+        comfort = comfort_stats(inputs[..., 0], inputs[..., 1],
+                                np.array(self.cav_v).reshape(-1, len(cav_rows)),
+                                (self.l_f + self.l_r)[cav_rows], self.dt,
+                                sim.reversal_threshold, sim.steer_reversal_threshold,
+                                sim.chatter_window)
+        motion = motion_stats(frame, self.dt, road.tl_offset,
+                              np.array(self.emergency).reshape(-1, len(cav_rows)))
+        summary = summarise(
+            scene=self.scene, strategy=self.strategy, cfg=cfg, coord=self.coord,
+            gaps=self.gaps, is_cav=self.is_cav, collided=self.collided,
+            steps=self.step_index, wall_s=self.wall_s, comfort=comfort,
+            npc_delay_s=self.npc_delay, npc_max_brake=self.npc_brake,
+            cav_at_fault=len(self.cav_at_fault), aeb_steps=self.aeb_steps,
+            first_collision=self.first_collision, motion=motion,
+            traffic_log=self.traffic.report(self.ids),
+            fault_log={"v2v_sent": self.coord.bus.sent, "v2v_lost": self.coord.bus.lost,
+                       "hard_brakes": [ev.record(self.ids) for ev in self.events
+                                       if ev.row is not None]})
+        plans = ({k: np.array(v) for k, v in self.plans.items()} if self.record_plans
+                 else None)
+        return RunResult(summary=summary, log=frame, cav_inputs=inputs, plans=plans)
+
+
+def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             recorder: Callable | None = None, record_plans: bool = False) -> RunResult:
+    """Run ``strategy`` on ``scene`` in closed loop to its end (:class:`Simulation`).
+
+    Args:
+        scene: initial condition.
+        strategy: a strategy name (docs/strategies.md: ``facilitator``, ``passive``, ...).
+        cfg: parameters (default: the default preset, :func:`~platoonlc.config.preset_config`).
+        progress: called as ``progress(step, n_steps)`` after every step.
+        recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
+            (``bench-solver`` replays them).
+        record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
+    """
+    run = Simulation(scene, strategy, cfg, recorder=recorder, record_plans=record_plans)
+    while not run.done:
+        run.step()
+        if progress:
+            progress(run.step_index, run.n_steps)
+    return run.result()
 
 
 def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
