@@ -27,7 +27,7 @@ from platoonlc.coordination.perception import (
     rear_bound,
     rear_required_decel,
 )
-from platoonlc.coordination.strategies import make_strategy
+from platoonlc.coordination.strategies import Strategy, make_strategy
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
@@ -111,7 +111,8 @@ class Coordinator:
     """Distributed coordination of the platoon for one strategy.
 
     Args:
-        strategy: ``facilitator`` or ``passive``.
+        strategy: a strategy name (docs/strategies.md), or a :class:`Strategy` object (the
+            RL environments' :class:`~platoonlc.coordination.strategies.agent.AgentStrategy`).
         cfg: parameters.
         cav_rows: snapshot row of CAV 1, 2, ..., n.
         v_des: desired speed [m/s].
@@ -120,10 +121,12 @@ class Coordinator:
         fault_rng: random generator of the V2V losses (``cfg.faults.v2v_loss``).
     """
 
-    def __init__(self, strategy: str, cfg: Config, cav_rows: list[int], v_des: float,
+    def __init__(self, strategy: str | Strategy, cfg: Config, cav_rows: list[int],
+                 v_des: float,
                  bodies: list[tuple[float, float, float, float]] | None = None,
                  fault_rng: np.random.Generator | None = None):
-        self.policy = make_strategy(strategy, len(cav_rows))
+        self.policy = (strategy if isinstance(strategy, Strategy)
+                       else make_strategy(strategy, len(cav_rows)))
         self.strategy = self.policy.name
         self.cfg = cfg
         self.v_des = v_des

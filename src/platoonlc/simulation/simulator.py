@@ -3,6 +3,7 @@ then all integrate), collision detection on rectangular footprints, full logging
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 import zlib
@@ -15,6 +16,7 @@ import pandas as pd
 from platoonlc.config import Config, FaultParams, preset_config
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
+from platoonlc.coordination.strategies import Strategy
 from platoonlc.errors import ConfigError
 from platoonlc.models import geometry
 from platoonlc.models.plant import Plant
@@ -93,16 +95,19 @@ class Simulation:
 
     Args:
         scene: initial condition.
-        strategy: a strategy name (docs/strategies.md: ``facilitator``, ``passive``, ...).
+        strategy: a strategy name (docs/strategies.md: ``facilitator``, ``passive``, ...),
+            or a :class:`~platoonlc.coordination.strategies.Strategy` object (each run,
+            and each :meth:`reset`, gets a fresh copy of it: :attr:`coord` ``.policy``).
         cfg: parameters (default: the default preset, :func:`~platoonlc.config.preset_config`).
         recorder: called as ``recorder(mode, nlp_data)`` with every planner problem
             (``bench-solver`` replays them).
         record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
 
-    def __init__(self, scene: Scene, strategy: str, cfg: Config | None = None,
+    def __init__(self, scene: Scene, strategy: str | Strategy, cfg: Config | None = None,
                  recorder: Callable | None = None, record_plans: bool = False):
         self.scene, self.strategy = scene, strategy
+        self._strategy0 = None if isinstance(strategy, str) else copy.deepcopy(strategy)
         self._args = (cfg, recorder, record_plans)
         self.reset()
 
@@ -140,7 +145,11 @@ class Simulation:
         self.cav_rows = [int(np.nonzero(cav_index == i)[0][0])
                          for i in range(1, cav_index.max() + 1)]
         cav_rows = self.cav_rows
-        self.fault_rng, self.events = fault_generators(sim.seed, scene.id, strategy,
+        if not isinstance(strategy, str):  # a Strategy object: a fresh one per run
+            strategy = copy.deepcopy(self._strategy0)
+            self.strategy = strategy
+        name = strategy if isinstance(strategy, str) else strategy.name
+        self.fault_rng, self.events = fault_generators(sim.seed, scene.id, name,
                                                        cfg.faults, sim.duration)
         self.coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
                                  bodies=[(l_f[r], l_r[r], width[r], length[r])
@@ -349,7 +358,7 @@ class Simulation:
         motion = motion_stats(frame, self.dt, road.tl_offset,
                               np.array(self.emergency).reshape(-1, len(cav_rows)))
         summary = summarise(
-            scene=self.scene, strategy=self.strategy, cfg=cfg, coord=self.coord,
+            scene=self.scene, strategy=self.coord.policy.name, cfg=cfg, coord=self.coord,
             gaps=self.gaps, is_cav=self.is_cav, collided=self.collided,
             steps=self.step_index, wall_s=self.wall_s, comfort=comfort,
             npc_delay_s=self.npc_delay, npc_max_brake=self.npc_brake,
