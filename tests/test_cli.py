@@ -105,6 +105,11 @@ def test_bench_solver_smoke_run_works_and_agrees():
 
     assert rep["horizon"] == 80
     assert rep["qp_solver"] == ("native" if hpipm.available() else "casadi")
+    # failures neither backend solved are counted per mode, and the table says what they are
+    assert set(rep["both_failed"]) == set(rep["fast"]["by_mode"])
+    from platoonlc.experiment.solverbench import report_markdown
+
+    assert "answer LC_feasible" in report_markdown(rep)
 
 
 def test_config_prints_the_effective_configuration_as_toml(tmp_path):

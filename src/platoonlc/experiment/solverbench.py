@@ -76,6 +76,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     times = {b: defaultdict(list) for b in backends}
     fails = {b: defaultdict(int) for b in backends}
     du, gap = defaultdict(list), defaultdict(list)
+    both_failed = defaultdict(int)  # per mode: problems neither backend solved
     order = (("ipopt", "fast"), ("fast", "ipopt"))
     for i, (mode, data) in enumerate(progress.bar(records, desc="replay", unit="problem",
                                                   show=show_progress)):
@@ -88,6 +89,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
             ok = res.accepted(be.feasibility_tol)
             fails[name][mode] += 0 if ok else 1
             out[name + "_ok"] = ok
+        if not (out["ipopt_ok"] or out["fast_ok"]):
+            both_failed[mode] += 1
         if out["ipopt_ok"] and out["fast_ok"]:
             du[mode].append(float(np.max(np.abs(out["fast"].w[u0][:2] - out["ipopt"].w[u0][:2]))))
             gap[mode].append(abs(out["fast"].f - out["ipopt"].f) / max(abs(out["ipopt"].f), 1.0))
@@ -116,6 +119,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     report["new_collisions"] = int(sum(max(o["fast_collisions"] - o["ipopt_collisions"], 0)
                                        for o in outcomes))
     report["behaviour"] = _behaviour(outcomes)
+    report["both_failed"] = {m: int(both_failed[m]) for m in sorted(times["fast"])}
     report["scenes"] = k_scenes
     report["problems"] = len(records)
     report["horizon"] = cfg.planner.horizon
@@ -152,6 +156,13 @@ def report_markdown(r: dict) -> str:
         for mode, s in [("all", r[name])] + list(r[name]["by_mode"].items()):
             lines.append(f"| {name} | {mode} | {s['solves']} | {s['failures']} | "
                          f"{s['median_ms']:.3f} | {s['p90_ms']:.3f} | {s['p99_ms']:.3f} |")
+    both = r.get("both_failed") or {}
+    lines += ["", "A failure is a solve whose plan is not accepted: not converged, or a "
+              "bound or row violated by more than the backend's tolerance. Most LC "
+              "failures are trial solves that answer LC_feasible (eq. 5): a lane change "
+              "that cannot be made at that step has no feasible plan, in either backend. "
+              "Problems neither backend solved, by mode: "
+              + (", ".join(f"{m} {n}" for m, n in both.items()) or "none") + "."]
     a = r["agreement"]
     lines += ["", f"speedup (IPOPT median / fast median, same replay): {r['speedup']}",
               f"first input, largest difference where both succeed: "
