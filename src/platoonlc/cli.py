@@ -757,13 +757,20 @@ def animate_cmd(run_dir: Path, run: str | None, fmt: str, out: Path | None, fps:
 @click.option("--format", "fmt", type=click.Choice(("commonroad",)), default="commonroad",
               show_default=True)
 @click.option("--out", "out", type=_Path(dir_okay=False, path_type=Path), required=True)
-def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path) -> None:
-    """Export a run: the scene and every vehicle's trajectory as a CommonRoad scenario."""
+@click.option("--step", type=float, default=None,
+              help="The scenario's time step [s], a multiple of the run's (e.g. 0.1, "
+                   "CommonRoad's usual; default: the run's).")
+def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path,
+               step: float | None) -> None:
+    """Export a run: the scene, every vehicle's trajectory and one planning problem per CAV
+    (its goal: the target lane) as a CommonRoad scenario."""
     from platoonlc.viz.commonroad import export_commonroad
 
     log, road, title, _, _, _ = _load_run(run_dir, run)
-    n = export_commonroad(log, road, title, out)
-    click.echo(f"wrote {out} ({n} vehicles)")
+    n = export_commonroad(log, road, title, out, step)
+    size = out.stat().st_size / 1e6
+    click.echo(f"wrote {out} ({n} vehicles, {log['cav_index'].nunique()} planning "
+               f"problems, {size:.1f} MB)")
 
 
 @cli.command("config")

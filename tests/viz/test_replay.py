@@ -172,7 +172,7 @@ def test_commonroad_export_reads_back(tmp_path):
     log = pd.read_csv(out / "trajectories.csv")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        scenario, _ = CommonRoadFileReader(str(xml)).open()
+        scenario, problem_set = CommonRoadFileReader(str(xml)).open()
     assert scenario.dt == pytest.approx(0.05)
     assert len(scenario.dynamic_obstacles) == log.vehicle_id.nunique()
     assert len(scenario.lanelet_network.lanelets) == 2
@@ -185,6 +185,30 @@ def test_commonroad_export_reads_back(tmp_path):
         assert st.time_step == k
         np.testing.assert_allclose(st.position, [mine.x[k], mine.y[k]], atol=1e-3)
         assert st.velocity == pytest.approx(mine.v[k], abs=1e-3)
+    # valid against commonroad-io's XSD, with one planning problem per CAV whose goal is
+    # the target lanelet and whose ego is the CAV's obstacle
+    from lxml import etree
+
+    from platoonlc.viz.commonroad import OBSTACLE_BASE, TL_ID, schema_path
+
+    schema = etree.XMLSchema(etree.parse(str(schema_path())))
+    assert schema.validate(etree.parse(str(xml))), schema.error_log.last_error
+    cav_ids = sorted(log[log.role == "cav"].groupby("cav_index").vehicle_id.first())
+    problems = problem_set.planning_problem_dict
+    assert sorted(problems) == [501, 502, 503]
+    for k, pid in enumerate(sorted(problems)):
+        pp = problems[pid]
+        assert pp.goal.lanelets_of_goal_position[0] == [TL_ID]
+        assert pp.initial_state.velocity == pytest.approx(
+            log[log.vehicle_id == cav_ids[k]].v.iat[0], abs=1e-3)
+        assert OBSTACLE_BASE + cav_ids[k] in {o.obstacle_id for o in scenario.dynamic_obstacles}
+    # a coarser time step keeps every other state; a step that is no multiple is refused
+    coarse = tmp_path / "coarse.xml"
+    r = run("export", str(out), "--out", str(coarse), "--step", "0.1")
+    assert r.returncode == 0 and "planning problems" in r.stdout, r.stderr
+    assert coarse.stat().st_size < 0.6 * xml.stat().st_size
+    r = run("export", str(out), "--out", str(tmp_path / "bad.xml"), "--step", "0.07")
+    assert r.returncode == 2 and "multiple of the run's time step" in r.stderr
 
 
 def _lane_change_log(frames=60, dt=0.05):
