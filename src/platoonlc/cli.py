@@ -236,8 +236,9 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 @click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
 @_config_options
 @click.option("--scene", "scene_spec", default=None,
-              help="Scene FILE.jsonl:INDEX (0-based), FILE.jsonl:SCENE_ID or FILE.json "
-                   "(default: the built-in scene).")
+              help="Scene FILE.jsonl:INDEX (0-based), FILE.jsonl:SCENE_ID, FILE.json, or a "
+                   "CommonRoad highway scenario FILE.xml (its planning problems as the "
+                   "platoon; default: the built-in scene).")
 @_solver_option
 @_npc_option
 @_force_option

@@ -300,8 +300,15 @@ def _parse(raw: str, where: str) -> Scene:
 
 def load_scene(spec: str) -> Scene:
     """Load ``FILE.jsonl:INDEX`` (0-based line), ``FILE.jsonl:SCENE_ID`` (the scene of that
-    id, as ``benchmark`` names its runs), or ``FILE.json`` (or a one-scene ``.jsonl``) into
-    a :class:`Scene`."""
+    id, as ``benchmark`` names its runs), ``FILE.json`` (or a one-scene ``.jsonl``), or a
+    CommonRoad scenario ``FILE.xml`` (:mod:`platoonlc.scenarios.commonroad`) into a
+    :class:`Scene`."""
+    if spec.lower().endswith(".xml"):
+        from platoonlc.scenarios.commonroad import load_commonroad_scene
+
+        if not Path(spec).is_file():
+            raise SceneError(f"{spec}: no such file")
+        return load_commonroad_scene(Path(spec))
     head, sep, last = spec.rpartition(":")
     if sep and not Path(spec).exists() and Path(head).is_file():
         path, key = head, last
