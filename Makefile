@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint clean browser
+.PHONY: demo test lint clean browser dist-check
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -44,5 +44,23 @@ test: $(VENV)/.installed-test $(VENV)/.native browser
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests scripts
 
+# The built wheel and sdist each install into a fresh virtual environment (dependencies
+# from the registry) and run the demo there (the native QP path is not built in them: the
+# fast backend falls back to CasADi's plugin, and says so in `python -m
+# platoonlc.planning.native check`).
+DIST_TMP ?= build/dist-check
+dist-check: $(VENV)/.installed
+	rm -rf dist $(DIST_TMP)
+	$(BIN)/pip install --quiet build
+	$(BIN)/python -m build --outdir dist . >/dev/null
+	for kind in whl tar.gz; do \
+	  $(PYTHON) -m venv $(DIST_TMP)/$$kind && \
+	  $(DIST_TMP)/$$kind/bin/pip install --quiet dist/*.$$kind && \
+	  (cd $(DIST_TMP) && $$kind/bin/platoonlc --quiet demo --duration 2 --out demo-$$kind \
+	     --force) && \
+	  test -s $(DIST_TMP)/demo-$$kind/comparison.md || exit 1; \
+	done
+	@echo "dist-check: the wheel and the sdist install and run the demo"
+
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache build dist
