@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint clean browser dist-check
+.PHONY: demo test lint clean browser dist-check docs
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,11 @@ test: $(VENV)/.installed-test $(VENV)/.native browser
 	$(BIN)/ruff check src tests scripts
 	$(BIN)/pytest -q
 
+# The API reference from the docstrings (pdoc), the README on its first page: site/index.html
+docs: $(VENV)/.installed-test
+	$(BIN)/pdoc --docformat google -o site platoonlc
+	@echo "wrote site/index.html (the API reference; docs/*.md hold the rest)"
+
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests scripts
 
@@ -63,4 +68,4 @@ dist-check: $(VENV)/.installed
 	@echo "dist-check: the wheel and the sdist install and run the demo"
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build dist
+	rm -rf $(VENV) out .pytest_cache build dist site
