@@ -64,18 +64,24 @@ def _browser():
     return sync_playwright
 
 
+def _open(p, path):
+    """(browser, page, errors) with ``path`` open in headless Chromium; ``errors`` collects
+    the page's console errors and exceptions."""
+    browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=["--no-sandbox"])
+    page = browser.new_page(viewport={"width": 1200, "height": 900})
+    errors = []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(Path(path).resolve().as_uri())
+    return browser, page, errors
+
+
 def test_the_page_plays_in_headless_chromium(page_file, tmp_path):
     path, data, _ = page_file
     sync_playwright = _browser()
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                    args=["--no-sandbox"])
+        browser, page, errors = _open(p, path)
         try:
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            errors = []
-            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(Path(path).resolve().as_uri())
             page.wait_for_function("window.replay && window.replay.frames === 80")
             assert page.title() == "builtin: facilitator </script>"
             before = page.evaluate("JSON.stringify(window.replay.screen)")
@@ -242,13 +248,8 @@ def test_the_page_marks_lane_changes_says_why_no_plans_and_jumps_on_a_click(tmp_
     write_replay(path, replay_data(_lane_change_log(), Config().road, "lc", None, None))
     sync_playwright = _browser()
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                    args=["--no-sandbox"])
+        browser, page, errors = _open(p, path)
         try:
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            errors = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(path.resolve().as_uri())
             page.wait_for_function("window.replay && window.replay.frames === 60")
             assert page.evaluate("window.replay.npcLaneChanges") == 1
             assert "human driver changing lanes (1" in page.inner_text("#legend-lc")
