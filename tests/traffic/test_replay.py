@@ -121,6 +121,21 @@ def test_a_cav_ahead_within_reach_releases_a_reactive_npc_only(npc, released):
         assert gap.min() < 0
 
 
+def test_the_driver_behind_one_that_reacted_reacts_too():
+    # The CAV at 60 m brakes; NPC A (40 m) reacts to it and slows; NPC B (15 m) behind A
+    # would drive on as recorded into A: it reacts to A, which drives by the model now.
+    tracks = _tracks(s0=(40.0, 15.0))
+    model, z = _world(tracks, cav_s=60.0, npc="replay-reactive")
+    states = _drive(model, z, 120, cav_accel=-3.0)
+    rep = model.report(np.array([1, 11, 12]))["replay"]
+    assert rep["released_reacted"] == 1 and rep["released_behind_model"] == 1
+    why = {r["id"]: r["why"] for r in rep["released"]}
+    assert why == {11: "reacted to a CAV", 12: "behind a model-driven vehicle"}
+    gap_ab = states[:, 0, 1] - states[:, 0, 2] - 4.5
+    gap_a = states[:, 0, 0] - states[:, 0, 1] - 4.5
+    assert gap_ab.min() > 0 and gap_a.min() > 0  # nobody runs into anybody
+
+
 def _scene_with_tracks(duration=4.0):
     """The built-in-like scene: three CAVs in the OL, NPCs in the TL, with tracks at
     constant speed (one lane change towards the OL far ahead)."""

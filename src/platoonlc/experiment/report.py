@@ -154,9 +154,9 @@ def traffic_figures(runs: pd.DataFrame) -> dict:
     # Replayed NGSIM tracks (traffic.npc).
     if "traffic_replay" in runs and runs["traffic_replay"].notna().any():
         reps = [json.loads(c) for c in runs["traffic_replay"].dropna()]
-        out["replay"] = {k: int(sum(r[k] for r in reps)) for k in (
+        out["replay"] = {k: int(sum(r.get(k, 0) for r in reps)) for k in (
             "tracks", "replayed_to_the_end", "released_track_ended", "released_reacted",
-            "recorded_lane_changes")}
+            "released_behind_model", "recorded_lane_changes")}
     return out
 
 
@@ -255,11 +255,12 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
         lines += ["", "The NPCs' lane changes: by the human drivers' model (those that ended "
                   "right ahead of a CAV, and between two CAVs, into a gap of the platoon), "
                   "and of replayed NGSIM tracks (tracks, the recorded lane changes replayed, "
-                  "tracks released to the model as a CAV came within reach, or as the track "
-                  "ended):", "",
+                  "tracks released to the model as a CAV or a model-driven vehicle came "
+                  "within reach ahead, or as the track ended):", "",
                   "| strategy | model lane changes | ahead of a CAV | between two CAVs "
-                  "(runs) | replayed tracks | recorded lane changes | released: reacted | "
-                  "released: track ended |", "|---|---|---|---|---|---|---|---|"]
+                  "(runs) | replayed tracks | recorded lane changes | released: reacted to "
+                  "a CAV / behind a model driver | released: track ended |",
+                  "|---|---|---|---|---|---|---|---|"]
         for s, t in traffic.items():
             if not t:
                 continue
@@ -269,7 +270,8 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                          f"{t.get('cut_ins_between_cavs', 0)} "
                          f"({t.get('runs_with_cut_in_between_cavs', 0)}) | "
                          f"{rep.get('tracks', '-')} | {rep.get('recorded_lane_changes', '-')} | "
-                         f"{rep.get('released_reacted', '-')} | "
+                         f"{rep.get('released_reacted', '-')} / "
+                         f"{rep.get('released_behind_model', '-')} | "
                          f"{rep.get('released_track_ended', '-')} |")
     dom = summary.get("dominance")
     if dom:

@@ -7,10 +7,11 @@ model, which wraps the run's traffic model (:mod:`platoonlc.traffic.model`):
   (:class:`~platoonlc.scenarios.recorded.RecordedTracks`), lane changes and all, whatever
   the CAVs do: nobody reacts to them (a CAV cutting in may be run into, by a driver who is
   then at fault).
-* ``replay-reactive``: an NPC moves as recorded until a CAV comes within its reaction range
-  ahead of it in its lane (a bumper gap below ``react_headway`` seconds of its speed, or
-  ``react_gap`` metres), and from then on drives by the wrapped model, from its state at
-  that moment.
+* ``replay-reactive``: an NPC moves as recorded until a CAV, or a vehicle that drives by
+  the model, comes within its reaction range ahead of it in its lane (a bumper gap below
+  ``react_headway`` seconds of its speed, or ``react_gap`` metres), and from then on drives
+  by the wrapped model, from its state at that moment. (Reacting to a CAV alone is not
+  enough: the driver behind one that slowed for a CAV would drive on as recorded into it.)
 
 Either way a vehicle whose track ends (it left the camera view ahead, or the data) goes on
 by the wrapped model from its last recorded state, so that the road ahead of the platoon
@@ -49,7 +50,12 @@ class ReplayTraffic(TrafficModel):
         s1, y1, v1, has = self.tracks.at(t + self.dt)
         self._release(t, z, ~has & self.on, "track ended")
         if self.reactive:
-            self._release(t, z, self._within_reach(z) & self.on, "reacted to a CAV")
+            # A replayed NPC reacts to a CAV ahead within reach, and so to a vehicle ahead
+            # that drives by the model (one that reacted, or whose track ended): a recorded
+            # track cannot follow a leader that no longer moves as recorded.
+            cav, model = self._within_reach(z)
+            self._release(t, z, cav & self.on, "reacted to a CAV")
+            self._release(t, z, model & self.on, "behind a model-driven vehicle")
         on = self.on
         r = self.rows[on]
         if r.size:
@@ -78,18 +84,24 @@ class ReplayTraffic(TrafficModel):
         out[self.rows[self.on]] = True
         return out
 
-    def _within_reach(self, z) -> np.ndarray:
-        """Per track: a CAV is ahead of the NPC in its lane, closer than its reaction
-        range."""
+    def _within_reach(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """Per track: (a CAV, a vehicle that drives by the model) is the vehicle ahead of
+        the NPC, closer than its reaction range. Ahead: in the band of the NPC's lane and
+        its own body (a vehicle straddling the line into its path counts)."""
         sc = self.sc
         half = 0.5 * sc.lane_width
         lane = nearest_lane(z[1], sc.lanes)
-        lead, gap = geometry.leaders(z[0], z[1], sc.width, sc.length, lane - half,
-                                     lane + half)
+        lo = np.minimum(lane - half, z[1] - 0.5 * sc.width)
+        hi = np.maximum(lane + half, z[1] + 0.5 * sc.width)
+        lead, gap = geometry.leaders(z[0], z[1], sc.width, sc.length, lo, hi)
         r = self.rows
-        ahead_cav = (lead[r] >= 0) & sc.is_cav[np.maximum(lead[r], 0)]
-        reach = np.maximum(self.p.react_headway * z[3][r], self.p.react_gap)
-        return ahead_cav & (gap[r] < reach)
+        j = np.maximum(lead[r], 0)
+        near = (lead[r] >= 0) & (gap[r] < np.maximum(self.p.react_headway * z[3][r],
+                                                     self.p.react_gap))
+        replayed = self.replayed()
+        cav = near & sc.is_cav[j]
+        model = near & ~sc.is_cav[j] & ~replayed[j]
+        return cav, model
 
     def _release(self, t, z, which: np.ndarray, why: str) -> None:
         if not which.any():
@@ -114,6 +126,7 @@ class ReplayTraffic(TrafficModel):
             "replayed_to_the_end": int(self.on.sum()),
             "released_track_ended": int(np.sum(self.why == "track ended")),
             "released_reacted": int(np.sum(self.why == "reacted to a CAV")),
+            "released_behind_model": int(np.sum(self.why == "behind a model-driven vehicle")),
             "recorded_lane_changes": int(sum(changed)),
             "released": [{"id": int(ids[self.rows[i]]), "t": round(float(self.released_at[i]), 6),
                           "why": str(self.why[i])} for i in np.flatnonzero(~self.on)]}
