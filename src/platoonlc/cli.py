@@ -34,7 +34,7 @@ from platoonlc.fileio import atomic_path, write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene, load_scenes
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
-from platoonlc.simulation.simulator import RunResult, simulate
+from platoonlc.simulation.simulator import RunResult, require_tracks, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
 from platoonlc.viz.replay import replay_data, write_replay
 
@@ -251,10 +251,7 @@ def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
     if scene_spec is not None and not scene_spec.strip():
         raise ConfigError("--scene must not be empty (leave it out for the built-in scene)")
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
-    if cfg.traffic.npc != "model" and scene.recorded is None:
-        raise ConfigError(f"--npc {cfg.traffic.npc} replays the recorded tracks of an NGSIM "
-                          f"scene; scene {scene.id} has none (write scenes with `platoonlc "
-                          f"scenes --source ngsim --recorded`)")
+    require_tracks(scene, cfg.traffic.npc)  # before anything is written
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
 
@@ -277,10 +274,11 @@ def _scenes_file_option(fn):
 def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
                location: str | None, count: int | None, seed: int, max_gap: float,
                n_cavs: int, side: str, distinct: bool = False,
-               recorded: tuple[float, float] | None = None) -> tuple[list[Scene], int, str]:
+               recorded: tuple[float, float] | None = None,
+               npc: str = "model") -> tuple[list[Scene], int, str]:
     """The scenes of a command: those of ``scenes_file``, or drawn (:func:`make_scenes`).
     ``recorded``: (duration [s], lane width [m]) of the NGSIM tracks the scenes must
-    carry (``--npc replay``)."""
+    carry for ``traffic.npc`` = ``npc``."""
     if scenes_file is None:
         return make_scenes(source, data, location, count, seed, max_gap, n_cavs, side,
                            distinct, recorded)
@@ -297,12 +295,8 @@ def scenes_for(scenes_file: Path | None, source: str, data: Path | None,
     if sizes != {n_cavs}:
         raise ConfigError(f"{scenes_file}: its scenes have {', '.join(map(str, sorted(sizes)))} "
                           f"CAVs; pass --n-cavs to match")
-    if recorded is not None:
-        bare = [sc.id for sc in scenes if sc.recorded is None]
-        if bare:
-            raise ConfigError(f"{scenes_file}: --npc replays recorded tracks, and scene "
-                              f"{bare[0]} has none (write scenes with `platoonlc scenes "
-                              f"--source ngsim --recorded`)")
+    for sc in scenes:
+        require_tracks(sc, npc)
     return scenes, sum(sc.draws or 1 for sc in scenes), f"scenes of {scenes_file.name}"
 
 
@@ -467,8 +461,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
     keep = None if cfg.traffic.npc == "model" else (cfg.simulation.duration,
                                                     cfg.road.lane_width)
-    if keep is not None and cfg.faults.hard_brake_events or (keep is not None
-                                                             and faults is not None):
+    if keep is not None and (cfg.faults.hard_brake_events or faults is not None):
         raise ConfigError(f"--npc {cfg.traffic.npc}: fault campaigns drive NPCs by the "
                           f"model, which a replay does not; use --npc model")
     if faults is not None:
@@ -480,7 +473,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                        f"({cfg.faults.describe()}); every fault row, the nominal one too, "
                        f"runs with them (faults.md says so)", err=True)
     scenes, draws, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
-                                      n_cavs, side, distinct_platoons, keep)
+                                      n_cavs, side, distinct_platoons, keep,
+                                      cfg.traffic.npc)
     if keep is not None:
         label += f", NPCs: {cfg.traffic.npc}"
     t0 = time.perf_counter()

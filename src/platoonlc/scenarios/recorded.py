@@ -173,7 +173,6 @@ def recorded_tracks(traj: Trajectories, scene, duration: float, lane_width: floa
     n_samples = (n_frames - 1) // SAMPLE_FRAMES + 1
     s = np.full((len(npcs), n_samples), np.nan)
     e_y, v = s.copy(), s.copy()
-    tl_side = 1.0 if tl < ol else -1.0  # the target lane's side (+1: left)
     data_width = abs(centres[tl] - centres[ol]) if ol in centres and tl in centres else None
     frame_col = t["frame"].to_numpy()
     # half a smoothing window beyond the end, so that the last samples are smoothed
@@ -203,7 +202,7 @@ def recorded_tracks(traj: Trajectories, scene, duration: float, lane_width: floa
         v[r, k] = g["v"].to_numpy()[:run][::SAMPLE_FRAMES]
     # The scene's own start (its vehicles' s, v rounded in the scene file, e_y at the lane
     # centre) is the first sample, so that a replay starts where the run does.
-    home = {"OL": 0.0, "TL": tl_side * lane_width}
+    home = {"OL": 0.0, "TL": scene.target_side * lane_width}
     for r, spec in enumerate(npcs):
         s[r, 0], v[r, 0], e_y[r, 0] = spec.s, spec.v, home[spec.lane]
     return RecordedTracks(dt=FRAME_S * SAMPLE_FRAMES, ids=tuple(int(p.id) for p in npcs),

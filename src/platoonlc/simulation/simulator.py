@@ -55,28 +55,19 @@ class RunResult:
 
 
 @dataclass(frozen=True)
-class VehicleStates:
-    """Every vehicle at one instant (rows = vehicles, in the scene's order), SI units.
+class VehicleStates(Snapshot):
+    """Every vehicle at one instant (rows = vehicles, in the scene's order): the
+    :class:`~platoonlc.coordination.perception.Snapshot` fields (state, last inputs, bodies,
+    roles), and
 
     Attributes:
         t: time [s].
         ids: vehicle ids.
-        is_cav: True for the CAVs; cav_index: 1..n for CAVs, 0 for NPCs.
-        s, e_y, e_psi, v: Frenet state [m, m, rad, m/s].
-        a, delta: the inputs of the last step [m/s^2, rad].
         modes: each CAV's planner mode (``LK``, ``LC``, ``GR``), "" for NPCs.
     """
 
     t: float
     ids: np.ndarray
-    is_cav: np.ndarray
-    cav_index: np.ndarray
-    s: np.ndarray
-    e_y: np.ndarray
-    e_psi: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    delta: np.ndarray
     modes: np.ndarray
 
 
@@ -194,12 +185,16 @@ class Simulation:
         # Who is at fault in a collision (collision_fault): when each vehicle's body last
         # began to overlap each lane [s] (-inf: it was there from the start).
         self.lane_lo = np.array(self.lanes) - 0.5 * road.lane_width
-        self.in_lane = geometry.lateral_overlap(self.z[1][:, None], width[:, None],
-                                                self.lane_lo, self.lane_lo + road.lane_width)
+        self.in_lane = self._lanes_overlapped(self.z)
         self.entered = np.full(self.in_lane.shape, -np.inf)
         self.step_index = 0
         self.done = self.n_steps == 0
         self.wall_s = 0.0
+
+    def _lanes_overlapped(self, z: np.ndarray) -> np.ndarray:
+        """(vehicles x lanes): whether each body overlaps the OL and the TL."""
+        return geometry.lateral_overlap(z[1][:, None], self.width[:, None], self.lane_lo,
+                                        self.lane_lo + self.cfg.road.lane_width)
 
     @property
     def t(self) -> float:
@@ -210,10 +205,11 @@ class Simulation:
     def state(self) -> VehicleStates:
         """Every vehicle's state now."""
         z, u = self.z, self.u
-        return VehicleStates(t=self.t, ids=self.ids, is_cav=self.is_cav,
-                             cav_index=self.cav_index, s=z[0].copy(), e_y=z[1].copy(),
-                             e_psi=z[2].copy(), v=z[3].copy(), a=u[0].copy(),
-                             delta=u[1].copy(), modes=self.mode_names.copy())
+        return VehicleStates(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(),
+                             v=z[3].copy(), a=u[0].copy(), delta=u[1].copy(),
+                             length=self.length, width=self.width, is_cav=self.is_cav,
+                             cav_index=self.cav_index, t=self.t, ids=self.ids,
+                             modes=self.mode_names.copy())
 
     def step(self, inputs: dict[int, tuple[float, float]] | None = None) -> None:
         """Advance one step (class docstring); ``inputs``: {cav_index: (a, delta)} in place
@@ -311,8 +307,7 @@ class Simulation:
             z[:, cav_rows] = self.plant.step(u[:, cav_rows], lambda _s: curvature, dt,
                                              direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
         self.traffic.settle(t + dt, z)
-        now_in = geometry.lateral_overlap(z[1][:, None], width[:, None], self.lane_lo,
-                                          self.lane_lo + road.lane_width)
+        now_in = self._lanes_overlapped(z)
         self.entered[now_in & ~self.in_lane] = t + dt
         self.in_lane = now_in
         replayed = self.traffic.replayed()
@@ -414,16 +409,22 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     if cfg.traffic.npc == "model":
         return model
     # NGSIM traffic as recorded (traffic.npc): the NPCs replayed, ``model`` behind them.
-    if scene.recorded is None:
-        raise ConfigError(f"traffic.npc = {cfg.traffic.npc!r} replays recorded tracks, and "
-                          f"scene {scene.id} has none (NGSIM scenes get them with --npc "
-                          f"replay or replay-reactive)")
+    require_tracks(scene, cfg.traffic.npc)
     if cfg.faults.hard_brake_events:
         raise ConfigError(f"traffic.npc = {cfg.traffic.npc!r}: hard-braking faults drive an "
                           f"NPC by the model, which a replay does not")
     row_of = {v.id: r for r, v in enumerate(scene.vehicles) if v.role == "npc"}
     rows = np.array([row_of[i] for i in scene.recorded.ids], int)
     return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
+
+
+def require_tracks(scene: Scene, npc: str) -> None:
+    """ConfigError unless ``scene`` has the recorded tracks that ``traffic.npc`` = ``npc``
+    needs (every mode but ``model`` replays them)."""
+    if npc != "model" and scene.recorded is None:
+        raise ConfigError(f"--npc {npc} replays the recorded tracks of an NGSIM scene; scene "
+                          f"{scene.id} has none (write scenes with their tracks: `platoonlc "
+                          f"scenes --source ngsim --recorded`)")
 
 
 #: A collision within this long after the front vehicle's body began to enter the lane

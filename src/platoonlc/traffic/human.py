@@ -103,11 +103,11 @@ class TrafficParams:
         npc: how the NPCs move (``--npc``): ``"model"`` (by ``model``), or, for NGSIM
             scenes with their recorded tracks, ``"replay"`` (along the tracks as
             recorded, not reacting; a vehicle whose track ends, as it leaves the camera
-            view, goes on by ``model``) or ``"replay-reactive"`` (as recorded until a CAV
-            comes within ``react_headway`` ahead of it, then by ``model``)
-            (:mod:`platoonlc.traffic.replay`).
-        react_headway: the bumper gap [s of the NPC's speed] to a CAV ahead of it in its
-            lane below which a replayed NPC starts to drive by the model ...
+            view, goes on by ``model``) or ``"replay-reactive"`` (as recorded until a CAV,
+            or a vehicle that drives by the model, comes within ``react_headway`` ahead of
+            it, then by ``model``) (:mod:`platoonlc.traffic.replay`).
+        react_headway: the bumper gap [s of the NPC's speed] to such a vehicle ahead of it
+            below which a replayed NPC starts to drive by the model ...
         react_gap: ... or this gap [m], whichever is larger.
     """
 

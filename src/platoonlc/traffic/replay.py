@@ -15,9 +15,10 @@ model, which wraps the run's traffic model (:mod:`platoonlc.traffic.model`):
 
 Either way a vehicle whose track ends (it left the camera view ahead, or the data) goes on
 by the wrapped model from its last recorded state, so that the road ahead of the platoon
-does not empty. A replayed NPC's state at each step is its track interpolated linearly at
-that time; its heading is the direction of its motion over the step; its acceleration and
-steering in the logs are those that the kinematic model would need to follow the track.
+does not empty. A replayed NPC's state at each step is its track at that time
+(``RecordedTracks.at``: cubic Hermite between samples); its heading is the direction of
+its motion over the step; its acceleration and steering in the logs are those that the
+kinematic model would need to follow the track.
 """
 
 from __future__ import annotations
@@ -114,9 +115,8 @@ class ReplayTraffic(TrafficModel):
     def report(self, ids):
         out = dict(self.base.report(ids))
         lanes = np.asarray(self.sc.lanes, float)
-        e_y = np.where(np.isfinite(self.tracks.e_y), self.tracks.e_y, np.nan)
-        # a lane change in the recorded part: the nearest lane centre differs from the first
-        near = np.abs(e_y[:, :, None] - lanes).argmin(axis=2)
+        # a lane change in the replayed part: the nearest lane centre differs from the first
+        near = np.abs(self.tracks.e_y[:, :, None] - lanes).argmin(axis=2)
         replayed_until = np.where(self.on, np.inf, self.released_at)
         k_until = np.minimum(np.floor(replayed_until / self.tracks.dt),
                              np.isfinite(self.tracks.s).sum(axis=1) - 1).astype(int)
