@@ -491,6 +491,8 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                                       n_cavs, side, distinct_platoons, keep,
                                       cfg.traffic.npc)
     label += f", traffic: {cfg.traffic.model}"
+    if cfg.traffic.model == "sumo":
+        label += f" ({cfg.traffic.sumo_car_following} + {cfg.traffic.sumo_lane_change})"
     if keep is not None:
         label += f", NPCs: {cfg.traffic.npc}"
     t0 = time.perf_counter()

@@ -20,18 +20,19 @@ DT = 0.05
 LANES = (0.0, 3.8)
 
 
-def _traffic(s, e_y, v, cav, v_des=20.0, cf="EIDM"):
+def _traffic(s, e_y, v, cav, v_des=20.0, cf="EIDM", width=None, lc="LC2013", curvature=0.0):
     from platoonlc.traffic.sumo import SumoTraffic
 
     n = len(s)
     is_cav = np.asarray(cav, bool)
-    sc = TrafficScene(length=np.full(n, 4.5), width=np.full(n, 1.9), wheelbase=np.full(n, 2.7),
+    width = np.full(n, 1.9) if width is None else np.asarray(width, float)
+    sc = TrafficScene(length=np.full(n, 4.5), width=width, wheelbase=np.full(n, 2.7),
                       is_cav=is_cav, home=np.asarray(e_y, float), lanes=LANES,
                       lane_width=3.8, v_des=v_des)
     exact = TrafficParams(cv_T=0, cv_s0=0, cv_a=0, cv_b=0, cv_v0=0)
     drivers = draw_drivers(EIDMParams(), v_des, exact, is_cav, np.random.default_rng(0))
     traffic = SumoTraffic(sc, np.asarray(s, float), np.asarray(v, float), drivers, DT, 30.0, 0,
-                          cf, 4.0, 9.0)
+                          cf, 4.0, 9.0, curvature, lc)
     z = np.zeros((4, n))
     z[0], z[1], z[3] = s, e_y, v
     return traffic, z
@@ -254,32 +255,64 @@ def test_a_run_exported_for_sumo_replays_in_sumo_as_it_ran(tmp_path):
     assert bad.returncode == 2 and ".sumocfg" in bad.stderr
 
 
+def _cut_in(cut_in=True, npc_width=1.9, lc="LC2013", curvature=0.0):
+    """A SUMO driver in the TL at 15 m/s; a CAV in the OL 12 m ahead of it at 15 m/s moves
+    into the TL over 3 s (a minimum-jerk path) from t = 1 s. Returns the driver's
+    acceleration [m/s^2] and the largest distance between SUMO's pose of the CAV and the
+    CAV's (arc length, offset) [m], per step."""
+    import math
+
+    traffic, z = _traffic([0.0, 16.5], [3.8, 0.0], [15.0, 15.0], cav=[False, True],
+                          width=[npc_width, 1.9], lc=lc, curvature=curvature)
+    u = np.zeros((2, 2))
+    acc, err = [], []
+    try:
+        for k in range(100):
+            t = k * DT
+            traffic.decide(t, z, u, np.zeros(2))
+            tau = np.clip((t - 1.0) / 3.0, 0.0, 1.0) if cut_in else 0.0
+            y_before = z[1][1]
+            z[1][1] = 3.8 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            z[2][1] = math.atan2(z[1][1] - y_before, DT * z[3][1])
+            z[0][1] += DT * z[3][1] * math.cos(z[2][1]) / (1 - curvature * z[1][1])
+            v_before = z[3][0]
+            traffic.settle(t, z)
+            acc.append((z[3][0] - v_before) / DT)
+            x, y = libsumo.vehicle.getPosition("v1")
+            h = math.radians(90.0 - libsumo.vehicle.getAngle("v1"))
+            s, e_y, _ = traffic.road.frenet(x - 2.25 * math.cos(h), y - 2.25 * math.sin(h))
+            err.append((abs(s - z[0][1]), abs(e_y - z[1][1])))
+    finally:
+        traffic.close()
+    return np.array(acc), np.array(err)
+
+
 def test_a_cav_cutting_in_makes_a_sumo_follower_brake():
-    # A SUMO driver in the TL at 15 m/s; a CAV in the OL 12 m ahead of it at 15 m/s moves
-    # into the TL over 3 s (a minimum-jerk path) from t = 1 s. Once SUMO has the CAV in the
-    # TL its driver brakes for it; without the cut-in it drives on.
-    def run(cut_in):
-        traffic, z = _traffic([0.0, 16.5], [3.8, 0.0], [15.0, 15.0], cav=[False, True])
-        u = np.zeros((2, 2))
-        acc = []
-        try:
-            for k in range(100):
-                t = k * DT
-                traffic.decide(t, z, u, np.zeros(2))
-                tau = np.clip((t - 1.0) / 3.0, 0.0, 1.0) if cut_in else 0.0
-                z[1][1] = 3.8 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
-                z[0][1] += DT * z[3][1]
-                v_before = z[3][0]
-                traffic.settle(t, z)
-                acc.append((z[3][0] - v_before) / DT)
-        finally:
-            traffic.close()
-        return np.array(acc)
-    quiet, cut = run(False), run(True)
+    # Once SUMO has the CAV in the TL its driver brakes for it; without the cut-in it
+    # drives on.
+    quiet, cut = _cut_in(False)[0], _cut_in(True)[0]
     assert quiet.min() > -0.5
-    # -1.78 m/s^2 at 2.7 s: SUMO maps the CAV into the TL once its centre crosses the line
-    # (2.5 s); LC2013 has no sublanes, so the follower does not see it before.
-    assert cut.min() < -1.5 and 2.5 <= np.argmin(cut) * DT <= 4.0
+    # -1.78 m/s^2 at 2.5 s: SUMO maps the CAV into the TL once its centre crosses the line
+    # (2.45 s); LC2013 has no sublanes, so the follower does not see it before.
+    assert cut.min() < -1.5 and 2.45 <= np.argmin(cut) * DT <= 4.0
+
+
+@pytest.mark.parametrize("curvature", [0.0, 1 / 500])
+def test_under_sl2015_a_cav_halfway_into_the_lane_is_seen_there(curvature):
+    # The CAV's centre crosses the lane line at 2.4 s. Behind it in the TL a truck 2.6 m
+    # wide, whose body reaches 0.35 m further towards the OL than a car's: under SL2015
+    # (sublanes) the CAV, driven through changeSublane, overlaps it from 2.1 s on and the
+    # truck brakes then, 0.3 s before SUMO puts the CAV into its lane; under LC2013 it
+    # brakes only once SUMO has. SUMO's pose of the CAV stays within 3 cm of the CAV's
+    # (arc length within 3 cm on a curve: SUMO rounds the polygon's points to 1 cm).
+    first_brake = {}
+    for lc in ("LC2013", "SL2015"):
+        acc, err = _cut_in(npc_width=2.6, lc=lc, curvature=curvature)
+        first_brake[lc] = np.argmax(acc < -0.3) * DT
+        if lc == "SL2015":
+            assert err[:, 0].max() < 0.03 and err[:, 1].max() < 0.03
+    assert first_brake["LC2013"] >= 2.45
+    assert first_brake["SL2015"] <= 2.3
 
 
 def test_the_built_in_scene_is_inserted_into_sumo_exactly():

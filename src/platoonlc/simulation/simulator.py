@@ -418,7 +418,8 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
                                np.array([v.v for v in scene.vehicles]), drivers, sim.dt,
                                sim.duration, sim.seed, cfg.traffic.sumo_car_following,
                                cfg.traffic.sumo_lc_duration, sim.npc_max_brake,
-                               cfg.road.curvature)
+                               cfg.road.curvature, cfg.traffic.sumo_lane_change,
+                               cfg.traffic.sumo_lateral_resolution)
         model = HumanTraffic(ts, drivers, cfg.traffic, sim.npc_max_brake,
                              sim.npc_lateral_gain, sim.npc_heading_gain, sim.dt,
                              drivers_rng(sim.seed, scene.id, 2))

@@ -68,6 +68,8 @@ NPC_MODES = ("model", "replay", "replay-reactive")
 TRAFFIC_MODELS = ("eidm", "human", "sumo")
 #: SUMO's car-following models offered (TrafficParams.sumo_car_following).
 SUMO_CAR_FOLLOWING = ("EIDM", "IDM", "Krauss")
+#: SUMO's lane-change models offered (TrafficParams.sumo_lane_change).
+SUMO_LANE_CHANGE = ("LC2013", "SL2015")
 
 
 @dataclass(frozen=True)
@@ -133,6 +135,11 @@ class TrafficParams:
             ``IDM`` or ``Krauss`` (each NPC with the EIDM parameters it was drawn with).
         sumo_lc_duration: the lateral motion of a SUMO lane change (LC2013,
             ``--lanechange.duration``) [s].
+        sumo_lane_change: SUMO's lane-change model: ``LC2013`` (a vehicle is in one lane
+            at a time) or ``SL2015`` (sublanes: a vehicle straddling a lane line is seen
+            from both lanes, and a CAV moves sideways through ``changeSublane``).
+        sumo_lateral_resolution: the sublanes' width for ``SL2015`` [m]
+            (``--lateral-resolution``).
     """
 
     model: str = "eidm"
@@ -168,6 +175,8 @@ class TrafficParams:
     react_gap: float = 10.0
     sumo_car_following: str = "EIDM"
     sumo_lc_duration: float = 4.0
+    sumo_lane_change: str = "LC2013"
+    sumo_lateral_resolution: float = 0.8
 
     def __post_init__(self) -> None:
         if self.model not in TRAFFIC_MODELS:
@@ -176,6 +185,9 @@ class TrafficParams:
         if self.sumo_car_following not in SUMO_CAR_FOLLOWING:
             raise ConfigError(f"traffic.sumo_car_following must be one of "
                               f"{', '.join(SUMO_CAR_FOLLOWING)}, got {self.sumo_car_following!r}")
+        if self.sumo_lane_change not in SUMO_LANE_CHANGE:
+            raise ConfigError(f"traffic.sumo_lane_change must be one of "
+                              f"{', '.join(SUMO_LANE_CHANGE)}, got {self.sumo_lane_change!r}")
         if self.model == "sumo" and self.npc != "model":
             raise ConfigError(f"traffic.npc = {self.npc!r} replays recorded tracks; with "
                               f"traffic.model = 'sumo' SUMO drives every NPC (npc = 'model')")
@@ -190,7 +202,8 @@ class TrafficParams:
         if self.anticipation < 1:
             raise ConfigError(f"traffic.anticipation must be >= 1, got {self.anticipation!r}")
         for name in ("error_time", "jerk", "emergency_decel", "emergency_jerk", "b_safe",
-                     "lc_min", "decision_period", "sumo_lc_duration"):
+                     "lc_min", "decision_period", "sumo_lc_duration",
+                     "sumo_lateral_resolution"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"traffic.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("distance_error", "speed_error", "cv_T", "cv_s0", "cv_a", "cv_b",

@@ -8,19 +8,27 @@ its own type (its length and width, and the EIDM parameters its driver was drawn
 native ones do), inserted where the scene puts it with ``insertionChecks="none"`` (SUMO
 refuses most of a dense scene otherwise). SUMO gives every lane of an edge one length,
 here the OL's arc, and measures speeds along it; off the OL's radius the project reads a
-speed as the motion it is, (1 - kappa e_y) times SUMO's. SUMO moves the NPCs with the
-car-following model ``traffic.sumo_car_following`` (SUMO's EIDM, IDM or Krauss) and the
-lane-change model LC2013, whose changes take ``traffic.sumo_lc_duration`` seconds of
-continuous lateral motion.
+speed as the motion it is, (1 - kappa e_y) times SUMO's, and hands SUMO a speed divided by
+it. SUMO moves the NPCs with the car-following model ``traffic.sumo_car_following``
+(SUMO's EIDM, IDM or Krauss) and the lane-change model ``traffic.sumo_lane_change``:
+LC2013, whose changes take ``traffic.sumo_lc_duration`` seconds of continuous lateral
+motion, or SL2015 with sublanes of ``traffic.sumo_lateral_resolution``, whose changes move
+at a driver's lateral speed.
 
-Each step (:meth:`SumoTraffic.decide`) the CAVs' poses and speeds go to SUMO
-(``moveToXY`` at the front bumper, ``setSpeed`` with speed mode 0, lane changes of SUMO's
-own off), SUMO advances one step, and every NPC is read back through a subscription; the
-simulator integrates the CAVs as always and :meth:`SumoTraffic.settle` writes the NPCs'
-new states. The project still checks collisions and computes every metric; SUMO's own
-collision count is in the report beside it. What SUMO's drivers see of a CAV: it is in
-the lane SUMO maps its front bumper to; a CAV halfway between lanes is not seen from the
-other lane (LC2013 has no sublanes), a limit of this first coupling (docs/traffic.md).
+Each step (:meth:`SumoTraffic.decide`) the CAVs' motion goes to SUMO, SUMO advances one
+step, and every NPC is read back through a subscription; the simulator integrates the CAVs
+as always and :meth:`SumoTraffic.settle` writes the NPCs' new states. The project still
+checks collisions and computes every metric; SUMO's own collision count is in the report
+beside it. How a CAV reaches SUMO, and what SUMO's drivers see of it:
+
+* LC2013: placed each step (``moveToXY`` at the front bumper, ``setSpeed`` with speed mode
+  0, SUMO's own lane changes off). It is in the lane SUMO maps its front bumper to; a CAV
+  halfway between lanes is not seen from the other lane (LC2013 has no sublanes).
+* SL2015: driven (:meth:`SumoTraffic._drive_cavs`): a speed that takes it to where the CAV
+  will be, and ``changeSublane`` for its lateral motion, so that SUMO keeps it in every
+  lane its body covers and a driver brakes for it once their bodies overlap sideways,
+  before its centre crosses the line (a vehicle placed by ``moveToXY`` is seen in one lane
+  only, eclipse-sumo/sumo#11877).
 
 libsumo runs one simulation per process: a run opens it and :meth:`SumoTraffic.close`
 ends it (the benchmark's workers run one scene after another).
@@ -54,6 +62,15 @@ SHAPE_SPACING = 2.0
 #: The network's speed limit over the scene's desired speed [-] (the drivers' own v0 cap
 #: them).
 SPEED_LIMIT_FACTOR = 1.5
+#: Under SL2015, a CAV's largest lateral speed [m/s] and acceleration [m/s^2] in SUMO:
+#: far above a car's, so that SUMO follows the CAV's own sideways motion within a step
+#: and never limits it.
+CAV_LAT_SPEED = 20.0
+CAV_LAT_ACCEL = 400.0
+#: Under SL2015, the share of a CAV's arc-length error between SUMO and the project that
+#: its SUMO speed takes out in one step [-]: all of it would pass SUMO's centimetre
+#: rounding on a curved edge's polygon into its speed as a jitter of tenths of a m/s.
+CAV_POS_GAIN = 0.25
 
 
 def _sumo():
@@ -72,19 +89,24 @@ def _sumo():
 
 
 def _vtype(vid: str, length: float, width: float, cf: str, d: dict, max_brake: float,
-           v0: float, is_cav: bool) -> str:
-    """A vType element: the body, and for an NPC its driver's parameters."""
+           v0: float, is_cav: bool, lc_model: str = "LC2013") -> str:
+    """A vType element: the body, and for an NPC its driver's parameters. Under SL2015 a
+    CAV may move sideways as fast as its planner does (:data:`CAV_LAT_SPEED`,
+    :data:`CAV_LAT_ACCEL`)."""
     attrs = {"id": vid, "length": f"{length:.4f}", "width": f"{width:.4f}",
              "maxSpeed": f"{max(v0, 0.1):.4f}", "speedFactor": "1", "carFollowModel": cf,
              "accel": f"{d['a']:.4f}", "decel": f"{d['b']:.4f}",
              "emergencyDecel": f"{max_brake:.4f}", "apparentDecel": f"{d['b']:.4f}",
              "minGap": f"{d['s0']:.4f}", "tau": f"{max(d['T'], 0.05):.4f}",
-             "laneChangeModel": "LC2013"}
+             "laneChangeModel": lc_model}
     if cf in ("IDM", "EIDM"):
         attrs["delta"] = f"{d['delta']:.4f}"
         attrs["sigma"] = "0"
     if is_cav:
         attrs["sigma"] = "0"
+        if lc_model == "SL2015":
+            attrs["maxSpeedLat"] = f"{CAV_LAT_SPEED:.1f}"
+            attrs["lcAccelLat"] = f"{CAV_LAT_ACCEL:.1f}"
     return "<vType " + " ".join(f'{k}="{v}"' for k, v in attrs.items()) + "/>"
 
 
@@ -187,8 +209,11 @@ class SumoTraffic(TrafficModel):
 
     def __init__(self, scene: TrafficScene, s: np.ndarray, v: np.ndarray, drivers: Drivers,
                  dt: float, duration: float, seed: int, car_following: str,
-                 lc_duration: float, npc_max_brake: float, curvature: float = 0.0):
+                 lc_duration: float, npc_max_brake: float, curvature: float = 0.0,
+                 lane_change: str = "LC2013", lateral_resolution: float = 0.8):
         self.ls, home = _sumo()
+        self.sublanes = lane_change == "SL2015"
+        self.lc_model, self.lateral_resolution = lane_change, lateral_resolution
         self.sc, self.dt = scene, dt
         n = scene.is_cav.size
         self.ids = [f"v{r}" for r in range(n)]
@@ -223,14 +248,17 @@ class SumoTraffic(TrafficModel):
             d["delta"] = drivers.delta
             types.append(_vtype(f"t{r}", sc.length[r], sc.width[r], cf, d, max_brake,
                                 float(drivers.v0[r]) if not sc.is_cav[r] else
-                                SPEED_LIMIT_FACTOR * sc.v_des, bool(sc.is_cav[r])))
+                                SPEED_LIMIT_FACTOR * sc.v_des, bool(sc.is_cav[r]),
+                                self.lc_model))
             # departPos: the front bumper's distance along its own lane's arc.
             front = ((self.road.x0 + s[r]) * (1 - self.road.kappa * sc.home[r])
                      + 0.5 * sc.length[r])
             lane = self.road.index(sc.home[r])
+            # departSpeed: in SUMO's units along the lane (the OL's arc; docstring).
+            speed = max(v[r], 0.0) / (1 - self.road.kappa * sc.home[r])
             vehicles.append(f'<vehicle id="{self.ids[r]}" type="t{r}" route="r" depart="0" '
                             f'departPos="{front:.4f}" departLane="{lane}" '
-                            f'departSpeed="{max(v[r], 0.0):.4f}" insertionChecks="none"/>')
+                            f'departSpeed="{speed:.4f}" insertionChecks="none"/>')
         (self.dir / "scene.rou.xml").write_text(
             "<routes>\n" + "\n".join(types) + f'\n<route id="r" edges="{EDGE}"/>\n'
             + "\n".join(vehicles) + "\n</routes>\n")
@@ -241,13 +269,15 @@ class SumoTraffic(TrafficModel):
             ls.close()  # a simulation this process left open
         except Exception:  # noqa: BLE001 (libsumo raises its own error when none is open)
             pass
+        # SL2015 moves vehicles sideways by their lateral speed, not over a fixed duration.
+        lateral = (["--lateral-resolution", f"{self.lateral_resolution}"] if self.sublanes
+                   else ["--lanechange.duration", f"{lc_duration}"])
         ls.start(["sumo", "-n", str(self.dir / "road.net.xml"), "-r",
                   str(self.dir / "scene.rou.xml"), "--step-length", f"{self.dt}",
                   "--begin", "0", "--seed", str(seed), "--no-step-log", "true",
                   "--no-warnings", "true", "--collision.action", "warn",
-                  "--collision.check-junctions", "false",
-                  "--lanechange.duration", f"{lc_duration}", "--default.action-step-length",
-                  f"{self.dt}"])
+                  "--collision.check-junctions", "false", *lateral,
+                  "--default.action-step-length", f"{self.dt}"])
         self.version = ls.getVersion()[1]
         ls.simulationStep()  # inserts every vehicle where the scene has it (t = 0)
         missing = set(self.ids) - set(ls.vehicle.getIDList())
@@ -260,19 +290,25 @@ class SumoTraffic(TrafficModel):
         for r in self.cav_rows:
             ls.vehicle.setSpeedMode(self.ids[r], 0)
             ls.vehicle.setLaneChangeMode(self.ids[r], 0)
+            if self.sublanes:  # SUMO moves the CAV: its pose is read back each step
+                ls.vehicle.subscribe(self.ids[r], (tc.VAR_POSITION, tc.VAR_ANGLE))
 
     # -- the step ---------------------------------------------------------------------
 
     def decide(self, t, z, u, kappa):
         ls, sc = self.ls, self.sc
         half = 0.5 * sc.length
-        for r in self.cav_rows:
+        if self.sublanes:
+            self._drive_cavs(z, half)
+        for r in self.cav_rows if not self.sublanes else ():
             (x, y), theta = self.road.xy(z[0][r], z[1][r])
             h = theta + z[2][r]
             ls.vehicle.moveToXY(self.ids[r], EDGE, -1, x + half[r] * math.cos(h),
                                 y + half[r] * math.sin(h), 90.0 - math.degrees(h),
                                 keepRoute=1)
-            ls.vehicle.setSpeed(self.ids[r], max(float(z[3][r]), 0.0))
+            # in SUMO's units along the lane (the OL's arc): the module docstring
+            ls.vehicle.setSpeed(self.ids[r], max(float(z[3][r]), 0.0)
+                                / (1 - self.road.kappa * float(z[1][r])))
         ls.simulationStep()
         self.sumo_collisions.update(tuple(sorted((c.collider, c.victim)))
                                     for c in ls.simulation.getCollisions())
@@ -302,6 +338,32 @@ class SumoTraffic(TrafficModel):
         steer = np.arctan(sc.wheelbase * (psi1 - z[2]) / (np.maximum(z[3], 1.0) * self.dt))
         self._next = (s1, y1, psi1, v1)
         return a, steer
+
+    def _drive_cavs(self, z, half) -> None:
+        """Under SL2015: each CAV is driven in SUMO, not placed, so that SUMO's drivers see
+        it in every lane its body covers (a vehicle placed by moveToXY is seen in one lane
+        only, eclipse-sumo/sumo#11877). Its SUMO speed is the one that takes it from SUMO's
+        pose to where the CAV will be at the end of the step (its arc length, moving at
+        its rate ds/dt; SUMO moves a vehicle by its speed times dt along the lane, in units
+        of the OL's arc), and ``changeSublane`` moves it sideways by what separates SUMO's
+        offset from the CAV's at the end of the step (one step's lateral motion at most,
+        :data:`CAV_LAT_SPEED`)."""
+        ls, road, dt = self.ls, self.road, self.dt
+        res = ls.vehicle.getAllSubscriptionResults()
+        tc = ls.constants
+        for r in self.cav_rows:
+            got = res.get(self.ids[r])
+            if got is None:  # not on the road (the road is long enough: never in a run)
+                continue
+            (xf, yf) = got[tc.VAR_POSITION]
+            h = math.radians(90.0 - got[tc.VAR_ANGLE])
+            s_sumo, y_sumo, _ = road.frenet(xf - half[r] * math.cos(h),
+                                            yf - half[r] * math.sin(h))
+            s, y, psi, v = (float(z[k][r]) for k in range(4))
+            ds = v * math.cos(psi) / (1.0 - road.kappa * y)
+            dy = v * math.sin(psi)
+            ls.vehicle.setSpeed(self.ids[r], max(ds + CAV_POS_GAIN * (s - s_sumo) / dt, 0.0))
+            ls.vehicle.changeSublane(self.ids[r], y + dt * dy - y_sumo)
 
     def settle(self, t, z):
         if self._next is None:
