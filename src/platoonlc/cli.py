@@ -120,6 +120,31 @@ def _config_options(fn):
                              "(platoonlc config --preset NAME shows it).")(fn)
 
 
+def _net_options(fn):
+    """``--net FILE.net.xml`` and ``--edge ID[:LANE]``: a SUMO network's edge as the road."""
+    fn = click.option("--edge", "edge", default=None, metavar="ID[:LANE]",
+                      help="The edge of --net whose geometry is the road, and SUMO's index "
+                           "of the lane that is the OL (default 0, the rightmost).")(fn)
+    return click.option("--net", "net", type=_Path(dir_okay=False, path_type=Path),
+                        default=None,
+                        help="A SUMO network (FILE.net.xml): the road takes the lane width "
+                             "and the curvature of its --edge (one curve; the sumo extra; "
+                             "docs/traffic.md).")(fn)
+
+
+def _with_net(cfg: Config, net: Path | None, edge: str | None):
+    """``cfg`` with the road of ``--net``/``--edge`` where given, and that road (or None)."""
+    if net is None and edge is None:
+        return cfg, None
+    if net is None or edge is None:
+        raise ConfigError("--net and --edge go together: the network and its edge")
+    from platoonlc.scenarios.sumo_net import read_net_road
+
+    road = read_net_road(net, edge)
+    click.echo(road.describe(), err=True)
+    return cfg.replace(road=road.road(cfg.road)), road
+
+
 def _load(preset: str, config: Path | None) -> Config:
     return load_config(config, base=preset_config(preset))
 
@@ -222,9 +247,11 @@ DEMO_DURATION_S = 40.0
               help=f"Simulated time [s] (default {DEMO_DURATION_S:g}, or the config file's).")
 @_solver_option
 @_traffic_option
+@_net_options
 @_force_option
 def demo(out: Path, preset: str, config: Path | None, duration: float | None,
-         solver: str | None, traffic: str | None, force: bool) -> None:
+         solver: str | None, traffic: str | None, net: Path | None, edge: str | None,
+         force: bool) -> None:
     """Run the built-in dense scene with both strategies and compare them."""
     _claim(out, force, ["comparison.md", *(f"{s}/summary.json" for s in ("facilitator",
                                                                         "passive"))])
@@ -232,7 +259,10 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
     if duration is None and cfg.simulation.duration == preset_config(preset).simulation.duration:
         duration = DEMO_DURATION_S
     cfg = _with_traffic(_with_options(cfg, duration, solver), traffic=traffic)
+    cfg, net_road = _with_net(cfg, net, edge)
     scene = builtin_scene(cfg.coordination.n_cavs)
+    if net_road is not None:
+        net_road.check_target_sides([scene.target_side])
     results = {}
     for strategy in ("facilitator", "passive"):
         results[strategy] = run_and_write(scene, strategy, cfg, out / strategy)
@@ -255,16 +285,21 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 @_solver_option
 @_npc_option
 @_traffic_option
+@_net_options
 @_force_option
 def simulate_cmd(strategy: str, out: Path, duration: float | None, preset: str,
                  config: Path | None, scene_spec: str | None, solver: str | None,
-                 npc: str | None, traffic: str | None, force: bool) -> None:
+                 npc: str | None, traffic: str | None, net: Path | None, edge: str | None,
+                 force: bool) -> None:
     """Run one strategy on one scene and write its results."""
     _claim(out, force, ["summary.json", "trajectories.csv"])
     cfg = _with_traffic(_with_options(_load(preset, config), duration, solver), npc, traffic)
+    cfg, net_road = _with_net(cfg, net, edge)
     if scene_spec is not None and not scene_spec.strip():
         raise ConfigError("--scene must not be empty (leave it out for the built-in scene)")
     scene = load_scene(scene_spec) if scene_spec else builtin_scene(cfg.coordination.n_cavs)
+    if net_road is not None:
+        net_road.check_target_sides([scene.target_side])
     require_tracks(scene, cfg.traffic.npc)  # before anything is written
     res = run_and_write(scene, strategy, cfg, out)
     click.echo(comparison_table({strategy: res}))
@@ -459,10 +494,12 @@ def _strategy_list(spec: str) -> list[str]:
                    "(for replay --run and animate --run).")
 @_npc_option
 @_traffic_option
+@_net_options
 def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                   distinct_platoons, scenes_file,
                   strategies, workers, backend, ray_address, out, resume, preset, config,
-                  duration, solver, faults, save_trajectories, npc, traffic) -> None:
+                  duration, solver, faults, save_trajectories, npc, traffic, net,
+                  edge) -> None:
     """Run every scene with every strategy and write the Table-3 report."""
     import time
 
@@ -474,6 +511,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
         make_strategy(name, n_cavs)
     cfg = _with_traffic(_with_options(_load(preset, config), duration, solver), npc, traffic)
     cfg = cfg.replace(coordination=dataclasses.replace(cfg.coordination, n_cavs=n_cavs))
+    cfg, net_road = _with_net(cfg, net, edge)
     keep = None if cfg.traffic.npc == "model" else (cfg.simulation.duration,
                                                     cfg.road.lane_width)
     if keep is not None and (cfg.faults.hard_brake_events or faults is not None):
@@ -490,6 +528,9 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
     scenes, draws, label = scenes_for(scenes_file, source, data, location, count, seed, max_gap,
                                       n_cavs, side, distinct_platoons, keep,
                                       cfg.traffic.npc)
+    if net_road is not None:
+        net_road.check_target_sides([s.target_side for s in scenes])
+        label += f", road: edge {net_road.edge} of {net_road.net.name}"
     label += f", traffic: {cfg.traffic.model}"
     if cfg.traffic.model == "sumo":
         label += f" ({cfg.traffic.sumo_car_following} + {cfg.traffic.sumo_lane_change})"
