@@ -478,7 +478,8 @@ _BAD_CONFIGS = [
     (b"[coordination]\nrear_safe_decel = nan\n", "coordination.rear_safe_decel"),
     (b"[coordination]\nrestart_after_s = -0.5\n", "coordination.restart_after_s"),
     (b"[planner]\nbrake_jerk = -2\n", "planner.brake_jerk"),
-    (b"[simulation]\ndt = 100.0\n[planner]\ndt = 100.0\n", "at least one step"),
+    (b"[simulation]\ndt = 100.0\n", "at least one step"),
+    (b"[planner]\ndt = 0.1\n[simulation]\ndt = 0.05\n", "planner.dt = 0.1 is simulation.dt now"),
     (b"[traffic]\nmodel = \"vissim\"\n", "traffic.model"),
     (b"[traffic]\nreaction_min = 2.0\n", "traffic.reaction_min"),
 ]

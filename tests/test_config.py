@@ -118,3 +118,46 @@ def test_the_presets_doc_lists_every_field_each_preset_sets():
     script = runpy.run_path(str(root / "scripts" / "presets_table.py"))
     assert (root / "docs" / "presets.md").read_text(encoding="utf-8") == script["table"]()
     assert "| `vehicle.steer_accel_max` | inf | 1.0 |" in script["table"]()
+
+
+def test_fields_filed_elsewhere_are_read_under_their_old_names_with_a_warning(tmp_path):
+    # planner.d_gap, sigma2, npc_lc_v_lat, chance_risk are perception's now, planner.dt is
+    # simulation.dt: the old names are read for one release, each with a warning.
+    from platoonlc.errors import ConfigWarning
+
+    p = tmp_path / "old.toml"
+    p.write_text("[planner]\nd_gap = 3.0\nsigma2 = 0.5\nchance_risk = 0.05\ndt = 0.1\n"
+                 "horizon = 30\n")
+    with pytest.warns(ConfigWarning) as got:
+        cfg = load_config(p)
+    assert len(got) == 4
+    assert "planner.d_gap is perception.d_gap now" in str(got[0].message)
+    assert (cfg.perception.d_gap, cfg.perception.sigma2, cfg.perception.chance_risk) == (
+        3.0, 0.5, 0.05)
+    assert cfg.simulation.dt == cfg.planner.dt == 0.1 and cfg.planner.horizon == 30
+    new = tmp_path / "new.toml"
+    new.write_text("[perception]\nd_gap = 3.0\nsigma2 = 0.5\nchance_risk = 0.05\n"
+                   "[simulation]\ndt = 0.1\n[planner]\nhorizon = 30\n")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_config(new) == cfg
+    both = tmp_path / "both.toml"
+    both.write_text("[planner]\nd_gap = 3.0\n[perception]\nd_gap = 2.5\n")
+    with pytest.raises(ConfigError, match="planner.d_gap = 3.0 is perception.d_gap now"):
+        load_config(both)
+
+
+def test_the_printed_configuration_loads_back_to_itself_without_a_warning(tmp_path):
+    import warnings
+
+    from platoonlc.config import config_toml, preset_config
+
+    for name in ("default", "paper"):
+        cfg = preset_config(name)
+        p = tmp_path / f"{name}.toml"
+        p.write_text(config_toml(cfg))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert load_config(p) == cfg

@@ -18,13 +18,14 @@ import importlib.resources
 import math
 import tomllib
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import tomli_w
 
-from platoonlc.errors import ConfigError
+from platoonlc.errors import ConfigError, ConfigWarning
 from platoonlc.fileio import read_utf8
 from platoonlc.models.plant import PlantParams
 from platoonlc.models.road import Road
@@ -64,9 +65,9 @@ class PlannerParams:
 
     Attributes:
         horizon: prediction horizon N [steps].
-        dt: sampling time of the planner [s].
-        d_gap: the fixed part of d_safe [m]; d_safe = d_gap + (L_self + L_other) / 2,
-            which is 2 m + (l_f + l_r) between two CAVs as in Table 2.
+        dt: sampling time of the planner [s], always ``simulation.dt`` in a
+            :class:`Config` (a configuration file sets ``[simulation] dt``, which the
+            planner takes along).
         c_s: linear cost of the ACC slack [1/m] (paper: 20). 1000 here: an exact penalty,
             above the multipliers the gap-regulation and speed terms put on the ACC rows,
             so a CAV uses slack only where d_safe cannot be kept at all. With 20 a follower
@@ -120,16 +121,6 @@ class PlannerParams:
         r_delta: input weight on delta [1/rad].
         r_da: input-rate weight on a_k - a_{k-1} [s^2/m].
         r_ddelta: input-rate weight on delta_k - delta_{k-1} [1/rad].
-        sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
-        npc_lc_v_lat: lateral speed above which an NPC is taken to be changing lanes and
-            predicted on sideways to the next lane's centre [m/s]; 0: every NPC keeps its
-            lane, as eq. (3) (deviation 57). A human lane change of 3.8 m in 3-5 s moves
-            sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
-        chance_risk: the risk level epsilon of the chance-constrained safety rows [-]: an
-            NPC's predicted position enters the rows to a CAV ahead of it and behind it as
-            its mean moved by z_(1-epsilon) times its standard deviation under eq. (3)
-            (``sigma2``), so that each row holds with probability 1 - epsilon under the
-            prediction's own noise; 0: the mean alone, as eq. (6) (deviation 58).
         solver: planner backend: ``fast`` (real-time SQP iterations with HPIPM) or
             ``ipopt`` (the reference, solved to convergence); see
             :mod:`platoonlc.planning.backends`.
@@ -181,7 +172,6 @@ class PlannerParams:
 
     horizon: int = 40
     dt: float = 0.05
-    d_gap: float = 2.0
     c_s: float = 1000.0
     c_s_quad: float = 100.0
     c_s_terminal: float = 40000.0
@@ -201,9 +191,6 @@ class PlannerParams:
     r_delta: float = 5.0
     r_da: float = 5.0
     r_ddelta: float = 50.0
-    sigma2: float = 0.2
-    npc_lc_v_lat: float = 0.3
-    chance_risk: float = 0.0
     solver: str = "fast"
     qp_solver: str = "auto"
     codegen: bool = False
@@ -260,13 +247,45 @@ class PlannerParams:
             raise ConfigError(f"planner.tol must be > 0, got {self.tol!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
-        if not 0 <= self.chance_risk < 0.5:
-            raise ConfigError(f"planner.chance_risk must be in [0, 0.5), got "
-                              f"{self.chance_risk!r}")
-        for f in ("d_gap", "c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
-                  "r_da", "r_ddelta", "sigma2", "npc_lc_v_lat"):
+        for f in ("c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",
+                  "r_da", "r_ddelta"):
             if getattr(self, f) < 0:
                 raise ConfigError(f"planner.{f} must be >= 0, got {getattr(self, f)!r}")
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """What a CAV makes of the others (``[perception]``): the safe distance it keeps and
+    how it predicts the NPCs (:mod:`platoonlc.coordination.perception`, read by the
+    coordinator when it builds each planner request).
+
+    Attributes:
+        d_gap: the fixed part of d_safe [m]; d_safe = d_gap + (L_self + L_other) / 2,
+            which is 2 m + (l_f + l_r) between two CAVs as in Table 2.
+        sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
+        npc_lc_v_lat: lateral speed above which an NPC is taken to be changing lanes and
+            predicted on sideways to the next lane's centre [m/s]; 0: every NPC keeps its
+            lane, as eq. (3) (deviation 57). A human lane change of 3.8 m in 3-5 s moves
+            sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
+        chance_risk: the risk level epsilon of the chance-constrained safety rows [-]: an
+            NPC's predicted position enters the rows to a CAV ahead of it and behind it as
+            its mean moved by z_(1-epsilon) times its standard deviation under eq. (3)
+            (``sigma2``), so that each row holds with probability 1 - epsilon under the
+            prediction's own noise; 0: the mean alone, as eq. (6) (deviation 58).
+    """
+
+    d_gap: float = 2.0
+    sigma2: float = 0.2
+    npc_lc_v_lat: float = 0.3
+    chance_risk: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.chance_risk < 0.5:
+            raise ConfigError(f"perception.chance_risk must be in [0, 0.5), got "
+                              f"{self.chance_risk!r}")
+        for f in ("d_gap", "sigma2", "npc_lc_v_lat"):
+            if getattr(self, f) < 0:
+                raise ConfigError(f"perception.{f} must be >= 0, got {getattr(self, f)!r}")
 
 
 @dataclass(frozen=True)
@@ -398,7 +417,7 @@ class SimulationParams:
 
     Attributes:
         duration: simulated time [s] (paper: 25 s).
-        dt: integration step [s] (paper: 20 Hz); must equal planner.dt.
+        dt: integration step [s] (paper: 20 Hz), the planner's sampling time too.
         npc_max_brake: physical braking limit of an NPC [m/s^2] (> 0); EIDM output is
             clipped at -npc_max_brake.
         npc_lateral_gain: NPC lane-keeping steering gain on e_y error [rad/m].
@@ -567,6 +586,7 @@ class Config:
     road: Road = field(default_factory=Road)
     eidm: EIDMParams = field(default_factory=EIDMParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
+    perception: PerceptionParams = field(default_factory=PerceptionParams)
     coordination: CoordinationParams = field(default_factory=CoordinationParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
     faults: FaultParams = field(default_factory=FaultParams)
@@ -598,7 +618,11 @@ class Config:
         return np.where(is_cav, self.aeb.decel, self.simulation.npc_max_brake)
 
     def replace(self, **sections) -> Config:
-        """A copy with whole sections replaced (``cfg.replace(planner=...)``)."""
+        """A copy with whole sections replaced (``cfg.replace(planner=...)``); a new
+        ``simulation`` section takes the planner's step along (one step for both)."""
+        sim = sections.get("simulation")
+        if sim is not None and "planner" not in sections:
+            sections["planner"] = dataclasses.replace(self.planner, dt=sim.dt)
         return dataclasses.replace(self, **sections)
 
     def to_dict(self) -> dict:
@@ -630,10 +654,39 @@ def _coerce(section: str, name: str, value, typ):
     raise ConfigError(f"config field {where} has an unsupported type")  # pragma: no cover
 
 
+#: Fields filed elsewhere in session 15 (CHANGELOG): (old section, name) -> new section.
+#: The old names are read, with a warning, until the next release.
+MOVED_FIELDS = {("planner", "d_gap"): "perception", ("planner", "sigma2"): "perception",
+                ("planner", "npc_lc_v_lat"): "perception",
+                ("planner", "chance_risk"): "perception", ("planner", "dt"): "simulation"}
+
+
+def _file_moved(data: dict) -> dict:
+    """``data`` with the fields of :data:`MOVED_FIELDS` under their new sections (a
+    ConfigWarning for each; a ConfigError where the old and the new name disagree)."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for (old, name), new in MOVED_FIELDS.items():
+        section = out.get(old)
+        if not isinstance(section, dict) or name not in section:
+            continue
+        value = section.pop(name)
+        target = out.setdefault(new, {})
+        if not isinstance(target, dict):
+            continue  # reported as a section that is not a table
+        if name in target and target[name] != value:
+            raise ConfigError(f"config field {old}.{name} = {value!r} is {new}.{name} now, "
+                              f"which the file sets to {target[name]!r}")
+        target[name] = value
+        warnings.warn(f"config field {old}.{name} is {new}.{name} now (the old name is read "
+                      f"until the next release)", ConfigWarning, stacklevel=3)
+    return out
+
+
 def apply_overrides(cfg: Config, data: dict) -> Config:
     """Return ``cfg`` with the fields of the nested dict ``data`` overridden."""
     if not isinstance(data, dict):
         raise ConfigError("config must be a table of sections")
+    data = _file_moved(data)
     sections = {}
     for section, values in data.items():
         if section not in {f.name for f in dataclasses.fields(Config)}:
@@ -649,7 +702,10 @@ def apply_overrides(cfg: Config, data: dict) -> Config:
                 raise ConfigError(f"unknown config field {section}.{name} = {value!r}")
             changes[name] = _coerce(section, name, value, hints[name])
         sections[section] = dataclasses.replace(current, **changes)
-    return dataclasses.replace(cfg, **sections)
+    if "simulation" in sections:  # the planner takes the step along (planner.dt)
+        sections["planner"] = dataclasses.replace(sections.get("planner", cfg.planner),
+                                                  dt=sections["simulation"].dt)
+    return cfg.replace(**sections)
 
 
 #: Shipped presets (``--preset NAME``), each a TOML file of :mod:`platoonlc.presets` over
@@ -674,8 +730,11 @@ def preset_config(name: str = "default") -> Config:
 
 
 def config_toml(cfg: Config) -> str:
-    """Every field of ``cfg`` as TOML, one table per section (``platoonlc config``)."""
-    return tomli_w.dumps(cfg.to_dict())
+    """Every field of ``cfg`` as TOML, one table per section (``platoonlc config``), as a
+    file that loads back to ``cfg`` (``planner.dt`` is not a file's: simulation.dt)."""
+    data = cfg.to_dict()
+    del data["planner"]["dt"]
+    return tomli_w.dumps(data)
 
 
 def load_config(path: str | Path | None, base: Config | None = None) -> Config:

@@ -28,3 +28,7 @@ class PlatoonLCWarning(UserWarning):
 class DataWarning(PlatoonLCWarning):
     """Input that is read but looks wrong (vehicles that overlap, speeds that look like
     metres); the CLI prints it as one line."""
+
+
+class ConfigWarning(PlatoonLCWarning):
+    """A configuration that is read but should change (a field under its old name)."""

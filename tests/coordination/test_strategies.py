@@ -32,7 +32,7 @@ def snapshot(cavs, npcs) -> Snapshot:
 
 
 def prediction(coord, snap, step=0):
-    return predict_all(snap, coord.bus, step, N, DT, CFG.road, CFG.planner.sigma2)
+    return predict_all(snap, coord.bus, step, N, DT, CFG.road, CFG.perception.sigma2)
 
 
 PLATOON = [(100.0, 0.0, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)]
@@ -47,9 +47,9 @@ def test_gap_target_of_the_facilitator_is_the_nearer_leader_in_either_lane():
     ref, d_des = coord.gap_target(f, snap, prediction(coord, snap))
     assert ref == 3
     m = CFG.coordination.facilitator_margin / 3
-    expected = coord._front_offset + float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC)) + m
+    expected = coord._front_offset + float(d_safe(CFG.perception.d_gap, L_CAR, L_NPC)) + m
     assert d_des == pytest.approx(expected)
-    assert d_des == pytest.approx(3 * (CFG.planner.d_gap + L_CAR) + 3 * m, abs=0.05)
+    assert d_des == pytest.approx(3 * (CFG.perception.d_gap + L_CAR) + 3 * m, abs=0.05)
     # Every other CAV regulates its gap to the facilitator, at its own slot.
     for b in coord.agents[1:]:
         assert coord.gap_target(b, snap, prediction(coord, snap)) == (0, coord.slot_offset[
@@ -81,7 +81,7 @@ def test_virtual_vehicles_of_a_group_enter_each_others_tl_constraints():
     assert list(coord._tl_occupants(c2, snap, pred, set())) == [3]
     assert sorted(coord._tl_occupants(c2, snap, pred, {1, 2, 3})) == [0, 2, 3]
     req = coord._request(c2, Mode.LC, snap, pred, {1, 2, 3})
-    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_CAR))
+    ds = float(d_safe(CFG.perception.d_gap, L_CAR, L_CAR))
     assert req.tl_ub[0] == pytest.approx(100.0 - ds)  # CAV 1 ahead
     assert req.tl_lb[0] == pytest.approx(86.0 + ds)  # CAV 3 behind
 
@@ -185,8 +185,8 @@ def test_the_front_set_covers_the_band_the_previous_plan_sweeps():
 
     own_lane_only = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
                                                                  front_over_plan=False))
-    behind_cav1 = 150.0 + 10.0 * DT - float(d_safe(CFG.planner.d_gap, L_CAR, L_CAR))
-    behind_npc = 105.0 + 10.0 * DT - float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
+    behind_cav1 = 150.0 + 10.0 * DT - float(d_safe(CFG.perception.d_gap, L_CAR, L_CAR))
+    behind_npc = 105.0 + 10.0 * DT - float(d_safe(CFG.perception.d_gap, L_CAR, L_NPC))
     assert front_of(own_lane_only) == pytest.approx(behind_cav1)
     assert front_of(CFG) == pytest.approx(behind_npc)
     assert front_of(CFG, sweeping=False) == pytest.approx(behind_cav1)  # a plan in lane
@@ -199,13 +199,13 @@ def test_rear_required_decel_known_answer():
     snap = snapshot([(100.0, TL, 10.0)], [(80.0, TL, 18.0), (105.0, TL, 30.0)])
     pred = Predictions(s=np.array([[100.0, 120.0], [80.0, 116.0], [105.0, 165.0]]),
                        e_y=np.full((3, 2), TL), v=np.array([[10.0] * 2, [18.0] * 2, [30.0] * 2]))
-    ds = float(d_safe(CFG.planner.d_gap, L_CAR, L_NPC))
+    ds = float(d_safe(CFG.perception.d_gap, L_CAR, L_NPC))
     rows = np.array([1, 2])
-    need = rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 130.0, 10.0)
+    need = rear_required_decel(0, rows, snap, pred, CFG.perception.d_gap, 130.0, 10.0)
     assert need == pytest.approx(8.0**2 / (2 * (130.0 - 116.0 - ds)))
     # Not closing in: nothing to brake for; already within d_safe and closing: infinite.
-    assert rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 130.0, 20.0) == 0.0
-    assert rear_required_decel(0, rows, snap, pred, CFG.planner.d_gap, 117.0, 10.0) == np.inf
+    assert rear_required_decel(0, rows, snap, pred, CFG.perception.d_gap, 130.0, 20.0) == 0.0
+    assert rear_required_decel(0, rows, snap, pred, CFG.perception.d_gap, 117.0, 10.0) == np.inf
 
 
 def facilitator_after_one_step(npcs, **coordination):

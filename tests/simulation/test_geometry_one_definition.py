@@ -74,7 +74,7 @@ def test_formation_slots_come_from_the_pairwise_d_safe():
     bodies = [(2.235, 2.235, 2.0, 4.47), (2.235, 2.235, 2.0, 4.47), (3.0, 3.0, 2.5, 12.0)]
     coord = Coordinator("facilitator", cfg, [0, 1, 2], 20.0, bodies=bodies)
     m = cfg.coordination.facilitator_margin / 3
-    d_gap = cfg.planner.d_gap
+    d_gap = cfg.perception.d_gap
     d13 = d_gap + 0.5 * (4.47 + 12.0)
     d32 = d_gap + 0.5 * (12.0 + 4.47)
     assert coord.slot_offset[3] == pytest.approx(-(d13 + m))

@@ -193,7 +193,7 @@ class Coordinator:
         ``_front_offset`` is the front CAV's distance ahead of the facilitator (0 for n = 1).
         ``coordination.slot_formula = "printed"`` gives eq. (Pi) as printed instead.
         """
-        d_gap = self.cfg.planner.d_gap
+        d_gap = self.cfg.perception.d_gap
         n = len(self.agents)
         f = self.fac
         others = self.formation
@@ -268,7 +268,7 @@ class Coordinator:
             j = min(leads, key=lambda r: snap.s[r])
             front = self.formation[0] if self.formation else a
             d_des = self._front_offset + float(
-                d_safe(self.cfg.planner.d_gap, front.length, snap.length[j])
+                d_safe(self.cfg.perception.d_gap, front.length, snap.length[j])
             ) + self.cfg.coordination.facilitator_margin / n_cav + self._rss_headway(
                 float(snap.v[a.row]), False)
             return j, d_des
@@ -308,7 +308,7 @@ class Coordinator:
         u_prev = np.array([snap.a[r], snap.delta[r]])
         ddelta_prev = a.steer_change
         kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
-        d_gap = cfg.planner.d_gap
+        d_gap = cfg.perception.d_gap
         co = cfg.coordination
         if mode is Mode.LC:
             # OL front (slacked) only while the CAV is still in the OL.
@@ -434,7 +434,7 @@ class Coordinator:
         t = self.cfg.planner.dt * np.arange(self.n + 1)
         own = snap.s[r] + snap.v[r] * t
         near = np.abs(pred.s[others] - own[None, :]) < d_safe(
-            self.cfg.planner.d_gap, snap.length[r], snap.length[others])[:, None]
+            self.cfg.perception.d_gap, snap.length[r], snap.length[others])[:, None]
         return bool(near.any())
 
     def _ey_guess(self, a: CAVAgent, snap: Snapshot) -> np.ndarray:
@@ -483,7 +483,7 @@ class Coordinator:
         rows = self._tl_occupants(a, snap, pred, lc_group)
         rows = rows[~snap.is_cav[rows]]
         s_end, v_end = res.states[-1, 0], res.states[-1, 3]
-        need = rear_required_decel(a.row, rows, snap, pred, self.cfg.planner.d_gap,
+        need = rear_required_decel(a.row, rows, snap, pred, self.cfg.perception.d_gap,
                                    float(s_end), float(v_end))
         return need <= b_safe
 
@@ -546,8 +546,8 @@ class Coordinator:
         self._step = step
         self.snapshot = snap
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
-                           self.cfg.planner.sigma2, self.cfg.planner.npc_lc_v_lat,
-                           self.cfg.planner.chance_risk)
+                           self.cfg.perception.sigma2, self.cfg.perception.npc_lc_v_lat,
+                           self.cfg.perception.chance_risk)
         self._occ = {}
         self.update_slots(snap)
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
