@@ -335,3 +335,34 @@ def test_the_built_in_scene_is_inserted_into_sumo_exactly():
             assert e_y == pytest.approx(sim.z[1][r], abs=1e-6)
     finally:
         sim.traffic.close()
+
+
+def test_a_sumo_driver_that_starts_faster_than_it_wants_to_go_slows_to_its_desired_speed():
+    # A synthetic scene's driver may start above its v0 (SUMO refused such a vehicle when
+    # v0 was its maxSpeed): it is inserted at its speed and settles at v0 (20 m/s), as a
+    # driver starting below v0 does.
+    traffic, z = _traffic([0.0, 0.0, 400.0], [0.0, 3.8, 0.0], [26.0, 14.0, 20.0],
+                          cav=[False, False, True])
+    try:
+        assert z[3][0] == 26.0
+        for _ in range(int(25.0 / DT)):
+            z = _step(traffic, z)
+        assert z[3][0] == pytest.approx(20.0, abs=0.3)
+        assert z[3][1] == pytest.approx(20.0, abs=0.3)
+    finally:
+        traffic.close()
+
+
+def test_a_benchmark_runs_inside_sumo_on_worker_processes(tmp_path):
+    # Each worker process opens its own libsumo simulation per run (the path that failed
+    # on every run until session 15: a driver starting above its v0 was refused, and the
+    # worker could not send libsumo's error back).
+    from tests.test_cli import run
+
+    out = tmp_path / "bench"
+    r = run("benchmark", "--source", "synthetic", "--count", "2", "--seed", "0",
+            "--workers", "2", "--duration", "2", "--traffic", "sumo", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((out / "summary.json").read_text())
+    assert rows["scenes"] == 2 and not rows.get("errors")
+    assert "traffic: sumo (EIDM + LC2013)" in (out / "summary.md").read_text()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 import socket
 import sys
 import warnings
@@ -69,7 +70,16 @@ def run_job(scene_dict: dict, strategy: str, cfg: Config,
     from platoonlc.simulation.tracks import parquet_bytes, run_meta
 
     scene = Scene.from_dict(scene_dict)
-    result = simulate(scene, strategy, cfg)
+    try:
+        result = simulate(scene, strategy, cfg)
+    except Exception as exc:
+        # An error the worker cannot send back as it is (libsumo's are not picklable)
+        # goes back as its text, so that the store records what failed.
+        try:
+            pickle.dumps(exc)
+        except Exception:  # noqa: BLE001 (whatever pickling raises)
+            raise RuntimeError(_error_text(exc)) from None
+        raise
     tracks = None
     if save_trajectories:
         s = result.summary

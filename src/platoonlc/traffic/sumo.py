@@ -66,6 +66,12 @@ SPEED_LIMIT_FACTOR = 1.5
 #: far above a car's, so that SUMO follows the CAV's own sideways motion within a step
 #: and never limits it.
 CAV_LAT_SPEED = 20.0
+#: A CAV's maxSpeed in SUMO over the road's speed limit [-]: SUMO never caps the speed the
+#: project hands it.
+CAV_SPEED_FACTOR = 2.0
+#: Added to a vehicle's maxSpeed above the speed it starts at [m/s] (the route file's
+#: four decimals).
+SPEED_ROUNDING = 1e-3
 CAV_LAT_ACCEL = 400.0
 #: Under SL2015, the share of a CAV's arc-length error between SUMO and the project that
 #: its SUMO speed takes out in one step [-]: all of it would pass SUMO's centimetre
@@ -89,12 +95,19 @@ def _sumo():
 
 
 def _vtype(vid: str, length: float, width: float, cf: str, d: dict, max_brake: float,
-           v0: float, is_cav: bool, lc_model: str = "LC2013") -> str:
-    """A vType element: the body, and for an NPC its driver's parameters. Under SL2015 a
+           v0: float, is_cav: bool, lc_model: str, limit: float, v_start: float) -> str:
+    """A vType element: the body, and for an NPC its driver's parameters. A driver's
+    desired speed ``v0`` [m/s] is its speed factor on the road's speed limit ``limit``
+    (SUMO drives at min(maxSpeed, factor x limit)); its maxSpeed, the car's own, is at
+    least the speed ``v_start`` it starts at (SUMO refuses a vehicle that starts above
+    it: a synthetic scene's driver may start faster than it wants to go). Under SL2015 a
     CAV may move sideways as fast as its planner does (:data:`CAV_LAT_SPEED`,
     :data:`CAV_LAT_ACCEL`)."""
+    top = max(v0, v_start, 0.1) if not is_cav else CAV_SPEED_FACTOR * max(limit, v_start)
     attrs = {"id": vid, "length": f"{length:.4f}", "width": f"{width:.4f}",
-             "maxSpeed": f"{max(v0, 0.1):.4f}", "speedFactor": "1", "carFollowModel": cf,
+             "maxSpeed": f"{top:.4f}",
+             "speedFactor": f"{(max(v0, 0.1) if not is_cav else top) / limit:.6f}",
+             "carFollowModel": cf,
              "accel": f"{d['a']:.4f}", "decel": f"{d['b']:.4f}",
              "emergencyDecel": f"{max_brake:.4f}", "apparentDecel": f"{d['b']:.4f}",
              "minGap": f"{d['s0']:.4f}", "tau": f"{max(d['T'], 0.05):.4f}",
@@ -243,19 +256,22 @@ class SumoTraffic(TrafficModel):
         sc = self.sc
         self.road.write_network(self.dir / "road.net.xml", home / "bin" / "netconvert")
         types, vehicles = [], []
+        #: each NPC's speed factor (its v0 over the speed limit): set again once it is
+        #: inserted, since SUMO raises the factor of a vehicle that starts faster
+        self._speed_factor = {self.ids[r]: max(float(drivers.v0[r]), 0.1) / self.road.speed
+                              for r in self.npc_rows}
         for r in range(sc.is_cav.size):
             d = {k: float(getattr(drivers, k)[r]) for k in ("a", "b", "s0", "T")}
             d["delta"] = drivers.delta
+            # departSpeed: in SUMO's units along the lane (the OL's arc; docstring).
+            speed = max(v[r], 0.0) / (1 - self.road.kappa * sc.home[r])
             types.append(_vtype(f"t{r}", sc.length[r], sc.width[r], cf, d, max_brake,
-                                float(drivers.v0[r]) if not sc.is_cav[r] else
-                                SPEED_LIMIT_FACTOR * sc.v_des, bool(sc.is_cav[r]),
-                                self.lc_model))
+                                float(drivers.v0[r]), bool(sc.is_cav[r]), self.lc_model,
+                                self.road.speed, speed + SPEED_ROUNDING))
             # departPos: the front bumper's distance along its own lane's arc.
             front = ((self.road.x0 + s[r]) * (1 - self.road.kappa * sc.home[r])
                      + 0.5 * sc.length[r])
             lane = self.road.index(sc.home[r])
-            # departSpeed: in SUMO's units along the lane (the OL's arc; docstring).
-            speed = max(v[r], 0.0) / (1 - self.road.kappa * sc.home[r])
             vehicles.append(f'<vehicle id="{self.ids[r]}" type="t{r}" route="r" depart="0" '
                             f'departPos="{front:.4f}" departLane="{lane}" '
                             f'departSpeed="{speed:.4f}" insertionChecks="none"/>')
@@ -284,6 +300,8 @@ class SumoTraffic(TrafficModel):
         if missing:
             raise ConfigError(f"SUMO did not insert {len(missing)} of the scene's vehicles")
         tc = ls.constants
+        for vid, factor in self._speed_factor.items():
+            ls.vehicle.setSpeedFactor(vid, factor)
         for r in self.npc_rows:
             ls.vehicle.subscribe(self.ids[r], (tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE,
                                                tc.VAR_LANE_INDEX))
