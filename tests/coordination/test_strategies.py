@@ -399,3 +399,24 @@ def test_a_follower_that_merged_behind_the_facilitator_keeps_its_lane():
     assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
     c3.mode = Mode.LC
     assert coord._request(c3, Mode.LC, snap, pred).s_ref is not None
+
+
+def test_strategies_see_the_coordinator_through_its_protocol_only():
+    # No strategy module imports the coordinator (not even for type checking: that was the
+    # package's one import cycle), and the coordinator and its CAVs are what the protocol
+    # says a strategy may read and call.
+    import ast
+    from pathlib import Path
+
+    import platoonlc.coordination.strategies as pkg
+    from platoonlc.coordination.strategies import STRATEGIES, make_strategy
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+
+    for path in Path(pkg.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert node.module != "platoonlc.coordination.coordinator", path.name
+    for name in STRATEGIES:
+        coord = Coordinator(make_strategy(name, 3), CFG, [0, 1, 2], 15.0)
+        assert isinstance(coord, CoordinatorView)
+        assert all(isinstance(a, AgentView) for a in coord.agents)

@@ -10,7 +10,14 @@ commit before the first step gives the strategy's own run.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from platoonlc.coordination.strategies.base import Strategy
+
+if TYPE_CHECKING:
+    from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.planning.mpc import Mode, PlanResult
 
 
 class AgentStrategy(Strategy):
@@ -25,7 +32,7 @@ class AgentStrategy(Strategy):
     def joint_abort(self) -> bool:  # type: ignore[override]
         return bool(self.delegate is not None and self.delegate.joint_abort)
 
-    def commit(self, coord, spec: str) -> None:
+    def commit(self, coord: CoordinatorView, spec: str) -> None:
         """Run the strategy ``spec`` from now on (once: a second commit is an error)."""
         from platoonlc.coordination.strategies import make_strategy
 
@@ -35,14 +42,15 @@ class AgentStrategy(Strategy):
         self.delegate.setup(coord)
         self.name = f"agent:{self.delegate.name}"
 
-    def modes(self, coord, snap, pred, complete, adopted) -> None:
+    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         if self.delegate is not None:
             self.delegate.modes(coord, snap, pred, complete, adopted)
             return
         for a in coord.agents:
             coord.settle(a, complete)
 
-    def end_lane_change(self, coord, a, done):
+    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
         if self.delegate is not None:
             return self.delegate.end_lane_change(coord, a, done)
         return super().end_lane_change(coord, a, done)

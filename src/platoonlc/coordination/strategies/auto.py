@@ -9,8 +9,15 @@ the facilitator is in the TL the strategy is the facilitator strategy with that 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from platoonlc.coordination.strategies.facilitator import FacilitatorStrategy
 from platoonlc.planning.mpc import Mode
+
+if TYPE_CHECKING:
+    from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import CoordinatorView
+    from platoonlc.planning.mpc import PlanResult
 
 
 class AutoStrategy(FacilitatorStrategy):
@@ -19,7 +26,8 @@ class AutoStrategy(FacilitatorStrategy):
     def __init__(self):
         super().__init__("auto", 1)
 
-    def start(self, coord, snap, pred, adopted) -> bool:
+    def start(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              adopted: dict[int, PlanResult]) -> bool:
         switched, trials, solved, fresh = self.platoon_trial(coord, snap, pred, adopted)
         if switched:
             return True

@@ -2,9 +2,10 @@
 
 A strategy decides, at every step, the FSM mode of every CAV (eq. 5): it reads the FSM
 inputs (LC_complete, LC_feasible through the coordinator's trials, r_satisfied), names the
-facilitator if it has one (:meth:`Coordinator.set_facilitator`, which also gives the
+facilitator if it has one (:meth:`CoordinatorView.set_facilitator`, which also gives the
 formation and the gap each CAV aims at in GR), and sets the merge order. Everything else,
-requests, trials, solves, V2V and the fallback, is the coordinator's. Adding a strategy is
+requests, trials, solves, V2V and the fallback, is the coordinator's; what a strategy may
+read and call is :mod:`platoonlc.coordination.strategies.protocol`. Adding a strategy is
 adding one module with one subclass of :class:`Strategy` and its name in
 :data:`platoonlc.coordination.strategies.REGISTRY`.
 """
@@ -16,8 +17,8 @@ from typing import TYPE_CHECKING
 from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
-    from platoonlc.coordination.coordinator import CAVAgent, Coordinator
     from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
     from platoonlc.planning.mpc import PlanResult
 
 
@@ -33,16 +34,16 @@ class Strategy:
     name: str = ""
     joint_abort: bool = False
 
-    def setup(self, coord: Coordinator) -> None:
+    def setup(self, coord: CoordinatorView) -> None:
         """Called once, when the coordinator is built (e.g. to name the facilitator)."""
 
-    def modes(self, coord: Coordinator, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         """Set every CAV's ``mode`` for this step. ``complete`` holds LC_complete^i; a trial
         plan put into ``adopted`` is the CAV's plan of this step (no second solve)."""
         raise NotImplementedError
 
-    def end_lane_change(self, coord: Coordinator, a: CAVAgent, done: bool) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
         """The mode after CAV ``a``'s LC solve failed: ``done`` if the lane change ends with
         the CAV in the TL (it is then already marked so), else it aborts to the OL."""
         return Mode.LK

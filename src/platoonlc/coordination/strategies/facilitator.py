@@ -11,9 +11,16 @@ once, it does (docs/deviations.md 29).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from platoonlc.coordination.fsm import facilitator_transition, follower_transition
 from platoonlc.coordination.strategies.base import Strategy
 from platoonlc.planning.mpc import Mode
+
+if TYPE_CHECKING:
+    from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.planning.mpc import PlanResult
 
 
 class FacilitatorStrategy(Strategy):
@@ -24,11 +31,12 @@ class FacilitatorStrategy(Strategy):
         #: 1-based index of the facilitator, None for the last CAV
         self.k = k
 
-    def setup(self, coord) -> None:
+    def setup(self, coord: CoordinatorView) -> None:
         coord.set_facilitator(coord.agents[-1] if self.k is None else coord.agents[self.k - 1])
 
     @staticmethod
-    def platoon_trial(coord, snap, pred, adopted):
+    def platoon_trial(coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+                      adopted: dict[int, PlanResult]):
         """The whole platoon at once, while nobody has left the OL: (switched, trials,
         solved, fresh), ``fresh`` the CAVs in LK in the OL."""
         fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
@@ -39,7 +47,8 @@ class FacilitatorStrategy(Strategy):
             return switched, trials, solved, fresh
         return False, {}, set(), fresh
 
-    def start(self, coord, snap, pred, adopted) -> bool:
+    def start(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              adopted: dict[int, PlanResult]) -> bool:
         """LK -> LC of the facilitator, or of the whole platoon at once if that is feasible
         (True then: the step's modes are decided)."""
         f = coord.fac
@@ -59,7 +68,8 @@ class FacilitatorStrategy(Strategy):
             adopted[f.index] = res
         return False
 
-    def modes(self, coord, snap, pred, complete, adopted) -> None:
+    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
         f = coord.fac
@@ -112,7 +122,7 @@ class FacilitatorStrategy(Strategy):
                 if trials[b.index] is not None:
                     adopted[b.index] = trials[b.index]
 
-    def end_lane_change(self, coord, a, done) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
         f = coord.fac
         lc_p = done and all(b.in_tl for b in coord.formation)
         if a is f:

@@ -3,9 +3,16 @@ every CAV still in the OL can change lanes at the same step."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from platoonlc.coordination.fsm import passive_transition
 from platoonlc.coordination.strategies.base import Strategy
 from platoonlc.planning.mpc import Mode
+
+if TYPE_CHECKING:
+    from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.planning.mpc import PlanResult
 
 
 class PassiveStrategy(Strategy):
@@ -15,7 +22,8 @@ class PassiveStrategy(Strategy):
     name = "passive"
     joint_abort = True
 
-    def modes(self, coord, snap, pred, complete, adopted) -> None:
+    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
             if a.mode is Mode.LC and a.in_tl:
@@ -31,6 +39,6 @@ class PassiveStrategy(Strategy):
                 if go:
                     adopted[a.index] = trials[a.index]
 
-    def end_lane_change(self, coord, a, done) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
         return passive_transition(a.mode, all_feasible=False, lc_complete=done,
                                   any_infeasible=not done, in_target_lane=done)

@@ -9,8 +9,15 @@ change is tried again. Nobody opens a gap: each CAV takes what the TL traffic le
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from platoonlc.coordination.strategies.base import Strategy
 from platoonlc.planning.mpc import Mode
+
+if TYPE_CHECKING:
+    from platoonlc.coordination.perception import Predictions, Snapshot
+    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.planning.mpc import PlanResult
 
 
 class SequentialStrategy(Strategy):
@@ -21,11 +28,12 @@ class SequentialStrategy(Strategy):
         self.name = name
         self.leader_first = leader_first
 
-    def order(self, coord):
+    def order(self, coord: CoordinatorView) -> list[AgentView]:
         """The CAVs in the order they change lanes."""
         return list(coord.agents) if self.leader_first else coord.agents[::-1]
 
-    def modes(self, coord, snap, pred, complete, adopted) -> None:
+    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+              complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
             if a.mode is Mode.LC and a.in_tl:
