@@ -29,11 +29,12 @@ from platoonlc.config import (
     preset_config,
 )
 from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
-from platoonlc.errors import ConfigError, DataError, DataWarning, PlatoonLCError, PlatoonLCWarning
-from platoonlc.fileio import atomic_path, write_text_atomic
+from platoonlc.errors import ConfigError, DataWarning, PlatoonLCError, PlatoonLCWarning
+from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.scene import MAX_CAVS, MIN_CAVS, Scene, load_scene, load_scenes
 from platoonlc.scenarios.synthetic import SIDES, synthetic_scenes
+from platoonlc.simulation.record import RunRecord
 from platoonlc.simulation.simulator import RunResult, require_tracks, simulate
 from platoonlc.viz.plots import plot_snapshots, plot_states
 from platoonlc.viz.replay import replay_data, write_replay
@@ -160,17 +161,12 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
                       leave=True) as bar:
         result = simulate(scene, strategy, cfg, record_plans=record_plans,
                           progress=lambda k, n: bar.update(k - bar.n))
-    with atomic_path(out / "trajectories.csv") as tmp:
-        result.log.to_csv(tmp, index=False, float_format="%.6g")
     road = scene.road(cfg.road)
     summary = result.summary.to_dict()
     summary["config"] = cfg.replace(road=road).to_dict()  # the run's road: the scene's side
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    if result.plans is not None:
-        with atomic_path(out / "plans.npz") as tmp, tmp.open("wb") as fh:
-            np.savez_compressed(fh, **{f"cav_{k}": v.astype(np.float32)
-                                       for k, v in result.plans.items()})
     title = f"{scene.id}: {strategy}"
+    RunRecord(result.log, road, title, result.summary.facilitator,
+              result.summary.completion_time_s, result.plans).write(out, summary)
     plot_states(result.log, out / "states.png", title)
     plot_snapshots(result.log, road, out / "snapshots.png",
                    result.summary.completion_time_s, title)
@@ -356,7 +352,6 @@ def make_scenes(source: str, data: Path | None, location: str | None, count: int
     """Scenes of a source: (scenes, draws made, a label of the source); with ``recorded``
     = (duration [s], lane width [m]) NGSIM scenes carry their NPCs' recorded tracks
     (:mod:`platoonlc.scenarios.recorded`)."""
-    import numpy as np
 
     from platoonlc.scenarios.extract import ExtractionRule, extract_scenes, platoon_of
     from platoonlc.scenarios.ngsim import read_ngsim
@@ -700,48 +695,6 @@ def profile_cmd(k: int, strategy: str, as_json: bool, duration: float | None, pr
     click.echo(json.dumps(report, indent=2) if as_json else profile_markdown(report), nl=False)
 
 
-def _load_run(run_dir: Path, run: str | None):
-    """(log, road, title, facilitator, completion, plans) of a run folder (simulate/demo),
-    or with ``run`` = SCENE_ID:STRATEGY of a benchmark run saved with --save-trajectories."""
-    from platoonlc.simulation.tracks import read_parquet, road_of, run_file_name
-    from platoonlc.viz.replay import load_plans
-
-    if run is not None:
-        scene_id, sep, strategy = run.rpartition(":")
-        if not sep or not scene_id:
-            raise ConfigError(f"--run must be SCENE_ID:STRATEGY, got {run!r}")
-        folder = run_dir / "trajectories"
-        path = folder / run_file_name(scene_id, strategy_name(strategy))
-        if not path.is_file():
-            saved = sorted(folder.glob("*.parquet")) if folder.is_dir() else []
-            if not saved:
-                raise DataError(f"{run_dir}: no saved trajectories (run the benchmark with "
-                                f"--save-trajectories)")
-            example = saved[0].stem.replace("__", ":", 1)
-            raise DataError(f"{run_dir}: no saved run {run}; {len(saved)} runs are saved "
-                            f"there, e.g. {example}")
-        log, meta = read_parquet(path)
-        return (log, road_of(meta["road"]), meta["title"], meta["facilitator"],
-                meta["completion_s"], None)
-    csv, summary_file = run_dir / "trajectories.csv", run_dir / "summary.json"
-    if not csv.is_file() or not summary_file.is_file():
-        hint = (" (a benchmark folder: name a run with --run SCENE_ID:STRATEGY)"
-                if (run_dir / "results.sqlite").exists() else "")
-        raise DataError(f"{run_dir}: not a run folder (no trajectories.csv and summary.json)"
-                        f"{hint}")
-    import pandas as pd
-
-    try:
-        summary = json.loads(summary_file.read_text(encoding="utf-8"))
-        road = road_of(summary["config"]["road"])
-        log = pd.read_csv(csv)
-    except (ValueError, KeyError, TypeError) as exc:
-        raise DataError(f"{run_dir}: unreadable run files ({exc})") from None
-    return (log, road, f"{summary['scene_id']}: {summary['strategy']}",
-            summary.get("facilitator"), summary.get("completion_time_s"),
-            load_plans(run_dir / "plans.npz"))
-
-
 @cli.command("audit")
 @click.argument("run_dir", type=_Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--run", default=None, metavar="SCENE_ID:STRATEGY",
@@ -755,14 +708,14 @@ def audit_cmd(run_dir: Path, run: str | None, mu: float) -> None:
     from platoonlc.experiment.audit import audit, audit_markdown
     from platoonlc.models.plant import PlantParams
 
-    log, road, title, _fac, _done, _plans = _load_run(run_dir, run)
-    motion, replays = audit(log, road, PlantParams(model="single_track", mu=mu))
+    rec = RunRecord.load(run_dir, run)
+    motion, replays = audit(rec.log, rec.road, PlantParams(model="single_track", mu=mu))
     name = "audit.json" if run is None else (
         "audit-" + run.replace(":", "__").replace("/", "_") + ".json")
     write_text_atomic(run_dir / name, json.dumps(
-        {"run": title, "motion": motion.to_dict(),
+        {"run": rec.title, "motion": motion.to_dict(),
          "replay": [dataclasses.asdict(r) for r in replays]}, indent=2) + "\n")
-    click.echo(audit_markdown(title, motion, replays), nl=False)
+    click.echo(audit_markdown(rec.title, motion, replays), nl=False)
 
 
 @cli.command("replay")
@@ -774,11 +727,12 @@ def audit_cmd(run_dir: Path, run: str | None, mu: float) -> None:
                    "RUN_DIR/replay-SCENE__STRATEGY.html for --run).")
 def replay_cmd(run_dir: Path, run: str | None, out: Path | None) -> None:
     """Write a self-contained HTML replay of a run, to watch in any browser."""
-    log, road, title, fac, done, plans = _load_run(run_dir, run)
+    rec = RunRecord.load(run_dir, run)
     if out is None:
         out = run_dir / ("replay.html" if run is None else
                          "replay-" + run.replace(":", "__").replace("/", "_") + ".html")
-    write_replay(out, replay_data(log, road, title, fac, done, plans))
+    write_replay(out, replay_data(rec.log, rec.road, rec.title, rec.facilitator,
+                                  rec.completion_time_s, rec.plans))
     click.echo(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
 
 
@@ -798,9 +752,9 @@ def animate_cmd(run_dir: Path, run: str | None, fmt: str, out: Path | None, fps:
 
     if not 1 <= fps <= 50:
         raise ConfigError(f"--fps must be in 1..50, got {fps}")
-    log, road, title, fac, done, _ = _load_run(run_dir, run)
+    rec = RunRecord.load(run_dir, run)
     out = out or run_dir / f"animation.{fmt}"
-    n = animate(log, road, title, fac, out, fmt, fps)
+    n = animate(rec.log, rec.road, rec.title, rec.facilitator, out, fmt, fps)
     click.echo(f"wrote {out} ({n} frames, {out.stat().st_size / 1e6:.2f} MB)")
 
 
@@ -822,7 +776,8 @@ def export_cmd(run_dir: Path, run: str | None, fmt: str, out: Path,
     """Export a run: as a CommonRoad scenario (the scene, every vehicle's trajectory and
     one planning problem per CAV, its goal the target lane), or as a SUMO configuration
     that replays it (sumo -c FILE.sumocfg, or sumo-gui)."""
-    log, road, title, _, _, _ = _load_run(run_dir, run)
+    rec = RunRecord.load(run_dir, run)
+    log, road, title = rec.log, rec.road, rec.title
     if fmt == "sumo":
         from platoonlc.traffic.sumo import export_sumo
 

@@ -29,7 +29,8 @@ from platoonlc.config import Config
 from platoonlc.errors import ConfigError, PlatoonLCWarning
 from platoonlc.experiment.store import ResultStore, pack_inputs
 from platoonlc.scenarios.scene import Scene
-from platoonlc.simulation.tracks import run_file_name, write_parquet
+from platoonlc.simulation.record import SAVED, RunRecord, run_file_name
+from platoonlc.simulation.tracks import write_parquet
 
 BACKENDS = ("local", "ray")
 #: How long ``check_ray_address`` waits for a cluster to answer [s].
@@ -67,7 +68,6 @@ def run_job(scene_dict: dict, strategy: str, cfg: Config,
     trajectories as Parquet bytes (:mod:`platoonlc.simulation.tracks`; the parent writes
     them)."""
     from platoonlc.simulation.simulator import simulate
-    from platoonlc.simulation.tracks import parquet_bytes, run_meta
 
     scene = Scene.from_dict(scene_dict)
     try:
@@ -83,9 +83,8 @@ def run_job(scene_dict: dict, strategy: str, cfg: Config,
     tracks = None
     if save_trajectories:
         s = result.summary
-        tracks = parquet_bytes(result.log, run_meta(scene.road(cfg.road),
-                                                    f"{scene.id}: {strategy}", s.facilitator,
-                                                    s.completion_time_s))
+        tracks = RunRecord(result.log, scene.road(cfg.road), f"{scene.id}: {strategy}",
+                           s.facilitator, s.completion_time_s).parquet()
     return result.summary.to_dict(), pack_inputs(result.cav_inputs), tracks
 
 
@@ -99,8 +98,6 @@ def fingerprint(scenes: list[Scene], cfg: Config) -> str:
     return h.hexdigest()
 
 
-#: The folder of a benchmark's per-run Parquet files (--save-trajectories).
-TRAJECTORIES = "trajectories"
 
 #: Error message of the runs in flight when a worker process died.
 WORKER_DIED = "its worker process died (killed by the operating system, e.g. out of memory)"
@@ -292,7 +289,7 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
                   save_trajectories: bool = False) -> ResultStore:
     """Run every missing (scene, strategy) pair and store it; returns the open store. With
     ``save_trajectories`` every run's trajectories go to ``out/trajectories/`` as Parquet
-    (:func:`platoonlc.simulation.tracks.run_file_name`)."""
+    (:func:`platoonlc.simulation.record.run_file_name`)."""
     if backend not in BACKENDS:
         raise ConfigError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if workers < 1:
@@ -324,12 +321,12 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
                        show=show_progress, smoothing=0.05)
 
     if save_trajectories:
-        (out / TRAJECTORIES).mkdir(exist_ok=True)
+        (out / SAVED).mkdir(exist_ok=True)
 
     def on_done(job: Job, result: tuple) -> None:
         summary, inputs, tracks = result
         if tracks is not None:  # before the row: a stored run always has its file
-            write_parquet(out / TRAJECTORIES / run_file_name(scenes[job.index].id,
+            write_parquet(out / SAVED / run_file_name(scenes[job.index].id,
                                                              job.strategy), tracks)
         store.add(job.index, scenes[job.index].id, job.strategy, summary, inputs)
         bar.update(1)

@@ -1,7 +1,8 @@
 """A run's trajectories as one Parquet file (typed columns, the columns of
 ``trajectories.csv``), self-describing: its schema metadata holds what a replay needs (the
-road, the title, the facilitator, the completion time). ``benchmark --save-trajectories``
-writes one per run; ``replay`` and ``animate`` read them."""
+road, the title, the facilitator, the completion time; :meth:`RunRecord.meta
+<platoonlc.simulation.record.RunRecord.meta>`). ``benchmark --save-trajectories`` writes
+one per run; :class:`~platoonlc.simulation.record.RunRecord` reads them."""
 
 from __future__ import annotations
 
@@ -15,20 +16,11 @@ import pyarrow.parquet as pq
 
 from platoonlc.errors import DataError
 from platoonlc.fileio import atomic_path
-from platoonlc.models.road import Road
 
 #: the schema metadata key of the replay information
 META_KEY = b"platoonlc"
 #: the Parquet codec (zstd packs a 25-s run to a few hundred kB)
 CODEC = "zstd"
-
-
-def run_meta(road: Road, title: str, facilitator: int | None,
-             completion_s: float | None) -> dict:
-    """What a replay needs beside the log."""
-    return {"road": {"lane_width": road.lane_width, "curvature": road.curvature,
-                     "target_side": road.target_side},
-            "title": title, "facilitator": facilitator, "completion_s": completion_s}
 
 
 def parquet_bytes(log: pd.DataFrame, meta: dict) -> bytes:
@@ -57,15 +49,3 @@ def read_parquet(path: Path) -> tuple[pd.DataFrame, dict]:
     if raw is None:
         raise DataError(f"{path}: a Parquet file without platoonlc's run information")
     return table.to_pandas(), json.loads(raw)
-
-
-def road_of(fields: dict) -> Road:
-    """The road of a run from its fields (``meta["road"]``, or a summary's
-    ``config["road"]``)."""
-    return Road(**fields)
-
-
-def run_file_name(scene_id: str, strategy: str) -> str:
-    """The file name of a run's trajectories in a benchmark's ``trajectories/`` folder."""
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in scene_id)
-    return f"{safe}__{strategy.replace(':', '-')}.parquet"

@@ -109,14 +109,6 @@ def write_replay(path: Path, data: dict) -> None:
     write_text_atomic(path, _page().replace("__TITLE__", title).replace("__DATA__", blob))
 
 
-def load_plans(path: Path) -> dict | None:
-    """The plans a run recorded (``plans.npz``: one array per CAV), or None."""
-    if not path.is_file():
-        return None
-    with np.load(path) as z:
-        return {int(k.split("_")[1]): z[k] for k in z.files}
-
-
 def _page() -> str:
     """The page template (``replay.html`` beside this module; ``__TITLE__`` and
     ``__DATA__`` are filled in)."""
