@@ -25,12 +25,16 @@ quintic path of :data:`LC_RECONSTRUCTED_S` centred on that frame (a human lane c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from platoonlc.errors import DataError, SceneError
+from platoonlc.errors import ConfigError, DataError, SceneError
 from platoonlc.scenarios.ngsim import FRAME_S, Trajectories
 from platoonlc.traffic.human import quintic
+
+if TYPE_CHECKING:
+    from platoonlc.scenarios.scene import Scene
 
 #: Frames per stored sample (2: every 0.2 s; a replay interpolates linearly between them).
 SAMPLE_FRAMES = 2
@@ -240,3 +244,12 @@ def _reconstructed(by_lane: np.ndarray) -> np.ndarray:
     # A change under way at the start begins at the scene's lane centre (blended in).
     ramp = np.clip(1.0 - np.arange(by_lane.size) / SMOOTH_FRAMES, 0.0, 1.0)
     return out + (by_lane[0] - out[0]) * ramp
+
+
+def require_tracks(scene: Scene, npc: str) -> None:
+    """ConfigError unless ``scene`` has the recorded tracks that ``traffic.npc`` = ``npc``
+    needs (every mode but ``model`` replays them)."""
+    if npc != "model" and scene.recorded is None:
+        raise ConfigError(f"--npc {npc} replays the recorded tracks of an NGSIM scene; scene "
+                          f"{scene.id} has none (write scenes with their tracks: `platoonlc "
+                          f"scenes --source ngsim --recorded`)")

@@ -22,6 +22,7 @@ from platoonlc.models import geometry
 from platoonlc.models.plant import Plant
 from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.mpc import Mode
+from platoonlc.scenarios.recorded import require_tracks
 from platoonlc.scenarios.scene import Scene
 from platoonlc.simulation.comfort import comfort_stats
 from platoonlc.simulation.metrics import RunSummary, summarise
@@ -433,15 +434,6 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     row_of = {v.id: r for r, v in enumerate(scene.vehicles) if v.role == "npc"}
     rows = np.array([row_of[i] for i in scene.recorded.ids], int)
     return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
-
-
-def require_tracks(scene: Scene, npc: str) -> None:
-    """ConfigError unless ``scene`` has the recorded tracks that ``traffic.npc`` = ``npc``
-    needs (every mode but ``model`` replays them)."""
-    if npc != "model" and scene.recorded is None:
-        raise ConfigError(f"--npc {npc} replays the recorded tracks of an NGSIM scene; scene "
-                          f"{scene.id} has none (write scenes with their tracks: `platoonlc "
-                          f"scenes --source ngsim --recorded`)")
 
 
 #: A collision within this long after the front vehicle's body began to enter the lane
