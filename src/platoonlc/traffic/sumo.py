@@ -292,6 +292,9 @@ class SumoTraffic(TrafficModel):
                   str(self.dir / "scene.rou.xml"), "--step-length", f"{self.dt}",
                   "--begin", "0", "--seed", str(seed), "--no-step-log", "true",
                   "--no-warnings", "true", "--collision.action", "warn",
+                  # a collision is a contact, as the project counts it (SUMO's default
+                  # also counts a gap below its car-following model's share of minGap)
+                  "--collision.mingap-factor", "0",
                   "--collision.check-junctions", "false", *lateral,
                   "--default.action-step-length", f"{self.dt}"])
         self.version = ls.getVersion()[1]
