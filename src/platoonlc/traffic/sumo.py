@@ -66,13 +66,13 @@ SPEED_LIMIT_FACTOR = 1.5
 #: far above a car's, so that SUMO follows the CAV's own sideways motion within a step
 #: and never limits it.
 CAV_LAT_SPEED = 20.0
+CAV_LAT_ACCEL = 400.0
 #: A CAV's maxSpeed in SUMO over the road's speed limit [-]: SUMO never caps the speed the
 #: project hands it.
 CAV_SPEED_FACTOR = 2.0
 #: Added to a vehicle's maxSpeed above the speed it starts at [m/s] (the route file's
 #: four decimals).
 SPEED_ROUNDING = 1e-3
-CAV_LAT_ACCEL = 400.0
 #: Under SL2015, the share of a CAV's arc-length error between SUMO and the project that
 #: its SUMO speed takes out in one step [-]: all of it would pass SUMO's centimetre
 #: rounding on a curved edge's polygon into its speed as a jitter of tenths of a m/s.
@@ -95,18 +95,13 @@ def _sumo():
 
 
 def _vtype(vid: str, length: float, width: float, cf: str, d: dict, max_brake: float,
-           v0: float, is_cav: bool, lc_model: str, limit: float, v_start: float) -> str:
-    """A vType element: the body, and for an NPC its driver's parameters. A driver's
-    desired speed ``v0`` [m/s] is its speed factor on the road's speed limit ``limit``
-    (SUMO drives at min(maxSpeed, factor x limit)); its maxSpeed, the car's own, is at
-    least the speed ``v_start`` it starts at (SUMO refuses a vehicle that starts above
-    it: a synthetic scene's driver may start faster than it wants to go). Under SL2015 a
+           max_speed: float, speed_factor: float, is_cav: bool, lc_model: str) -> str:
+    """A vType element: the body, its maxSpeed [m/s] and speed factor [-]
+    (:meth:`SumoTraffic._speeds`), and for an NPC its driver's parameters. Under SL2015 a
     CAV may move sideways as fast as its planner does (:data:`CAV_LAT_SPEED`,
     :data:`CAV_LAT_ACCEL`)."""
-    top = max(v0, v_start, 0.1) if not is_cav else CAV_SPEED_FACTOR * max(limit, v_start)
     attrs = {"id": vid, "length": f"{length:.4f}", "width": f"{width:.4f}",
-             "maxSpeed": f"{top:.4f}",
-             "speedFactor": f"{(max(v0, 0.1) if not is_cav else top) / limit:.6f}",
+             "maxSpeed": f"{max_speed:.4f}", "speedFactor": f"{speed_factor:.6f}",
              "carFollowModel": cf,
              "accel": f"{d['a']:.4f}", "decel": f"{d['b']:.4f}",
              "emergencyDecel": f"{max_brake:.4f}", "apparentDecel": f"{d['b']:.4f}",
@@ -177,6 +172,22 @@ class SumoRoad:
         r = math.copysign(math.hypot(dx, dy), radius)
         theta = math.atan2(dx / r, -dy / r)
         return theta * radius - self.x0, radius - r, theta
+
+    def bumper(self, s: float, e_y: float, e_psi: float,
+               half: float) -> tuple[float, float, float]:
+        """SUMO's pose of a vehicle whose centre is at (``s``, ``e_y``) [m], heading
+        ``e_psi`` [rad] off the road, ``half`` [m] its half length: its front bumper's
+        (x, y) [m] and SUMO's angle [deg, clockwise from north]."""
+        (x, y), theta = self.xy(s, e_y)
+        h = theta + e_psi
+        return x + half * math.cos(h), y + half * math.sin(h), 90.0 - math.degrees(h)
+
+    def pose(self, x: float, y: float, angle: float,
+             half: float) -> tuple[float, float, float]:
+        """The inverse of :meth:`bumper`: (s [m], e_y [m], e_psi [rad]) of the centre."""
+        h = math.radians(90.0 - angle)
+        s, e_y, theta = self.frenet(x - half * math.cos(h), y - half * math.sin(h))
+        return s, e_y, math.remainder(h - theta, math.tau)
 
     def write_network(self, path: Path, netconvert: Path) -> Path:
         """The network ``path`` (``.net.xml``) by netconvert from plain XML written beside
@@ -256,18 +267,20 @@ class SumoTraffic(TrafficModel):
         sc = self.sc
         self.road.write_network(self.dir / "road.net.xml", home / "bin" / "netconvert")
         types, vehicles = [], []
-        #: each NPC's speed factor (its v0 over the speed limit): set again once it is
-        #: inserted, since SUMO raises the factor of a vehicle that starts faster
-        self._speed_factor = {self.ids[r]: max(float(drivers.v0[r]), 0.1) / self.road.speed
-                              for r in self.npc_rows}
+        #: each NPC's speed factor: set again once it is inserted, since SUMO raises the
+        #: factor of a vehicle that starts faster
+        self._speed_factor = {}
         for r in range(sc.is_cav.size):
             d = {k: float(getattr(drivers, k)[r]) for k in ("a", "b", "s0", "T")}
             d["delta"] = drivers.delta
             # departSpeed: in SUMO's units along the lane (the OL's arc; docstring).
             speed = max(v[r], 0.0) / (1 - self.road.kappa * sc.home[r])
-            types.append(_vtype(f"t{r}", sc.length[r], sc.width[r], cf, d, max_brake,
-                                float(drivers.v0[r]), bool(sc.is_cav[r]), self.lc_model,
-                                self.road.speed, speed + SPEED_ROUNDING))
+            top, factor = self._speeds(float(drivers.v0[r]), speed + SPEED_ROUNDING,
+                                       bool(sc.is_cav[r]))
+            if not sc.is_cav[r]:
+                self._speed_factor[self.ids[r]] = factor
+            types.append(_vtype(f"t{r}", sc.length[r], sc.width[r], cf, d, max_brake, top,
+                                factor, bool(sc.is_cav[r]), self.lc_model))
             # departPos: the front bumper's distance along its own lane's arc.
             front = ((self.road.x0 + s[r]) * (1 - self.road.kappa * sc.home[r])
                      + 0.5 * sc.length[r])
@@ -278,6 +291,19 @@ class SumoTraffic(TrafficModel):
         (self.dir / "scene.rou.xml").write_text(
             "<routes>\n" + "\n".join(types) + f'\n<route id="r" edges="{EDGE}"/>\n'
             + "\n".join(vehicles) + "\n</routes>\n")
+
+    def _speeds(self, v0: float, v_start: float, is_cav: bool) -> tuple[float, float]:
+        """(maxSpeed [m/s], speed factor [-]) of a vehicle: a driver's desired speed ``v0``
+        is its speed factor on the road's speed limit (SUMO drives at min(maxSpeed, factor
+        x limit)), and its maxSpeed, the car's own, is at least the speed ``v_start`` it
+        starts at (SUMO refuses a vehicle that starts above it: a synthetic scene's driver
+        may start faster than it wants to go). A CAV's never caps it
+        (:data:`CAV_SPEED_FACTOR`)."""
+        limit = self.road.speed
+        if is_cav:
+            top = CAV_SPEED_FACTOR * max(limit, v_start)
+            return top, top / limit
+        return max(v0, v_start, 0.1), max(v0, 0.1) / limit
 
     def _start(self, seed: int, lc_duration: float) -> None:
         ls = self.ls
@@ -321,15 +347,8 @@ class SumoTraffic(TrafficModel):
         half = 0.5 * sc.length
         if self.sublanes:
             self._drive_cavs(z, half)
-        for r in self.cav_rows if not self.sublanes else ():
-            (x, y), theta = self.road.xy(z[0][r], z[1][r])
-            h = theta + z[2][r]
-            ls.vehicle.moveToXY(self.ids[r], EDGE, -1, x + half[r] * math.cos(h),
-                                y + half[r] * math.sin(h), 90.0 - math.degrees(h),
-                                keepRoute=1)
-            # in SUMO's units along the lane (the OL's arc): the module docstring
-            ls.vehicle.setSpeed(self.ids[r], max(float(z[3][r]), 0.0)
-                                / (1 - self.road.kappa * float(z[1][r])))
+        else:
+            self._place_cavs(z, half)
         ls.simulationStep()
         self.sumo_collisions.update(tuple(sorted((c.collider, c.victim)))
                                     for c in ls.simulation.getCollisions())
@@ -342,15 +361,12 @@ class SumoTraffic(TrafficModel):
             if got is None:  # left the road: on at its speed (the road is long enough)
                 s1[r] = z[0][r] + self.dt * z[3][r]
                 continue
-            (xf, yf), speed = got[tc.VAR_POSITION], got[tc.VAR_SPEED]
-            h = math.radians(90.0 - got[tc.VAR_ANGLE])
-            s1[r], y1[r], theta = self.road.frenet(xf - half[r] * math.cos(h),
-                                                   yf - half[r] * math.sin(h))
+            s1[r], y1[r], psi1[r] = self.road.pose(*got[tc.VAR_POSITION], got[tc.VAR_ANGLE],
+                                                   half[r])
             # SUMO gives every lane of an edge the edge's length (here the OL's arc) and
             # measures speeds along it: off the OL's radius the motion is (1 - kappa e_y)
             # times the speed it reports.
-            psi1[r] = math.remainder(h - theta, math.tau)
-            v1[r] = speed * (1 - self.road.kappa * y1[r])
+            v1[r] = got[tc.VAR_SPEED] * (1 - self.road.kappa * y1[r])
             lane1[r] = got[tc.VAR_LANE_INDEX]
         self._lane_changes(t, z, lane1)
         self.lane = lane1
@@ -359,6 +375,16 @@ class SumoTraffic(TrafficModel):
         steer = np.arctan(sc.wheelbase * (psi1 - z[2]) / (np.maximum(z[3], 1.0) * self.dt))
         self._next = (s1, y1, psi1, v1)
         return a, steer
+
+    def _place_cavs(self, z, half) -> None:
+        """Under LC2013: each CAV is placed where it is (``moveToXY`` at its front bumper)
+        with its speed, in SUMO's units along the lane (the OL's arc; module docstring)."""
+        ls, road = self.ls, self.road
+        for r in self.cav_rows:
+            x, y, angle = road.bumper(z[0][r], z[1][r], z[2][r], half[r])
+            ls.vehicle.moveToXY(self.ids[r], EDGE, -1, x, y, angle, keepRoute=1)
+            ls.vehicle.setSpeed(self.ids[r], max(float(z[3][r]), 0.0)
+                                / (1 - road.kappa * float(z[1][r])))
 
     def _drive_cavs(self, z, half) -> None:
         """Under SL2015: each CAV is driven in SUMO, not placed, so that SUMO's drivers see
@@ -376,10 +402,7 @@ class SumoTraffic(TrafficModel):
             got = res.get(self.ids[r])
             if got is None:  # not on the road (the road is long enough: never in a run)
                 continue
-            (xf, yf) = got[tc.VAR_POSITION]
-            h = math.radians(90.0 - got[tc.VAR_ANGLE])
-            s_sumo, y_sumo, _ = road.frenet(xf - half[r] * math.cos(h),
-                                            yf - half[r] * math.sin(h))
+            s_sumo, y_sumo, _ = road.pose(*got[tc.VAR_POSITION], got[tc.VAR_ANGLE], half[r])
             s, y, psi, v = (float(z[k][r]) for k in range(4))
             ds = v * math.cos(psi) / (1.0 - road.kappa * y)
             dy = v * math.sin(psi)
@@ -467,11 +490,9 @@ def export_sumo(log, road, title: str, out: Path) -> tuple[int, Path]:
     for t, step in log.assign(half=half).groupby("t", sort=True):
         lines.append(f'  <timestep time="{t:.3f}">')
         for r in step.itertuples(index=False):
-            (x, y), theta = road_s.xy(r.s, r.e_y)
-            h = theta + r.e_psi
-            lines.append(f'    <vehicle id="{r.vehicle_id}" x="{x + r.half * math.cos(h):.3f}" '
-                         f'y="{y + r.half * math.sin(h):.3f}" '
-                         f'angle="{(90.0 - math.degrees(h)) % 360.0:.3f}" '
+            x, y, angle = road_s.bumper(r.s, r.e_y, r.e_psi, r.half)
+            lines.append(f'    <vehicle id="{r.vehicle_id}" x="{x:.3f}" y="{y:.3f}" '
+                         f'angle="{angle % 360.0:.3f}" '
                          f'speed="{r.v:.3f}" type="t{r.vehicle_id}"/>')
         lines.append("  </timestep>")
     lines.append("</fcd-export>")
