@@ -165,16 +165,19 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
     road = scene.road(cfg.road)
     summary = result.summary.to_dict()
     summary["config"] = cfg.replace(road=road).to_dict()  # the run's road: the scene's side
-    title = f"{scene.id}: {strategy}"
-    RunRecord(result.log, road, title, result.summary.facilitator,
-              result.summary.completion_time_s, result.plans).write(out, summary)
-    plot_states(result.log, out / "states.png", title)
-    plot_snapshots(result.log, road, out / "snapshots.png",
-                   result.summary.completion_time_s, title)
-    write_replay(out / "replay.html", replay_data(
-        result.log, road, title, result.summary.facilitator,
-        result.summary.completion_time_s, result.plans))
+    rec = RunRecord(result.log, road, f"{scene.id}: {strategy}", result.summary.facilitator,
+                    result.summary.completion_time_s, result.plans)
+    rec.write(out, summary)
+    plot_states(rec.log, out / "states.png", rec.title)
+    plot_snapshots(rec.log, rec.road, out / "snapshots.png", rec.completion_time_s, rec.title)
+    _write_replay(out / "replay.html", rec)
     return result
+
+
+def _write_replay(path: Path, rec: RunRecord) -> None:
+    """The replay page of a run's record."""
+    write_replay(path, replay_data(rec.log, rec.road, rec.title, rec.facilitator,
+                                   rec.completion_time_s, rec.plans))
 
 
 def comparison_table(results: dict[str, RunResult]) -> str:
@@ -641,8 +644,7 @@ def replay_cmd(run_dir: Path, run: str | None, out: Path | None) -> None:
     if out is None:
         out = run_dir / ("replay.html" if run is None else
                          "replay-" + run.replace(":", "__").replace("/", "_") + ".html")
-    write_replay(out, replay_data(rec.log, rec.road, rec.title, rec.facilitator,
-                                  rec.completion_time_s, rec.plans))
+    _write_replay(out, rec)
     click.echo(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
 
 

@@ -98,7 +98,6 @@ def fingerprint(scenes: list[Scene], cfg: Config) -> str:
     return h.hexdigest()
 
 
-
 #: Error message of the runs in flight when a worker process died.
 WORKER_DIED = "its worker process died (killed by the operating system, e.g. out of memory)"
 
@@ -326,8 +325,8 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     def on_done(job: Job, result: tuple) -> None:
         summary, inputs, tracks = result
         if tracks is not None:  # before the row: a stored run always has its file
-            write_parquet(out / SAVED / run_file_name(scenes[job.index].id,
-                                                             job.strategy), tracks)
+            write_parquet(out / SAVED / run_file_name(scenes[job.index].id, job.strategy),
+                          tracks)
         store.add(job.index, scenes[job.index].id, job.strategy, summary, inputs)
         bar.update(1)
 
