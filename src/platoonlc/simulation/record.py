@@ -14,7 +14,7 @@ from the record (:mod:`platoonlc.viz`). A benchmark run saved with
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -87,10 +87,7 @@ class RunRecord:
 
     def meta(self) -> dict:
         """The record beside the log, as a saved run's Parquet metadata."""
-        road = self.road
-        return {"road": {"lane_width": road.lane_width, "curvature": road.curvature,
-                         "target_side": road.target_side},
-                "title": self.title, "facilitator": self.facilitator,
+        return {"road": asdict(self.road), "title": self.title, "facilitator": self.facilitator,
                 "completion_time_s": self.completion_time_s}
 
     def parquet(self) -> bytes:
