@@ -212,3 +212,25 @@ def test_the_brake_release_known_answer():
     assert release_step(-2.0, 5.0, DT, 0.1) == 0.1
     assert release_step(0.5, 0.1, DT, 0.1) == 0.1  # not braking
     assert release_step(-1.0, 0.0, DT, 0.1) == pytest.approx(STOP_RELEASE_MARGIN * 1.0)
+
+
+def test_a_car_that_must_stop_with_its_wheels_turned_can_keep_its_lateral_funnel():
+    # After an aborted lane change (synthetic-0114 under SUMO's Krauss drivers): 0.83 m
+    # beyond the OL centre, wheels at 0.32 rad, 3.2 m/s, a leader standing 10 m ahead.
+    # The funnel's turn-back rollout brakes as a plan may (the smooth stop, at the rollout's
+    # own speed), so its e_y bound is within the plan's reach; a rollout that stood still
+    # at once bounded e_y a few millimetres tighter than any plan could stay, and every
+    # solve failed while the CAV drifted towards the TL on its old plan.
+    p = planner()
+    z, u = np.array([0.0, 0.83, -0.01, 3.2]), np.array([1.0, 0.316])
+    lay = p._lay
+    x0 = np.concatenate([z, u, [0.0], [-0.0075]])
+    w = np.empty(lay.nw)
+    w[p._xi], w[p._ui] = p._rollout(x0, np.zeros(N), DT, None)
+    acc = w[p._ui[:, 0]]
+    jerk = PHYS.vehicle.da_max  # the brake release bound [m/s^3]
+    assert w[p._xi[-1, 3]] < 0.5  # the rollout brakes to walking pace within the horizon
+    assert np.all(np.abs(np.diff(np.r_[u[0], acc])) <= jerk * DT + 1e-9)
+    res = p.solve(request(z, u, Mode.LK, 0.0, 7.7, front_ub=np.full(N + 1, 10.0),
+                          ddelta_prev=-0.0075))
+    assert res.success, res.status

@@ -230,7 +230,8 @@ class MPCPlanner:
         return w
 
     def _funnel(self, x0: np.ndarray, kappa: np.ndarray, ey_lb: float,
-                ey_ub: float, lat=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                ey_ub: float, lat=None,
+                a_lo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Bounds of e_psi_k and e_y_k, k = 1..N, in LK and GR: (psi_max, ey_lo, ey_hi), a
         funnel from the CAV's current state into the lane and down to ``heading_max``.
 
@@ -247,27 +248,35 @@ class MPCPlanner:
         horizon. There is no margin on top: a margin would let a plan that rides the bound
         move it by that much at every step. (A heading bound that only widened with the
         current heading let a CAV that must slow faster than a_min keep "braking" by
-        weaving, forward speed being v cos e_psi.)
+        weaving, forward speed being v cos e_psi.) ``a_lo`` is the plan's own lower bound
+        on a_k (the smooth stop's floor, :meth:`_smooth_stop`): the rollouts brake no
+        harder, since a rollout slower than any plan can be turns back within less road
+        sideways than any plan can, and its funnel would be out of the plan's reach.
         """
         hmax = self.pp.heading_max
-        slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax, lat)
-        fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED, lat)
+        slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax, lat, a_lo)
+        fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED, lat, a_lo)
         ey = fast[1:, 1]
         return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
 
     def _rollout(self, x0: np.ndarray, kappa: np.ndarray, t_return: float,
-                 settled: float | None, lat=None) -> tuple[np.ndarray, np.ndarray]:
+                 settled: float | None, lat=None,
+                 a_lo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(states (N+1, NX), inputs (N, NU)) of the model driven from ``x0`` by a steering
         law that returns the heading to 0 with time constant ``t_return`` [s] (one step:
         as fast as the steering allows), at the rate limits, braking towards a_min at the
-        rate limit (the lowest speed, hence the least yaw authority, the CAV can have). With
+        rate limit (the lowest speed, hence the least yaw authority, the CAV can have), no
+        harder than ``a_lo`` [m/s^2] per stage (the plan's own floor) where given, and with
+        planner.smooth_stop easing off into the stop as a plan must (|a| <= (v - v_min) j /
+        |a_min| at the rollout's own speed; a rollout that stood still at once broke the
+        jerk bound, and its funnel was a few millimetres out of any plan's reach). With
         ``settled`` [rad] it stops once the steering is no longer rate-limited and
         |e_psi| <= settled, and the later rows repeat the last state. ``lat`` is the
         (bound on |delta_k|, bound on its rate) per stage of the lateral limits
         (:meth:`_lateral_arrays`), the same the solve then imposes, or None."""
         vp, pp, n = self.vp, self.pp, self.n
         dt, wb = pp.dt, vp.wheelbase
-        da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+        da_lo, da_hi, dd_lo, dd_hi = vp.step_rate_bounds(dt)
         xs = np.empty((n + 1, self._lay.nx))
         us = np.zeros((n, NU))
         xs[0] = x0
@@ -275,6 +284,9 @@ class MPCPlanner:
         acc, delta = float(x0[4]), float(x0[5])
         q = vp.steer_accel_step(dt)
         change = float(x0[DDELTA_PREV]) if self._accel else 0.0
+        jerk = da_hi / dt  # the bound the brakes are released at (as in _smooth_stop)
+        stop_time = (-vp.a_min / jerk if self.pp.smooth_stop and np.isfinite(jerk)
+                     and jerk > 0 else 0.0)
         for k in range(n):
             kap = float(kappa[k])
             _, y, h, v = z
@@ -294,7 +306,10 @@ class MPCPlanner:
                                              r_lo, r_hi, q)
             else:
                 delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
-            acc = max(acc + da_lo, vp.a_min)
+            acc = max(acc + da_lo, vp.a_min if a_lo is None else float(a_lo[k]))
+            if stop_time > 0.0:
+                # the smooth stop at its own speed: the plan cannot stop more abruptly
+                acc = max(acc, -max(v - vp.v_min, 0.0) / stop_time)
             if v + acc * dt < vp.v_min:
                 acc = min((vp.v_min - v) / dt, 0.0)
             z = euler_step(z, (acc, delta), kap, dt, vp.l_f, vp.l_r, lib=math)
@@ -375,11 +390,7 @@ class MPCPlanner:
         v_stage = np.maximum(w0[xi[:-1, 3]], x0[3])
         steer_lim = (self._lateral_arrays(x0, v_stage)
                      if self.vp.lateral_limited or self._accel else None)
-        if req.mode is not Mode.LC:
-            psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
-                                                                   req.ey_ub, steer_lim)
-            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
-        else:
+        if req.mode is Mode.LC:
             lbx[xi[1:, 1]] = min(req.ey_lb, x0[1])
             ubx[xi[1:, 1]] = max(req.ey_ub, x0[1])
             lbx[xi[n, 1]] = ubx[xi[n, 1]] = req.y_des
@@ -413,6 +424,11 @@ class MPCPlanner:
             self._smooth_stop(x0, v_stage, lbx, ubg)
         retry = None
         if req.mode is not Mode.LC:
+            # After the input bounds: the funnel's rollouts keep them (a_lo, steer_lim).
+            a_lo = lbx[self._ui[:, 0]]
+            psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
+                                                                   req.ey_ub, steer_lim, a_lo)
+            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
             # The turn-back rollout rides the funnel, so a QP linearised along it is
             # feasible; linearised elsewhere the funnel can be out of the QP's reach. Start
             # from it if the warm start leaves the funnel, else keep it for a retry.
@@ -421,7 +437,7 @@ class MPCPlanner:
             def retry() -> np.ndarray:
                 w = np.empty_like(w0)
                 w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None,
-                                                   steer_lim)
+                                                   steer_lim, a_lo)
                 return w
 
             if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
