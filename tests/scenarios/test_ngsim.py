@@ -136,6 +136,18 @@ def test_non_numeric_cell_names_line_and_column(tmp_path):
         read_ngsim(path)
 
 
+@pytest.mark.parametrize("cell", ["", "nan", "NaN"])
+def test_an_empty_or_nan_cell_names_line_and_column(tmp_path, cell):
+    path = write_site_csv(tmp_path / "gap.csv")
+    lines = path.read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[SITE_COLUMNS.index("Local_Y")] = cell
+    lines[2] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"gap.csv:3: column Local_Y: empty cell \(or NaN\)$"):
+        read_ngsim(path)
+
+
 def test_duplicated_vehicle_frame_rows(tmp_path):
     path = write_site_csv(tmp_path / "dup.csv", ROWS + [ROWS[1]])
     with pytest.raises(DataError, match=r"dup.csv:7: duplicated row for vehicle 2 in frame "

@@ -300,7 +300,7 @@ def _check_numeric(chunk: pd.DataFrame, path: Path, lines: np.ndarray) -> pd.Dat
             continue
         nan = np.flatnonzero(chunk[col].isna().to_numpy())
         if nan.size:
-            raise DataError(f"{path}:{lines[int(nan[0])]}: column {col}: empty cell")
+            raise DataError(f"{path}:{lines[int(nan[0])]}: column {col}: empty cell (or NaN)")
     return chunk
 
 
