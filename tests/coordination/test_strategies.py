@@ -44,20 +44,20 @@ def test_gap_target_of_the_facilitator_is_the_nearer_leader_in_either_lane():
     # Facilitator in the TL; NPC 3 ahead in the OL at 125 m, NPC 4 ahead in the TL at 140 m.
     snap = snapshot([(100.0, TL, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)],
                     [(125.0, 0.0, 9.0), (140.0, TL, 9.0), (70.0, TL, 9.0)])
-    ref, d_des = coord.gap_target(f, snap, prediction(coord, snap))
+    ref, d_des = coord.requests.gap_target(f, snap, prediction(coord, snap))
     assert ref == 3
     m = CFG.coordination.facilitator_margin / 3
-    expected = coord._front_offset + float(d_safe(CFG.perception.d_gap, L_CAR, L_NPC)) + m
+    expected = coord.front_offset + float(d_safe(CFG.perception.d_gap, L_CAR, L_NPC)) + m
     assert d_des == pytest.approx(expected)
     assert d_des == pytest.approx(3 * (CFG.perception.d_gap + L_CAR) + 3 * m, abs=0.05)
     # Every other CAV regulates its gap to the facilitator, at its own slot.
     for b in coord.agents[1:]:
-        assert coord.gap_target(b, snap, prediction(coord, snap)) == (0, coord.slot_offset[
+        assert coord.requests.gap_target(b, snap, prediction(coord, snap)) == (0, coord.slot_offset[
             b.index])
     # No NPC ahead in either lane: no reference.
     alone = snapshot([(100.0, TL, 10.0), (93.0, 0.0, 10.0), (86.0, 0.0, 10.0)],
                      [(70.0, TL, 9.0)])
-    assert coord.gap_target(f, alone, prediction(coord, alone)) == (-1, 0.0)
+    assert coord.requests.gap_target(f, alone, prediction(coord, alone)) == (-1, 0.0)
 
 
 def test_r_satisfied_within_the_slot_tolerance():
@@ -78,9 +78,9 @@ def test_virtual_vehicles_of_a_group_enter_each_others_tl_constraints():
     c2 = coord.agents[1]
     # Alone, CAV 2 sees only the NPC in the TL; changing with CAVs 1 and 3, their virtual
     # vehicles (projections onto the TL) bound its lane change too.
-    assert list(coord._tl_occupants(c2, snap, pred, set())) == [3]
-    assert sorted(coord._tl_occupants(c2, snap, pred, {1, 2, 3})) == [0, 2, 3]
-    req = coord._request(c2, Mode.LC, snap, pred, {1, 2, 3})
+    assert list(coord.requests.tl_occupants(c2, snap, pred, set())) == [3]
+    assert sorted(coord.requests.tl_occupants(c2, snap, pred, {1, 2, 3})) == [0, 2, 3]
+    req = coord.requests.request(c2, Mode.LC, snap, pred, {1, 2, 3})
     ds = float(d_safe(CFG.perception.d_gap, L_CAR, L_CAR))
     assert req.tl_ub[0] == pytest.approx(100.0 - ds)  # CAV 1 ahead
     assert req.tl_lb[0] == pytest.approx(86.0 + ds)  # CAV 3 behind
@@ -181,7 +181,7 @@ def test_the_front_set_covers_the_band_the_previous_plan_sweeps():
             inputs=np.zeros((N, 2)), slack=np.zeros(N), cost=0.0, solve_ms=0.0,
             status="ok", iterations=1, w=None)
         c2.plan_age = 0
-        return coord._request(c2, Mode.LK, snap, prediction(coord, snap)).front_ub[1]
+        return coord.requests.request(c2, Mode.LK, snap, prediction(coord, snap)).front_ub[1]
 
     own_lane_only = CFG.replace(coordination=dataclasses.replace(CFG.coordination,
                                                                  front_over_plan=False))
@@ -315,7 +315,7 @@ def test_a_merging_follower_keeps_its_slot_only_with_lc_keeps_slot(keep):
     c2.mode = Mode.LC
     snap = snapshot([(100.0, TL, 10.0), (120.0, 0.0, 10.0), (80.0, 0.0, 10.0)], [])
     pred = prediction(coord, snap)
-    req = coord._request(c2, Mode.LC, snap, pred)
+    req = coord.requests.request(c2, Mode.LC, snap, pred)
     if keep:
         np.testing.assert_allclose(req.s_ref, pred.s[0])
         assert req.d_des == coord.slot_offset[2] < 0
@@ -323,11 +323,11 @@ def test_a_merging_follower_keeps_its_slot_only_with_lc_keeps_slot(keep):
         assert req.s_ref is None and req.d_des == 0.0
     # Changing lanes with the whole platoon at once, nobody keeps a slot.
     c2.lc_with_platoon = True
-    assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
+    assert coord.requests.request(c2, Mode.LC, snap, pred).s_ref is None
     c2.lc_with_platoon = False
     # The facilitator is not in the TL yet: nobody's slot to keep.
     f.in_tl, f.mode = False, Mode.LK
-    assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
+    assert coord.requests.request(c2, Mode.LC, snap, pred).s_ref is None
 
 
 @pytest.mark.parametrize("from_crossing", [True, False])
@@ -349,9 +349,9 @@ def test_the_sequence_goes_on_once_the_facilitator_has_crossed(from_crossing):
     pred = prediction(coord, snap)
     assert coord.crossed(f, snap)
     assert coord.committed(f, snap) is from_crossing
-    req = coord._request(f, Mode.LC, snap, pred)
+    req = coord.requests.request(f, Mode.LC, snap, pred)
     if from_crossing:
-        ref, gap = coord.gap_target(f, snap, pred)
+        ref, gap = coord.requests.gap_target(f, snap, pred)
         assert ref == 3
         np.testing.assert_allclose(req.s_ref, pred.s[3])
         assert req.d_des == gap and req.v_des == pytest.approx(9.0)
@@ -360,7 +360,7 @@ def test_the_sequence_goes_on_once_the_facilitator_has_crossed(from_crossing):
     # With every follower changing lanes too, there is no gap to open.
     for b in coord.agents[1:]:
         b.mode = Mode.LC
-    assert coord._request(f, Mode.LC, snap, pred).s_ref is None
+    assert coord.requests.request(f, Mode.LC, snap, pred).s_ref is None
     for b in coord.agents[1:]:
         b.mode = Mode.LK
     coord.step(snap, 0, 0.0)
@@ -396,9 +396,9 @@ def test_a_follower_that_merged_behind_the_facilitator_keeps_its_lane():
     f.mode, f.in_tl = Mode.GR, True
     c2.mode = Mode.LC
     pred = prediction(coord, snap)
-    assert coord._request(c2, Mode.LC, snap, pred).s_ref is None
+    assert coord.requests.request(c2, Mode.LC, snap, pred).s_ref is None
     c3.mode = Mode.LC
-    assert coord._request(c3, Mode.LC, snap, pred).s_ref is not None
+    assert coord.requests.request(c3, Mode.LC, snap, pred).s_ref is not None
 
 
 def test_strategies_see_the_coordinator_through_its_protocol_only():

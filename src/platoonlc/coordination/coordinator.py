@@ -5,8 +5,11 @@ At every step the :class:`Coordinator` runs the distributed logic on one shared 
 the strategy's FSMs (:mod:`platoonlc.coordination.strategies`), lazily evaluated
 LC_feasible (cheap corridor pre-check, then a trial LC solve that is adopted as the plan when
 the CAV switches), one mode solve per CAV, V2V publishing. The strategy decides the modes;
-the coordinator builds the requests, runs the trials and the solves, and keeps the
-formation of the facilitator strategies (slots, gap targets).
+the coordinator runs the trials and the solves, keeps the formation of the facilitator
+strategies (the facilitator, the slots, whether a lane change is committed) and the
+fallback after a failed solve; the requests it solves are built by
+:class:`~platoonlc.coordination.requests.RequestBuilder`, which reads the formation through
+:class:`~platoonlc.coordination.requests.FormationView`.
 """
 
 from __future__ import annotations
@@ -17,27 +20,20 @@ import numpy as np
 
 from platoonlc.config import Config
 from platoonlc.coordination.perception import (
-    Predictions,
     Snapshot,
     d_safe,
-    front_bound,
-    nearest_ahead,
-    occupies,
     predict_all,
-    rear_bound,
     rear_required_decel,
 )
+from platoonlc.coordination.requests import RequestBuilder
 from platoonlc.coordination.strategies import Strategy, make_strategy
 from platoonlc.coordination.v2v import V2VBus
-from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
-from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest, PlanResult, release_step
+from platoonlc.planning.mpc import Mode, MPCPlanner, PlanResult, release_step
 
 #: brake-now slack [m] up to which a trial plan counts as able to stop
 #: (coordination.lc_start_stop_safe): the solvers' feasibility tolerance, with margin
 STOP_SLACK_TOL_M = 1e-3
-#: Floor of the speed that turns the lane-change path's lateral rate into a heading [m/s]
-LC_PATH_V_MIN = 1.0
 
 
 @dataclass
@@ -139,12 +135,8 @@ class Coordinator:
         # losses).
         self.bus = V2VBus(cfg.faults.v2v_latency_steps, cfg.faults.v2v_loss, fault_rng)
         self.n = cfg.planner.horizon
-        road = cfg.road
-        self.ol_band = road.lane_bounds(0.0)
-        self.tl_band = road.lane_bounds(road.tl_offset)
-        self.tl = road.tl_offset
+        self.tl = cfg.road.tl_offset
         self._rss = cfg.planner.rss  #: RSS rows at every stage
-        self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
         self._step = 0  #: the step being decided (for the hold-off after an abort)
         self.snapshot: Snapshot | None = None  #: the snapshot of the step being decided
         #: the facilitator (None in strategies without one, or while none is chosen), the
@@ -152,7 +144,9 @@ class Coordinator:
         self.fac: CAVAgent | None = None
         self.formation: list[CAVAgent] = []
         self.slot_offset: dict[int, float] = {}
-        self._front_offset = 0.0
+        self.front_offset = 0.0
+        #: each CAV's planner request of a step (the rows, the gap target, the corridor)
+        self.requests = RequestBuilder(cfg, self)
         self.policy.setup(self)
 
     def set_facilitator(self, fac: CAVAgent | None) -> None:
@@ -160,9 +154,9 @@ class Coordinator:
         platoon order, and their slots follow from their lengths (:meth:`_slots`)."""
         self.fac = fac
         self.formation = [a for a in self.agents if a is not fac] if fac is not None else []
-        self.slot_offset, self._front_offset = self._slots() if fac is not None else ({}, 0.0)
+        self.slot_offset, self.front_offset = self._slots() if fac is not None else ({}, 0.0)
 
-    def _rss_headway(self, speed: float, cav_leader: bool) -> float:
+    def rss_headway(self, speed: float, cav_leader: bool) -> float:
         """What the RSS rows ask beyond d_safe of a follower at ``speed`` [m/s] behind a
         leader at the same speed [m]: v rho + v^2 / (2 rss_brake) - v^2 / (2 b_leader)
         (0 with the ``comfort`` rows, where equal speeds need d_safe only)."""
@@ -178,7 +172,7 @@ class Coordinator:
         """Recompute the slots for the facilitator's current speed (the RSS headways grow
         with it; with the ``comfort`` rows the slots do not depend on the speed)."""
         if self.fac is not None and self._rss:
-            self.slot_offset, self._front_offset = self._slots(float(snap.v[self.fac.row]))
+            self.slot_offset, self.front_offset = self._slots(float(snap.v[self.fac.row]))
 
     def _slots(self, speed: float = 0.0) -> tuple[dict[int, float], float]:
         """({i: signed slot offset d^i_des of CAV i}, offset of the formation's front).
@@ -188,9 +182,9 @@ class Coordinator:
         Neighbours in it stand d_safe of that pair (d_gap + half of each length) plus
         margin / n apart, so a CAV at its slot can meet the TL constraints of every
         neighbour, whatever the CAVs' lengths, plus, with the RSS rows, the headway they
-        ask between CAVs at ``speed`` [m/s] (:meth:`_rss_headway`). d^i = s^f - s^i, so
+        ask between CAVs at ``speed`` [m/s] (:meth:`rss_headway`). d^i = s^f - s^i, so
         slots ahead are negative.
-        ``_front_offset`` is the front CAV's distance ahead of the facilitator (0 for n = 1).
+        ``front_offset`` is the front CAV's distance ahead of the facilitator (0 for n = 1).
         ``coordination.slot_formula = "printed"`` gives eq. (Pi) as printed instead.
         """
         d_gap = self.cfg.perception.d_gap
@@ -203,7 +197,7 @@ class Coordinator:
             offsets = {a.index: -(len(others) - 1 - k) * float(d_safe(d_gap, f.length, a.length))
                        for k, a in enumerate(others)}
             return offsets, -min(offsets.values(), default=0.0)
-        step = self.cfg.coordination.facilitator_margin / n + self._rss_headway(speed, True)
+        step = self.cfg.coordination.facilitator_margin / n + self.rss_headway(speed, True)
         order = [f] + others[::-1]  # facilitator, then the formation from its back
         offsets, ahead = {}, 0.0
         for behind, a in zip(order, order[1:], strict=False):
@@ -249,230 +243,12 @@ class Coordinator:
         return co.hold_slot_after_merge and (not co.lc_keeps_slot
                                              or self.ahead_of_facilitator(a, snap))
 
-    def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
-        """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
-
-        The facilitator's reference is the nearer NPC ahead in the TL or the OL (d^1 =
-        min(ds_TL, ds_OL)); every other CAV's reference is the facilitator."""
-        n_cav = len(self.agents)
-        if a is self.fac:
-            npc_rows = np.nonzero(~snap.is_cav)[0]
-            leads = []
-            for band in (self.tl_band, self.ol_band):
-                rows = npc_rows[lateral_overlap(snap.e_y[npc_rows], snap.width[npc_rows], *band)]
-                j = nearest_ahead(a.row, rows, snap)
-                if j >= 0:
-                    leads.append(j)
-            if not leads:
-                return -1, 0.0
-            j = min(leads, key=lambda r: snap.s[r])
-            front = self.formation[0] if self.formation else a
-            d_des = self._front_offset + float(
-                d_safe(self.cfg.perception.d_gap, front.length, snap.length[j])
-            ) + self.cfg.coordination.facilitator_margin / n_cav + self._rss_headway(
-                float(snap.v[a.row]), False)
-            return j, d_des
-        return self.fac.row, self.slot_offset[a.index]
-
     def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
         f = self.fac
         d = snap.s[f.row] - snap.s[a.row]
         return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 
-    # ---------------------------------------------------------------- requests
-    def _occupying(self, snap: Snapshot, pred: Predictions, band) -> np.ndarray:
-        """``occupies`` for every row and ``band``, computed once per step and band (the
-        requests of every CAV, mode and trial of a step share it, and its one ``pred``;
-        do not modify)."""
-        key = (float(band[0]), float(band[1]))
-        mask = self._occ.get(key)
-        if mask is None:
-            mask = occupies(pred, np.arange(snap.s.size), snap.width, band)
-            self._occ[key] = mask
-        return mask
-
-    def _front_rows(self, a: CAVAgent, snap: Snapshot, pred: Predictions, bands) -> np.ndarray:
-        rows = np.arange(snap.s.size)
-        mask = np.zeros(rows.size, bool)
-        for band in bands:
-            mask |= self._occupying(snap, pred, band)
-        mask[a.row] = False
-        return rows[mask]
-
-    def _request(self, a: CAVAgent, mode: Mode, snap: Snapshot, pred: Predictions,
-                 lc_group: set[int] | None = None) -> PlanRequest:
-        cfg = self.cfg
-        r = a.row
-        n = self.n
-        z0 = np.array([snap.s[r], snap.e_y[r], snap.e_psi[r], snap.v[r]])
-        u_prev = np.array([snap.a[r], snap.delta[r]])
-        ddelta_prev = a.steer_change
-        kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
-        d_gap = cfg.perception.d_gap
-        co = cfg.coordination
-        if mode is Mode.LC:
-            # OL front (slacked) only while the CAV is still in the OL.
-            guess = self._ey_guess(a, snap)
-            in_ol = lateral_overlap(guess, snap.width[r], *self.ol_band) & co.lc_ol_front
-            ol_front = front_bound(r, self._front_rows(a, snap, pred, [self.ol_band]), snap,
-                                   pred, d_gap, self._lead_brake(snap), self._rss)
-            front = np.where(in_ol, ol_front, np.inf)
-            occupants = self._tl_occupants(a, snap, pred, lc_group or set())
-            # The TL front also enters the slacked row, for its terminal safe-stopping term.
-            tl_front = front_bound(r, occupants, snap, pred, d_gap, self._lead_brake(snap),
-                                   self._rss)
-            # The brake-now row (entry 0) is against the leaders of the lane the CAV is in.
-            now = ol_front[0] if lateral_overlap(snap.e_y[r], snap.width[r], *self.ol_band) \
-                else tl_front[0]
-            front = np.minimum(front, tl_front)
-            front[0] = now
-            lo, hi = cfg.road.road_bounds()
-            half = 0.5 * snap.width[r]
-            v_des = self.v_des
-            f = self.fac
-            s_ref, d_des = None, 0.0
-            if f is not None and a is not f and self.committed(f, snap):
-                if co.gr_speed_ref == "reference":
-                    # A follower merging into the facilitator's gap keeps the formation's
-                    # speed.
-                    v_des = float(min(pred.v[f.row, 0], self.v_des))
-                if (co.lc_keeps_slot and not a.lc_with_platoon
-                        and self.ahead_of_facilitator(a, snap)):
-                    # ... and its slot ahead of the facilitator (unless the whole platoon
-                    # changes lanes at once, or it merges behind the facilitator).
-                    s_ref, d_des = pred.s[f.row], self.slot_offset[a.index]
-            elif (a is f and co.sequence_from_crossing and self.crossed(a, snap)
-                  and self.waiting()):
-                # The facilitator, committed to the TL, opens its gap while it finishes the
-                # lateral move (the GR mode's longitudinal objective), if a follower still
-                # waits for it (not when they all change lanes with it).
-                ref, gap = self.gap_target(a, snap, pred)
-                if ref >= 0:
-                    s_ref, d_des = pred.s[ref], gap
-                    if co.gr_speed_ref == "reference":
-                        v_des = float(min(pred.v[ref, 0], self.v_des))
-            y_ref, psi_ref = self._lc_path(a, snap)
-            return PlanRequest(z0=z0, u_prev=u_prev, ddelta_prev=ddelta_prev, mode=mode,
-                               y_des=self.tl,
-                               y_ref=y_ref, psi_ref=psi_ref, s_ref=s_ref, d_des=d_des,
-                               v_des=v_des, kappa=kappa, front_ub=front,
-                               tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
-                               tl_ub=front_bound(r, occupants, snap, pred, d_gap),
-                               ey_lb=lo + half, ey_ub=hi - half)
-        lane = self.tl if a.in_tl else 0.0
-        ey_lo = ey_hi = snap.e_y[r]
-        if co.front_over_plan and a.last_plan is not None:
-            # The band the CAV's body is about to sweep: its previous plan, from now on.
-            sweep = a.last_plan.states[min(a.plan_age + 1, self.n):, 1]
-            ey_lo, ey_hi = min(ey_lo, float(sweep.min())), max(ey_hi, float(sweep.max()))
-        own = (ey_lo - 0.5 * snap.width[r], ey_hi + 0.5 * snap.width[r])
-        bands = [cfg.road.lane_bounds(lane), own]
-        front = front_bound(r, self._front_rows(a, snap, pred, bands), snap, pred, d_gap,
-                            self._lead_brake(snap), self._rss)
-        s_ref, d_des, v_des = None, 0.0, self.v_des
-        if mode is Mode.GR:
-            ref, d_des = self.gap_target(a, snap, pred)
-            if ref >= 0:
-                s_ref = pred.s[ref]
-                if co.gr_speed_ref == "reference":
-                    # In GR the speed reference is the reference vehicle's (see deviations).
-                    v_des = float(min(pred.v[ref, 0], self.v_des))
-        lo, hi = (cfg.road.lane_bounds(lane) if cfg.planner.lane_set == "lane"
-                  else cfg.road.road_bounds())
-        half = 0.5 * snap.width[r]
-        y_des = lane
-        if co.hold_after_abort and self._return_blocked(a, lane, snap, pred):
-            # Back from an aborted lane change while a car is alongside in the lane to
-            # return to: hold the lateral position until it is clear.
-            y_des = float(snap.e_y[r])
-        return PlanRequest(z0=z0, u_prev=u_prev, ddelta_prev=ddelta_prev, mode=mode,
-                           y_des=y_des, v_des=v_des,
-                           kappa=kappa, front_ub=front, s_ref=s_ref, d_des=d_des,
-                           ey_lb=lo + half, ey_ub=hi - half)
-
-    def _lead_brake(self, snap: Snapshot):
-        """How hard each vehicle ahead may brake in the safe-stopping rows [m/s^2]: the
-        CAV's own terminal_brake (``comfort`` rows), or, by the RSS rule, each vehicle's
-        worst case (an NPC at its physical limit, a CAV at its emergency braking)."""
-        if not self._rss:
-            return self.cfg.planner.terminal_brake
-        return self.cfg.worst_case_brake(snap.is_cav)
-
-    def _lc_path(self, a: CAVAgent, snap: Snapshot):
-        """(y_ref, psi_ref) of an LC request, (N+1,) each: the minimum-jerk path from where
-        the lane change started (now, for a trial) to the TL centre in
-        coordination.lc_duration_s, and its heading at the current speed; (None, None)
-        with lc_duration_s = 0 (the TL centre at every stage)."""
-        duration = self.cfg.coordination.lc_duration_s
-        if duration <= 0:
-            return None, None
-        dt = self.cfg.planner.dt
-        r = a.row
-        step0, y0 = (a.lc_start if a.mode is Mode.LC and a.lc_start is not None
-                     else (self._step, float(snap.e_y[r])))
-        tau = np.clip((self._step - step0 + np.arange(self.n + 1)) * dt / duration, 0.0, 1.0)
-        span = self.tl - y0
-        y_ref = y0 + span * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
-        y_rate = span / duration * (30 * tau**2 - 60 * tau**3 + 30 * tau**4)
-        psi_ref = np.arctan2(y_rate, max(float(snap.v[r]), LC_PATH_V_MIN))
-        return y_ref, psi_ref
-
-    def _return_blocked(self, a: CAVAgent, lane: float, snap: Snapshot,
-                        pred: Predictions) -> bool:
-        """True if CAV ``a`` is outside ``lane`` and a vehicle in that lane is predicted
-        within d_safe of it (longitudinally) during the horizon."""
-        r = a.row
-        road = self.cfg.road
-        if abs(snap.e_y[r] - lane) <= 0.5 * road.lane_width:
-            return False
-        rows = np.arange(snap.s.size)
-        in_lane = self._occupying(snap, pred, road.lane_bounds(lane)).copy()
-        in_lane[r] = False
-        others = rows[in_lane]
-        if others.size == 0:
-            return False
-        t = self.cfg.planner.dt * np.arange(self.n + 1)
-        own = snap.s[r] + snap.v[r] * t
-        near = np.abs(pred.s[others] - own[None, :]) < d_safe(
-            self.cfg.perception.d_gap, snap.length[r], snap.length[others])[:, None]
-        return bool(near.any())
-
-    def _ey_guess(self, a: CAVAgent, snap: Snapshot) -> np.ndarray:
-        """Expected lateral path over the horizon: the last LC plan, else a straight ramp."""
-        n = self.n
-        if a.mode is Mode.LC and a.last_plan is not None and a.plan_age == 0:
-            ey = a.last_plan.states[:, 1]
-            return np.concatenate([ey[1:], ey[-1:]])
-        return np.linspace(snap.e_y[a.row], self.tl, n + 1)
-
-    def _tl_occupants(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
-                      lc_group: set[int]) -> np.ndarray:
-        """Rows that constrain CAV ``a`` in the TL: vehicles in (or heading for) the TL,
-        plus the virtual vehicles of the other CAVs changing lanes with it."""
-        rows = np.arange(snap.s.size)
-        in_tl = self._occupying(snap, pred, self.tl_band).copy()
-        for b in self.agents:
-            if b is a:
-                continue
-            if b.mode is Mode.LC or b.in_tl or b.index in lc_group:
-                in_tl[b.row] = True
-        in_tl[a.row] = False
-        return rows[in_tl]
-
     # ---------------------------------------------------------------- LC_feasible
-    def _precheck(self, req: PlanRequest) -> bool:
-        """Cheap necessary condition for LC feasibility: the TL corridor is open at every
-        stage and reachable with the acceleration limits."""
-        lb, ub = req.tl_lb[1:], req.tl_ub[1:]
-        if np.any(lb > ub):
-            return False
-        z0 = req.z0
-        veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
-        t = self.cfg.planner.dt * np.arange(1, self.n + 1)
-        s_hi = z0[0] + z0[3] * t + 0.5 * veh.a_max * t**2
-        s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
-        return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
-
     def _rear_safe(self, a: CAVAgent, res: PlanResult, snap, pred, lc_group) -> bool:
         """MOBIL's safety criterion for starting a lane change: no NPC behind ``a`` in the
         TL has to brake harder than coordination.rear_safe_decel to stay d_safe behind the
@@ -480,7 +256,7 @@ class Coordinator:
         b_safe = self.cfg.coordination.rear_safe_decel
         if b_safe <= 0:
             return True
-        rows = self._tl_occupants(a, snap, pred, lc_group)
+        rows = self.requests.tl_occupants(a, snap, pred, lc_group)
         rows = rows[~snap.is_cav[rows]]
         s_end, v_end = res.states[-1, 0], res.states[-1, 3]
         need = rear_required_decel(a.row, rows, snap, pred, self.cfg.perception.d_gap,
@@ -508,8 +284,8 @@ class Coordinator:
             if self._holding_off(a):
                 ok[a.index] = False  # waiting after an abort: not tried, not pre-checked
                 continue
-            reqs[a.index] = self._request(a, Mode.LC, snap, pred, idx)
-            ok[a.index] = self._precheck(reqs[a.index])
+            reqs[a.index] = self.requests.request(a, Mode.LC, snap, pred, idx)
+            ok[a.index] = self.requests.corridor_open(reqs[a.index])
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
         if all_or_nothing and not all(ok.values()):
@@ -548,7 +324,7 @@ class Coordinator:
         pred = predict_all(snap, self.bus, step, self.n, self.cfg.planner.dt, self.cfg.road,
                            self.cfg.perception.sigma2, self.cfg.perception.npc_lc_v_lat,
                            self.cfg.perception.chance_risk)
-        self._occ = {}
+        self.requests.begin(step)
         self.update_slots(snap)
         complete = {a.index: self.lc_complete(snap, a) for a in self.agents}
         adopted: dict[int, PlanResult] = {}
@@ -587,7 +363,7 @@ class Coordinator:
             if a.index in results:
                 continue
             if a.mode is Mode.LC:
-                res = a.planner.solve(self._request(a, Mode.LC, snap, pred), commit=False)
+                res = a.planner.solve(self.requests.request(a, Mode.LC, snap, pred), commit=False)
                 a.record(res)
                 if res.success:
                     results[a.index] = res
@@ -607,7 +383,7 @@ class Coordinator:
         for a in self.agents:
             res = results.get(a.index)
             if res is None:
-                res = a.planner.solve(self._request(a, a.mode, snap, pred))
+                res = a.planner.solve(self.requests.request(a, a.mode, snap, pred))
                 a.record(res)
             else:
                 a.planner.adopt(res)
