@@ -7,7 +7,8 @@ import pytest
 
 from platoonlc.config import Config
 from platoonlc.scenarios.builtin import builtin_scene
-from platoonlc.simulation.simulator import LOG_COLUMNS, simulate
+from platoonlc.simulation.runlog import LOG_COLUMNS
+from platoonlc.simulation.simulator import simulate
 
 
 def short(duration):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from platoonlc.simulation.simulator import CUT_IN_WINDOW_S, collision_fault
+from platoonlc.simulation.collisions import CUT_IN_WINDOW_S, collision_fault
 
 # two vehicles (rows 0: rear, 1: front), two lanes (columns)
 BOTH_IN_LANE_0 = np.array([[True, False], [True, False]])

@@ -12,8 +12,9 @@ from platoonlc.coordination.v2v import V2VBus
 from platoonlc.errors import ConfigError
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.synthetic import synthetic_scenes
+from platoonlc.simulation.fault_injection import fault_generators, perceived
 from platoonlc.simulation.safety import emergency_braking
-from platoonlc.simulation.simulator import fault_generators, perceived, simulate
+from platoonlc.simulation.simulator import simulate
 from tests.coordination.test_strategies import snapshot
 
 N, DT = 40, 0.05

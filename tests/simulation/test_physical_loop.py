@@ -34,7 +34,7 @@ def test_the_facilitator_changes_lanes_like_a_car(loop, run):
     # the idealised drivers none does, and the facilitator settled at 11.05 s.)
     assert s.cav_completion_s[0] == pytest.approx(9.5, abs=1.0)
     assert s.first_collision is None
-    assert not any(step[0] for step in loop.emergency)
+    assert not any(step[0] for step in loop.runlog.emergency)
     m = s.motion
     assert m.lane_change_s[0] >= 3.0
     assert m.max_lat_accel <= 3.5 and m.max_lat_jerk <= 6.0 and m.max_long_jerk <= 2.5

@@ -44,6 +44,7 @@ from vehiclemodels.utils.steering_constraints import steering_constraints
 from vehiclemodels.utils.tire_model import formula_lateral
 
 from platoonlc.errors import ConfigError
+from platoonlc.models.vehicle import euler_step
 
 #: Plant models (``plant.model``): the planner's own kinematic bicycle (eq. 1, forward
 #: Euler, the paper's simulator), or the single-track model with tyres of this module.
@@ -310,3 +311,33 @@ class Plant:
         """Side slip beta [rad] and yaw rate r [rad/s] of each CAV, (2, n_cav)."""
         return np.array([[x[BETA] for x in self.x], [x[R] for x in self.x]])
 
+
+
+class VehicleMotion:
+    """Every vehicle's motion over one step of the closed loop: the kinematic bicycle of
+    eq. (1) (:func:`platoonlc.models.vehicle.euler_step`, no reversing) for all, and the
+    CAVs moved by their :class:`Plant` where the run has one.
+
+    Args:
+        l_f, l_r: every vehicle's axle distances [m].
+        cav_rows: the CAVs' rows.
+        plant: the CAVs' plant, or None (the planner's own model moves them).
+        curvature: the road's constant curvature [1/m] (the plant's).
+    """
+
+    def __init__(self, l_f: np.ndarray, l_r: np.ndarray, cav_rows: list[int],
+                 plant: Plant | None, curvature: float):
+        self.l_f, self.l_r, self.cav_rows = l_f, l_r, cav_rows
+        self.plant, self.curvature = plant, curvature
+
+    def step(self, z: np.ndarray, u: np.ndarray, kappa: np.ndarray, dt: float,
+             direct: np.ndarray) -> np.ndarray:
+        """The states after one step of ``dt`` [s] from ``z`` (4, vehicles) under ``u``
+        (2, vehicles) on the curvature ``kappa`` at each vehicle [1/m]; ``direct`` marks
+        the CAVs whose braking goes to the actuator without feedforward (:meth:`Plant.step`)."""
+        z = euler_step(z, u, kappa, dt, self.l_f, self.l_r)
+        z[3] = np.maximum(z[3], 0.0)
+        if self.plant is not None:
+            rows, curvature = self.cav_rows, self.curvature
+            z[:, rows] = self.plant.step(u[:, rows], lambda _s: curvature, dt, direct=direct)
+        return z

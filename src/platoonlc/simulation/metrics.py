@@ -107,7 +107,7 @@ class RunSummary:
         collisions_cav_at_fault: of those, the pairs where a CAV is at fault: it was the
             rear vehicle, unless the one ahead had cut in (entered their shared lane within
             ``CUT_IN_WINDOW_S`` before the contact, after the rear one), when the one that
-            cut in is at fault [-] (:func:`platoonlc.simulation.simulator.collision_fault`).
+            cut in is at fault [-] (:func:`platoonlc.simulation.collisions.collision_fault`).
         collision_pairs: [id_a, id_b, first time s] of each.
         first_collision: the run's first collision (None if none): ``t`` [s], ``rear_id``
             and ``front_id``, ``at_fault_id``, ``cut_in`` (the one at fault cut in),

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
+from platoonlc.models import geometry
 from platoonlc.models.geometry import leaders, time_to_collision, turned_extent
 from platoonlc.models.vehicle import rss_stopping_distance
 
@@ -132,3 +133,81 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
         hold |= unsafe
         ok_now = ~unsafe
     return has & (trigger | (active & hold)), ok_now
+
+
+class EmergencyLayer:
+    """The emergency layer of a run's CAVs: which of them brake this step, and the brakes'
+    build-up and release at the actuator's jerk (:meth:`act`).
+
+    It sees each body turned by its heading (a car stopped at an angle mid lane change
+    reaches into the next lane, :func:`platoonlc.models.geometry.turned_leaders`), and the
+    vehicle ahead in every lane a CAV reaches into or is changing into
+    (:func:`lane_leaders`), each set with its own memory of the RSS rule.
+
+    Args:
+        params: the layer (``[aeb]``).
+        rows: the CAVs' rows in the vehicle arrays.
+        width, length: every vehicle's body [m].
+        lanes: the lanes' centres [m]; lane_width [m]; tl_offset: the TL's centre [m].
+        a_min: the planner's strongest braking [m/s^2] (negative).
+        rss_rule: (response time [s], own emergency braking [m/s^2], each vehicle's worst
+            braking [m/s^2]) of the RSS trigger, or None.
+
+    Attributes:
+        on: per CAV, whether it brakes in this step.
+        steps: CAV-steps of emergency braking so far [-].
+    """
+
+    def __init__(self, params: EmergencyBrakeParams, rows: np.ndarray, width: np.ndarray,
+                 length: np.ndarray, lanes: tuple[float, ...], lane_width: float,
+                 tl_offset: float, a_min: float, rss_rule: tuple | None):
+        self.params, self.rows = params, rows
+        self.width, self.length = width, length
+        self.lanes, self.lane_width, self.tl_offset = lanes, lane_width, tl_offset
+        self.a_min, self.rss_rule = a_min, rss_rule
+        self.on = np.zeros(rows.size, bool)
+        self.steps = 0
+        # per leader set and CAV: whether it kept the RSS distance in the last step
+        self.rss_ok: list[np.ndarray | None] = [None] * (1 + len(lanes))
+        # per lane set and CAV: whether the lane concerned it in the last step
+        self.concerned = [np.zeros(rows.size, bool)] * (1 + len(lanes))
+
+    def act(self, z: np.ndarray, u: np.ndarray, u_new: np.ndarray, changing: np.ndarray,
+            beyond: np.ndarray, dt: float) -> np.ndarray:
+        """Decide this step's emergency braking and apply it to ``u_new`` (2, vehicles), the
+        inputs about to be applied, in place; returns :attr:`on`.
+
+        Args:
+            z: every vehicle's state now (4, vehicles); u: the inputs of the last step.
+            changing: per CAV, whether its planner is in LC mode.
+            beyond: rows of the CAVs that braked harder than their planner may last step
+                (they release at the actuator's jerk).
+            dt: the step [s].
+        """
+        p, rows = self.params, self.rows
+        if not p.enabled:
+            return self.on
+        width, length = self.width, self.length
+        sets = [(*geometry.turned_leaders(z[0], z[1], z[2], width, length), None)]
+        sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
+                              self.lane_width, changing & (lane == self.tl_offset))
+                 for lane in self.lanes]
+        was_on, on = self.on, np.zeros(rows.size, bool)
+        for k, (lead, gap, concerned) in enumerate(sets):
+            # A lane the CAV has just begun to enter: the gap to the vehicle ahead there is
+            # not an event's (a vehicle cutting in later is one).
+            fresh = None if concerned is None else concerned & ~self.concerned[k]
+            on_k, self.rss_ok[k] = emergency_braking(
+                was_on, rows, lead, gap, z[3], u[0], self.a_min, p, self.rss_rule,
+                self.rss_ok[k], u_new[0, rows], fresh)
+            if concerned is not None:
+                self.concerned[k] = concerned
+            on |= on_k
+        self.on = on
+        # The brakes build up and release at the actuator's jerk.
+        braking = rows[on]
+        u_new[0, braking] = np.maximum(-p.decel, u[0, braking] - p.jerk * dt)
+        release = np.setdiff1d(beyond, braking)
+        u_new[0, release] = np.minimum(u_new[0, release], u[0, release] + p.jerk * dt)
+        self.steps += int(on.sum())
+        return on

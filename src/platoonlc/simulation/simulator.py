@@ -1,39 +1,47 @@
 """The closed loop: 20 Hz, two phases per step (every vehicle decides on the same snapshot,
-then all integrate), collision detection on rectangular footprints, full logging."""
+then all move), collision detection on rectangular footprints, full logging.
+
+:class:`Simulation` holds the loop; each part of a step is an object it calls, so that a
+part is replaced without editing the loop: the fault injector
+(:class:`~platoonlc.simulation.fault_injection.FaultInjector`: what the CAVs perceive, the
+NPCs' hard braking), the coordinator (:class:`~platoonlc.coordination.coordinator.Coordinator`:
+the CAVs' FSMs and planners), the emergency layer
+(:class:`~platoonlc.simulation.safety.EmergencyLayer`), the traffic
+(:class:`~platoonlc.traffic.model.TrafficModel`: idealised or human drivers, SUMO, NGSIM
+replays), the log (:class:`~platoonlc.simulation.runlog.RunLog`), the vehicles' motion
+(:class:`~platoonlc.models.plant.VehicleMotion`: the kinematic bicycle, the CAVs' tyre-model
+plant) and the collisions (:class:`~platoonlc.simulation.collisions.CollisionMonitor`)."""
 
 from __future__ import annotations
 
 import copy
 import dataclasses
 import time
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from platoonlc.config import Config, FaultParams, preset_config
+from platoonlc.config import Config, preset_config
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot
 from platoonlc.coordination.strategies import Strategy
 from platoonlc.errors import ConfigError
-from platoonlc.models import geometry
-from platoonlc.models.plant import Plant
-from platoonlc.models.vehicle import euler_step
+from platoonlc.models.plant import Plant, VehicleMotion
 from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.recorded import require_tracks
 from platoonlc.scenarios.scene import Scene
+from platoonlc.simulation.collisions import CollisionMonitor
 from platoonlc.simulation.comfort import comfort_stats
+from platoonlc.simulation.fault_injection import FaultInjector
 from platoonlc.simulation.metrics import RunSummary, summarise
 from platoonlc.simulation.motion import motion_stats
-from platoonlc.simulation.safety import emergency_braking, lane_leaders
+from platoonlc.simulation.runlog import RunLog
+from platoonlc.simulation.safety import EmergencyLayer
 from platoonlc.traffic.human import HumanTraffic, draw_drivers, drivers_rng
 from platoonlc.traffic.model import IdealisedTraffic, TrafficModel, TrafficScene
 from platoonlc.traffic.replay import ReplayTraffic
-
-LOG_COLUMNS = ["t", "vehicle_id", "role", "cav_index", "lane", "s", "e_y", "e_psi", "v", "a",
-               "delta", "length", "width", "mode", "x", "y", "heading"]
 
 
 @dataclass(frozen=True)
@@ -42,7 +50,8 @@ class RunResult:
 
     Attributes:
         summary: the run's metrics.
-        log: one row per vehicle and step (columns :data:`LOG_COLUMNS`, SI units).
+        log: one row per vehicle and step (columns
+            :data:`~platoonlc.simulation.runlog.LOG_COLUMNS`, SI units).
         cav_inputs: the inputs the CAVs applied, shape (steps, n_cav, 2): a [m/s^2] and
             delta [rad] of CAV 1, 2, ... at each step.
         plans: {cav_index: (steps, N+1, 2)} the planned (s, e_y) [m] each CAV executed at
@@ -143,61 +152,62 @@ class Simulation:
             strategy = copy.deepcopy(self._strategy0)
             self.strategy = strategy
         name = strategy if isinstance(strategy, str) else strategy.name
-        self.fault_rng, self.events = fault_generators(sim.seed, scene.id, name,
-                                                       cfg.faults, sim.duration)
+        self.npc = ~self.is_cav
+        # The parts the loop calls, in its order: the fault injector (what the CAVs
+        # perceive, the NPCs' hard braking), the coordinator (the CAVs' planners), the
+        # emergency layer, the traffic, the log, the vehicles' motion, the collisions.
+        self.faults = FaultInjector(cfg.faults, sim.seed, scene.id, name, sim.duration,
+                                    self.npc, self.is_cav)
         self.coord = Coordinator(strategy, cfg, cav_rows, scene.v_des,
                                  bodies=[(l_f[r], l_r[r], width[r], length[r])
                                          for r in cav_rows],
-                                 fault_rng=self.fault_rng)
+                                 fault_rng=self.faults.rng)
         if recorder is not None:
             for agent in self.coord.agents:
                 agent.planner.recorder = recorder
-        self.npc = ~self.is_cav
         self.traffic = make_traffic(cfg, scene, TrafficScene(
             length=length, width=width, wheelbase=l_f + l_r, is_cav=self.is_cav, home=home,
             lanes=(0.0, road.tl_offset), lane_width=road.lane_width, v_des=scene.v_des),
             self.rng)
         self.n_steps = int(round(sim.duration / self.dt))
-        self.log = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
-        self.gaps = []
-        self.cav_u, self.cav_v = [], []
-        self.collided: dict[tuple[int, int], float] = {}
-        self.cav_at_fault: set[tuple[int, int]] = set()
-        self.first_collision: dict | None = None
-        self.plans: dict[int, list] = {a.index: [] for a in self.coord.agents}
-        self.mode_names = np.array([""] * nv, dtype=object)
-        self.npc_delay, self.npc_brake = 0.0, 0.0
         self.rows = np.array(cav_rows)
-        self.aeb_on = np.zeros(self.rows.size, bool)  # per CAV: emergency braking last step
-        self.aeb_steps = 0
         self.lanes = (0.0, road.tl_offset)  # the original and the target lane's centres [m]
-        # per leader set of the emergency layer and CAV: whether it kept the RSS distance in
-        # the last step
-        self.rss_ok: list[np.ndarray | None] = [None] * (1 + len(self.lanes))
-        # per lane set and CAV: whether the lane concerned it in the last step (lane_leaders)
-        self.lane_concerned = [np.zeros(self.rows.size, bool)] * (1 + len(self.lanes))
-        self.emergency: list[np.ndarray] = []  # per step, which CAVs the emergency layer braked
+        # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
+        rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
+                     cfg.worst_case_brake(self.is_cav)) if cfg.planner.rss else None)
+        self.safety = EmergencyLayer(cfg.aeb, self.rows, width, length, self.lanes,
+                                     road.lane_width, road.tl_offset, cfg.vehicle.a_min,
+                                     rss_rule)
+        self.runlog = RunLog(cav_rows, width, length, self.coord.n, record_plans,
+                             [a.index for a in self.coord.agents])
         # The CAVs' plant (plant.model): the single-track model with tyres and actuator lag,
         # or the planner's own kinematic bicycle (plant = None).
-        self.plant = (Plant(cfg.plant, [(l_f[r], l_r[r]) for r in cav_rows],
-                            self.z[:, cav_rows], self.u[0, cav_rows])
-                      if cfg.plant.model == "single_track" else None)
-        # The emergency layer also keeps the RSS rule of the planner's rows (safe_distance).
-        self.rss_rule = ((cfg.planner.response_time, cfg.planner.rss_brake,
-                          cfg.worst_case_brake(self.is_cav)) if cfg.planner.rss else None)
-        # Who is at fault in a collision (collision_fault): when each vehicle's body last
-        # began to overlap each lane [s] (-inf: it was there from the start).
-        self.lane_lo = np.array(self.lanes) - 0.5 * road.lane_width
-        self.in_lane = self._lanes_overlapped(self.z)
-        self.entered = np.full(self.in_lane.shape, -np.inf)
+        plant = (Plant(cfg.plant, [(l_f[r], l_r[r]) for r in cav_rows],
+                       self.z[:, cav_rows], self.u[0, cav_rows])
+                 if cfg.plant.model == "single_track" else None)
+        self.motion = VehicleMotion(l_f, l_r, cav_rows, plant, road.curvature)
+        self.collisions = CollisionMonitor(self.ids, self.is_cav, length, width, self.lanes,
+                                           road.lane_width, self.z)
+        self.mode_names = np.array([""] * nv, dtype=object)
+        self.npc_delay, self.npc_brake = 0.0, 0.0
         self.step_index = 0
         self.done = self.n_steps == 0
         self.wall_s = 0.0
 
-    def _lanes_overlapped(self, z: np.ndarray) -> np.ndarray:
-        """(vehicles x lanes): whether each body overlaps the OL and the TL."""
-        return geometry.lateral_overlap(z[1][:, None], self.width[:, None], self.lane_lo,
-                                        self.lane_lo + self.cfg.road.lane_width)
+    @property
+    def collided(self) -> dict[tuple[int, int], float]:
+        """{(id, id): time of first contact [s]} of every pair that collided so far."""
+        return self.collisions.collided
+
+    @property
+    def first_collision(self) -> dict | None:
+        """The first collision's record (:func:`collision_record`), or None."""
+        return self.collisions.first
+
+    @property
+    def cav_u(self) -> list[np.ndarray]:
+        """Per step so far, the CAVs' applied inputs (n_cav, 2) [m/s^2, rad]."""
+        return self.runlog.cav_u
 
     @property
     def t(self) -> float:
@@ -221,9 +231,9 @@ class Simulation:
             raise RuntimeError("the run has ended: reset() starts it again")
         wall0 = time.perf_counter()
         cfg, dt, z, u = self.cfg, self.dt, self.z, self.u
-        road, veh_p, faults = cfg.road, cfg.vehicle, cfg.faults
+        road, veh_p = cfg.road, cfg.vehicle
         rows, cav_rows, npc, is_cav = self.rows, self.cav_rows, self.npc, self.is_cav
-        length, width, coord = self.length, self.width, self.coord
+        coord = self.coord
         step = self.step_index
         nv = z.shape[1]
         t = step * dt
@@ -233,55 +243,22 @@ class Simulation:
         beyond = rows[a_prev[rows] < veh_p.a_min] if cfg.aeb.enabled else rows[:0]
         a_prev[beyond] = veh_p.a_min
         snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
-                        a=a_prev, delta=u[1].copy(), length=length, width=width,
+                        a=a_prev, delta=u[1].copy(), length=self.length, width=self.width,
                         is_cav=is_cav, cav_index=self.cav_index)
         # Phase 1: every vehicle decides on the same snapshot (the CAVs on what they
         # perceive of it).
         u_new = np.zeros((2, nv))
-        u_new[:, cav_rows] = coord.step(perceived(snap, npc, faults, self.fault_rng),
-                                        step, t).T
+        u_new[:, cav_rows] = coord.step(self.faults.perceive(snap), step, t).T
         for k, (a_k, d_k) in (inputs or {}).items():
             if not 1 <= int(k) <= len(cav_rows):
                 raise ValueError(f"inputs: no CAV {k} (the CAVs are 1..{len(cav_rows)})")
             u_new[0, cav_rows[int(k) - 1]], u_new[1, cav_rows[int(k) - 1]] = a_k, d_k
-        aeb_on = self.aeb_on
-        if cfg.aeb.enabled:
-            # The emergency layer sees each body turned by its heading (a car stopped at an
-            # angle mid lane change reaches into the next lane), and the vehicle ahead in
-            # every lane a CAV reaches into or is changing into (lane_leaders).
-            changing = np.array([a.mode is Mode.LC for a in coord.agents])
-            sets = [(*geometry.turned_leaders(z[0], z[1], z[2], width, length), None)]
-            sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
-                                  road.lane_width, changing & (lane == road.tl_offset))
-                     for lane in self.lanes]
-            was_on, on = aeb_on, np.zeros(rows.size, bool)
-            for k, (aeb_lead, aeb_gap, concerned) in enumerate(sets):
-                # A lane the CAV has just begun to enter: the gap to the vehicle ahead
-                # there is not an event's (a vehicle cutting in later is one).
-                fresh = None if concerned is None else concerned & ~self.lane_concerned[k]
-                on_k, self.rss_ok[k] = emergency_braking(
-                    was_on, rows, aeb_lead, aeb_gap, z[3], u[0], veh_p.a_min, cfg.aeb,
-                    self.rss_rule, self.rss_ok[k], u_new[0, rows], fresh)
-                if concerned is not None:
-                    self.lane_concerned[k] = concerned
-                on |= on_k
-            aeb_on = on
-            # The brakes build up and release at the actuator's jerk.
-            braking = rows[aeb_on]
-            u_new[0, braking] = np.maximum(-cfg.aeb.decel, u[0, braking] - cfg.aeb.jerk * dt)
-            release = np.setdiff1d(beyond, braking)
-            u_new[0, release] = np.minimum(u_new[0, release],
-                                           u[0, release] + cfg.aeb.jerk * dt)
-            self.aeb_steps += int(aeb_on.sum())
-        self.aeb_on = aeb_on
-        self.emergency.append(aeb_on.copy())
-        if self.record_plans:
-            for a in coord.agents:
-                self.plans[a.index].append(_executed_plan(a, coord.n))
+        changing = np.array([a.mode is Mode.LC for a in coord.agents])
+        aeb_on = self.safety.act(z, u, u_new, changing, beyond, dt)
+        self.runlog.record_emergency(aeb_on, coord.agents)
         kap = road.kappa(z[0])
         a_npc, steer = self.traffic.decide(t, z, u, kap)
-        for ev in self.events:
-            ev.apply(t, z, npc, is_cav, a_npc)
+        self.faults.act(t, z, a_npc)
         u_new[0, npc] = a_npc[npc]
         u_new[1, npc] = steer[npc]
         # vehicles do not reverse
@@ -296,39 +273,11 @@ class Simulation:
         for a in coord.agents:
             self.mode_names[a.row] = a.mode.value
             a.mode_steps[a.mode] += 1
-        _log_step(self.log, t, z, u, self.mode_names)
-        self.cav_u.append(u[:, cav_rows].T.copy())
-        self.cav_v.append(z[3, cav_rows].copy())
-        fol_lead, fol_gap = geometry.leaders(z[0], z[1], width, length,
-                                             z[1] - 0.5 * width, z[1] + 0.5 * width)
-        self.gaps.append((fol_lead, fol_gap, z[3].copy()))
-        # Phase 2: all integrate, then collisions are checked.
-        z = euler_step(z, u, kap, dt, self.l_f, self.l_r)
-        z[3] = np.maximum(z[3], 0.0)
-        if self.plant is not None:
-            curvature = road.curvature
-            z[:, cav_rows] = self.plant.step(u[:, cav_rows], lambda _s: curvature, dt,
-                                             direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
+        self.runlog.record(t, z, u, self.mode_names)
+        # Phase 2: all move, then collisions are checked.
+        z = self.motion.step(z, u, kap, dt, direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
         self.traffic.settle(t + dt, z)
-        now_in = self._lanes_overlapped(z)
-        self.entered[now_in & ~self.in_lane] = t + dt
-        self.in_lane = now_in
-        replayed = self.traffic.replayed()
-        for i, j in geometry.collisions(z[0], z[1], z[2], length, width):
-            if replayed is not None and replayed[i] and replayed[j]:
-                continue  # two recorded tracks touching: the data's, not the run's
-            key = (int(self.ids[i]), int(self.ids[j]))
-            if key not in self.collided:
-                self.collided[key] = round(t + dt, 6)
-                rear = i if z[0][i] < z[0][j] else j
-                front = j if rear == i else i
-                fault, cut_in = collision_fault(rear, front, self.in_lane, self.entered,
-                                                t + dt)
-                if is_cav[fault]:
-                    self.cav_at_fault.add(key)
-                if self.first_collision is None:
-                    self.first_collision = collision_record(t + dt, z, i, j, rear, self.ids,
-                                                            is_cav, fault, cut_in)
+        self.collisions.check(t + dt, z, self.traffic.replayed())
         self.z, self.u = z, u
         self.step_index = step + 1
         sim = cfg.simulation
@@ -346,31 +295,28 @@ class Simulation:
     def result(self) -> RunResult:
         """The run so far (at its end: what :func:`simulate` returns)."""
         cfg, sim, road = self.cfg, self.cfg.simulation, self.cfg.road
-        cav_rows = self.cav_rows
-        frame = _log_frame(self.log, self.veh, self.ids, self.is_cav, self.cav_index,
-                           self.length, self.width, road)
-        inputs = np.array(self.cav_u).reshape(-1, len(cav_rows), 2)
+        cav_rows, runlog = self.cav_rows, self.runlog
+        frame = runlog.frame(self.veh, self.ids, self.is_cav, self.cav_index, road)
+        inputs = np.array(runlog.cav_u).reshape(-1, len(cav_rows), 2)
         comfort = comfort_stats(inputs[..., 0], inputs[..., 1],
-                                np.array(self.cav_v).reshape(-1, len(cav_rows)),
+                                np.array(runlog.cav_v).reshape(-1, len(cav_rows)),
                                 (self.l_f + self.l_r)[cav_rows], self.dt,
                                 sim.reversal_threshold, sim.steer_reversal_threshold,
                                 sim.chatter_window)
         motion = motion_stats(frame, self.dt, road.tl_offset,
-                              np.array(self.emergency).reshape(-1, len(cav_rows)))
+                              np.array(runlog.emergency).reshape(-1, len(cav_rows)))
         summary = summarise(
             scene=self.scene, strategy=self.coord.policy.name, cfg=cfg, coord=self.coord,
-            gaps=self.gaps, is_cav=self.is_cav, collided=self.collided,
+            gaps=runlog.gaps, is_cav=self.is_cav, collided=self.collided,
             steps=self.step_index, wall_s=self.wall_s, comfort=comfort,
             npc_delay_s=self.npc_delay, npc_max_brake=self.npc_brake,
-            cav_at_fault=len(self.cav_at_fault), aeb_steps=self.aeb_steps,
+            cav_at_fault=len(self.collisions.cav_at_fault), aeb_steps=self.safety.steps,
             first_collision=self.first_collision, motion=motion,
             traffic_log=self.traffic.report(self.ids),
             fault_log={"v2v_sent": self.coord.bus.sent, "v2v_lost": self.coord.bus.lost,
-                       "hard_brakes": [ev.record(self.ids) for ev in self.events
-                                       if ev.row is not None]})
-        plans = ({k: np.array(v) for k, v in self.plans.items()} if self.record_plans
-                 else None)
-        return RunResult(summary=summary, log=frame, cav_inputs=inputs, plans=plans)
+                       "hard_brakes": self.faults.record(self.ids)})
+        return RunResult(summary=summary, log=frame, cav_inputs=inputs,
+                         plans=runlog.executed_plans())
 
 
 def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
@@ -436,144 +382,3 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
 
 
-#: A collision within this long after the front vehicle's body began to enter the lane
-#: the two share is the front vehicle's fault: it cut in closer than the rear one could
-#: answer (a response time of about 1 s and a braking build-up) [s].
-CUT_IN_WINDOW_S = 3.0
-
-
-def collision_fault(rear: int, front: int, in_lane: np.ndarray, entered: np.ndarray,
-                    t: float) -> tuple[int, bool]:
-    """(the row at fault, whether it cut in) of a collision between ``rear`` and ``front``
-    at time ``t`` [s]: the rear vehicle, unless the front one entered a lane both occupy
-    after the rear one did and at most :data:`CUT_IN_WINDOW_S` before the contact.
-    ``in_lane`` (vehicles x lanes) says which lanes each body overlaps, ``entered`` since
-    when [s]."""
-    shared = in_lane[rear] & in_lane[front]
-    cut = shared & (entered[front] > entered[rear]) & (t - entered[front] <= CUT_IN_WINDOW_S)
-    return (front, True) if bool(cut.any()) else (rear, False)
-
-
-def collision_record(t: float, z: np.ndarray, i: int, j: int, rear: int, ids: np.ndarray,
-                     is_cav: np.ndarray, fault: int | None = None,
-                     cut_in: bool = False) -> dict:
-    """The first collision of a run: time [s], the two vehicle ids (rear one first), the id
-    of the vehicle at fault (``fault``; default the rear one) and whether it is because it
-    cut in (:func:`collision_fault`), whether a CAV is at fault, and the closing speed
-    [m/s], the magnitude of the two bodies' relative velocity in the road frame at
-    contact."""
-    front = j if rear == i else i
-    fault = rear if fault is None else fault
-    vel = z[3] * np.stack([np.cos(z[2]), np.sin(z[2])])
-    closing = float(np.hypot(*(vel[:, rear] - vel[:, front])))
-    return {"t": round(float(t), 6), "rear_id": int(ids[rear]), "front_id": int(ids[front]),
-            "at_fault_id": int(ids[fault]), "cut_in": bool(cut_in),
-            "cav_at_fault": bool(is_cav[fault]), "closing_speed": round(closing, 4)}
-
-
-def _executed_plan(agent, n: int) -> np.ndarray:
-    """The (s, e_y) of the plan ``agent`` executes this step, (n+1, 2): its last plan
-    shifted by its age (a fallback step drives on an older plan); NaN if it has none."""
-    if agent.last_plan is None or not agent.last_plan.success:
-        return np.full((n + 1, 2), np.nan)
-    st = agent.last_plan.states[agent.plan_age:, :2]
-    return np.vstack([st, np.repeat(st[-1:], n + 1 - st.shape[0], axis=0)])
-
-
-#: Hard-braking events start no earlier than this [s] (the platoon has settled) ...
-EVENT_EARLIEST = 1.0
-#: ... and pick an NPC from this far behind the rear CAV to this far ahead of the front
-#: CAV [m], in either lane: ahead of or beside the platoon.
-EVENT_BEHIND, EVENT_AHEAD = 5.0, 40.0
-
-
-def fault_generators(seed: int, scene_id: str, strategy: str, faults: FaultParams,
-                     duration: float) -> tuple[np.random.Generator, list[HardBrake]]:
-    """The random generator of a run's channel losses and perception noise, one
-    ``SeedSequence`` child per (seed, scene, strategy); and its hard-braking events, drawn
-    per (seed, scene) so that every strategy meets the same events on a scene."""
-    scene_key = zlib.crc32(scene_id.encode())
-    run_rng = np.random.default_rng(np.random.SeedSequence(
-        [seed, scene_key, zlib.crc32(strategy.encode())]))
-    events: list[HardBrake] = []
-    if faults.hard_brake_events:
-        ev_rng = np.random.default_rng(np.random.SeedSequence([seed, scene_key]))
-        latest = max(duration - faults.hard_brake_duration, EVENT_EARLIEST)
-        for start in np.sort(ev_rng.uniform(EVENT_EARLIEST, latest, faults.hard_brake_events)):
-            events.append(HardBrake(float(start), float(start) + faults.hard_brake_duration,
-                                    faults.hard_brake_decel, ev_rng))
-    return run_rng, events
-
-
-@dataclass
-class HardBrake:
-    """One hard-braking event: from ``start`` to ``end`` [s] an NPC ahead of or beside the
-    platoon (chosen when the event starts) brakes at ``decel`` [m/s^2]."""
-
-    start: float
-    end: float
-    decel: float
-    rng: np.random.Generator
-    row: int | None = None  #: the NPC braking (None until the event starts, -1: nobody)
-
-    def apply(self, t: float, z: np.ndarray, npc: np.ndarray, is_cav: np.ndarray,
-              a_npc: np.ndarray) -> None:
-        if not self.start <= t < self.end:
-            return
-        if self.row is None:
-            cav_s = z[0][is_cav]
-            near = np.nonzero(npc & (z[0] >= cav_s.min() - EVENT_BEHIND)
-                              & (z[0] <= cav_s.max() + EVENT_AHEAD))[0]
-            self.row = int(self.rng.choice(near)) if near.size else -1
-        if self.row >= 0:
-            a_npc[self.row] = -self.decel
-
-    def record(self, ids: np.ndarray) -> list:
-        """[start s, id of the NPC that braked] (id None if none was near)."""
-        return [round(self.start, 3), int(ids[self.row]) if self.row >= 0 else None]
-
-
-def perceived(snap: Snapshot, npc: np.ndarray, faults: FaultParams,
-              rng: np.random.Generator) -> Snapshot:
-    """What the CAVs perceive of ``snap``: NPC positions and speeds with the Gaussian errors
-    of ``faults`` (one draw per step, shared by all CAVs), or ``snap`` itself."""
-    if not (faults.sense_pos_sigma or faults.sense_speed_sigma) or not npc.any():
-        return snap
-    s, v = snap.s.copy(), snap.v.copy()
-    m = int(npc.sum())
-    s[npc] += rng.normal(0.0, faults.sense_pos_sigma, m)
-    v[npc] = np.maximum(v[npc] + rng.normal(0.0, faults.sense_speed_sigma, m), 0.0)
-    return dataclasses.replace(snap, s=s, v=v)
-
-
-def _log_step(log, t, z, u, modes) -> None:
-    log["t"].append(np.full(z.shape[1], t))
-    for k, name in enumerate(("s", "e_y", "e_psi", "v")):
-        log[name].append(z[k].copy())
-    log["a"].append(u[0].copy())
-    log["delta"].append(u[1].copy())
-    log["mode"].append(modes.copy())
-
-
-def _log_frame(log, veh, ids, is_cav, cav_index, length, width, road) -> pd.DataFrame:
-    steps = len(log["t"])
-    cols = {k: np.concatenate(v) for k, v in log.items()}
-    nv = len(veh)
-    e_y = cols["e_y"]
-    lane = np.where(np.abs(e_y - road.tl_offset) < np.abs(e_y), "TL", "OL")
-    xy = road.to_cartesian(cols["s"], e_y)
-    ci = np.tile(cav_index, steps).astype(object)
-    ci[ci == 0] = None
-    return pd.DataFrame({
-        "t": np.round(cols["t"], 6),
-        "vehicle_id": np.tile(ids, steps),
-        "role": np.tile(np.where(is_cav, "cav", "npc"), steps),
-        "cav_index": pd.array(ci, dtype="Int64"),
-        "lane": lane,
-        "s": cols["s"], "e_y": e_y, "e_psi": cols["e_psi"], "v": cols["v"],
-        "a": cols["a"], "delta": cols["delta"],
-        "length": np.tile(length, steps), "width": np.tile(width, steps),
-        "mode": cols["mode"],
-        # Cartesian pose (Road.to_cartesian: the OL centre line starts at the origin along +x)
-        "x": xy[0], "y": xy[1], "heading": road.heading(cols["s"], cols["e_psi"]),
-    }, columns=LOG_COLUMNS).reset_index(drop=True) if nv else pd.DataFrame(columns=LOG_COLUMNS)
