@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint clean browser dist-check docs
+.PHONY: demo test lint typecheck clean browser dist-check docs
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -41,6 +41,7 @@ browser:
 
 test: $(VENV)/.installed-test $(VENV)/.native browser
 	$(BIN)/ruff check src tests scripts
+	$(BIN)/mypy
 	$(BIN)/pytest -q
 
 # The API reference from the docstrings (pdoc), the README on its first page: site/index.html
@@ -50,6 +51,11 @@ docs: $(VENV)/.installed-test
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check src tests scripts
+
+# The type checker (pyproject.toml [tool.mypy]: every body checked, the protocol, the
+# strategies and a run's files strict); part of `make test`
+typecheck: $(VENV)/.installed-test
+	$(BIN)/mypy
 
 # The built wheel and sdist each install into a fresh virtual environment (dependencies
 # from the registry) and run the demo there (the native QP path is not built in them: the

@@ -14,6 +14,7 @@ import sys
 import threading
 import warnings
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -27,7 +28,12 @@ from platoonlc.config import (
     load_config,
     preset_config,
 )
-from platoonlc.coordination.strategies import STRATEGIES, make_strategy, strategy_name
+from platoonlc.coordination.strategies import (
+    PAPER_STRATEGIES,
+    STRATEGIES,
+    make_strategy,
+    strategy_name,
+)
 from platoonlc.errors import ConfigError, PlatoonLCError, PlatoonLCWarning
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.builtin import builtin_scene
@@ -74,6 +80,12 @@ def _with_options(cfg: Config, duration: float | None = None,
     return cfg
 
 
+def _duration_option(fn):
+    """--duration of the commands that run the closed loop."""
+    return click.option("--duration", type=float, default=None,
+                        help="Simulated time [s] (default 25).")(fn)
+
+
 def _solver_option(fn):
     return click.option(
         "--solver", type=click.Choice(SOLVERS), default=None,
@@ -104,7 +116,8 @@ def _traffic_option(fn):
 
 def _with_traffic(cfg: Config, npc: str | None = None, traffic: str | None = None) -> Config:
     """``cfg`` with ``--npc`` and ``--traffic`` where given (checked together)."""
-    changes = {k: v for k, v in (("npc", npc), ("model", traffic)) if v is not None}
+    changes: dict[str, Any] = {k: v for k, v in (("npc", npc), ("model", traffic))
+                               if v is not None}
     if not changes:
         return cfg
     return cfg.replace(traffic=dataclasses.replace(cfg.traffic, **changes))
@@ -264,7 +277,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
     if net_road is not None:
         net_road.check_target_sides([scene.target_side])
     results = {}
-    for strategy in ("facilitator", "passive"):
+    for strategy in PAPER_STRATEGIES:
         results[strategy] = run_and_write(scene, strategy, cfg, out / strategy)
     table = comparison_table(results)
     write_text_atomic(out / "comparison.md", table + "\n")
@@ -276,7 +289,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
 @cli.command("simulate")
 @click.option("--strategy", required=True, callback=_strategy_option, help=STRATEGY_HELP)
 @click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_duration_option
 @_config_options
 @click.option("--scene", "scene_spec", default=None,
               help="Scene FILE.jsonl:INDEX (0-based), FILE.jsonl:SCENE_ID, FILE.json, or a "
@@ -392,7 +405,7 @@ def _strategy_list(spec: str) -> list[str]:
 @click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
 @_config_options
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_duration_option
 @_solver_option
 @click.option("--faults", default=None, metavar="FILE",
               help="Run the fault campaign of FILE (TOML, one table per row; 'default': "
@@ -485,7 +498,7 @@ def benchmark_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
 @click.option("--workers", type=int, default=1, show_default=True)
 @click.option("--out", "out", type=_Path(file_okay=False, path_type=Path), required=True)
 @click.option("--resume", is_flag=True, help="Continue the runs stored in --out.")
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_duration_option
 def ablation_cmd(source, data, location, count, seed, max_gap, n_cavs, side,
                  distinct_platoons, scenes_file,
                  variants, strategies, workers, out, resume, duration) -> None:
@@ -570,7 +583,7 @@ def compare_cmd(ref, other, as_json) -> None:
 @click.option("--scenes", "k", type=int, default=5, show_default=True,
               help="Number of fixed synthetic scenes (both strategies each).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_duration_option
 @_config_options
 def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
                      config: Path | None) -> None:
@@ -593,7 +606,7 @@ def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
 @click.option("--strategy", default="facilitator", show_default=True,
               callback=_strategy_option, help=STRATEGY_HELP)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-@click.option("--duration", type=float, default=None, help="Simulated time [s] (default 25).")
+@_duration_option
 @_config_options
 @_solver_option
 def profile_cmd(k: int, strategy: str, as_json: bool, duration: float | None, preset: str,

@@ -156,6 +156,12 @@ class Coordinator:
         self.formation = [a for a in self.agents if a is not fac] if fac is not None else []
         self.slot_offset, self.front_offset = self._slots() if fac is not None else ({}, 0.0)
 
+    def _fac(self) -> CAVAgent:
+        """The facilitator, in a strategy that has named one."""
+        if self.fac is None:
+            raise RuntimeError(f"strategy {self.strategy!r} has no facilitator")
+        return self.fac
+
     def rss_headway(self, speed: float, cav_leader: bool) -> float:
         """What the RSS rows ask beyond d_safe of a follower at ``speed`` [m/s] behind a
         leader at the same speed [m]: v rho + v^2 / (2 rss_brake) - v^2 / (2 b_leader)
@@ -189,7 +195,7 @@ class Coordinator:
         """
         d_gap = self.cfg.perception.d_gap
         n = len(self.agents)
-        f = self.fac
+        f = self._fac()
         others = self.formation
         if self.cfg.coordination.slot_formula == "printed":
             # eq. (Pi) as printed, d^i_des = (n - i) d_safe: the last CAV's slot is the
@@ -233,7 +239,7 @@ class Coordinator:
         """CAV ``a`` is ahead of the facilitator, where the slots are. A follower that
         changed lanes behind it (several at once, wherever they were) cannot reach its
         slot without passing it in its lane."""
-        return bool(snap.s[a.row] > snap.s[self.fac.row])
+        return bool(snap.s[a.row] > snap.s[self._fac().row])
 
     def holds_slot(self, a: CAVAgent, snap: Snapshot) -> bool:
         """A follower in the TL holds its slot (GR) until LC_complete^P
@@ -244,7 +250,7 @@ class Coordinator:
                                              or self.ahead_of_facilitator(a, snap))
 
     def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
-        f = self.fac
+        f = self._fac()
         d = snap.s[f.row] - snap.s[a.row]
         return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 
@@ -290,7 +296,7 @@ class Coordinator:
                 a.stats.prechecks_rejected += 1
         if all_or_nothing and not all(ok.values()):
             return {a.index: None for a in group}, set()
-        out = {}
+        out: dict[int, PlanResult | None] = {}
         solved = set()
         for a in group:
             if not ok[a.index]:
@@ -381,11 +387,12 @@ class Coordinator:
                 snap.e_y[a.row] - self.tl) < 0.5 * self.cfg.road.lane_width)
         u = np.zeros((len(self.agents), 2))
         for a in self.agents:
-            res = results.get(a.index)
-            if res is None:
+            got = results.get(a.index)
+            if got is None:
                 res = a.planner.solve(self.requests.request(a, a.mode, snap, pred))
                 a.record(res)
             else:
+                res = got
                 a.planner.adopt(res)
             if res.success:
                 a.last_plan, a.plan_age = res, 0

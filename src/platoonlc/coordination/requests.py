@@ -116,6 +116,8 @@ class RequestBuilder:
             ) + self.cfg.coordination.facilitator_margin / n_cav + self.platoon.rss_headway(
                 float(snap.v[a.row]), False)
             return j, d_des
+        if self.platoon.fac is None:
+            return -1, 0.0
         return self.platoon.fac.row, self.platoon.slot_offset[a.index]
 
     def _occupying(self, snap: Snapshot, pred: Predictions, band) -> np.ndarray:
@@ -300,6 +302,8 @@ class RequestBuilder:
     def corridor_open(self, req: PlanRequest) -> bool:
         """Cheap necessary condition for LC feasibility: the TL corridor is open at every
         stage and reachable with the acceleration limits."""
+        if req.tl_lb is None or req.tl_ub is None:
+            raise ValueError("the corridor pre-check needs an LC request (its TL bounds)")
         lb, ub = req.tl_lb[1:], req.tl_ub[1:]
         if np.any(lb > ub):
             return False

@@ -44,7 +44,7 @@ class V2VBus:
 
     def publish(self, cav_index: int, step: int, states: np.ndarray) -> None:
         self.sent += 1
-        if self.loss > 0 and self._rng.random() < self.loss:
+        if self.loss > 0 and self._rng is not None and self._rng.random() < self.loss:
             self.lost += 1
             return
         msg = PlanMessage(step, np.asarray(states, float).copy())
@@ -66,7 +66,8 @@ class V2VBus:
         self._pending = keep
 
     def prediction(self, cav_index: int, step: int, n: int, dt: float,
-                   s_now: float, e_y_now: float, v_now: float):
+                   s_now: float, e_y_now: float, v_now: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted (s, e_y, v), each of shape (n+1,), of a CAV from time ``step`` on.
 
         The latest plan is shifted by its age and anchored at the measured position; past its

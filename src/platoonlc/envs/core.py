@@ -113,9 +113,17 @@ class CoordinationTask:
         self.committed: str | None = None
         return self.observation()
 
+    def _live(self) -> Simulation:
+        """The episode's run (reset() starts one)."""
+        if self.run is None:
+            raise RuntimeError("reset() first")
+        return self.run
+
     @property
     def policy(self) -> AgentStrategy:
-        return self.run.coord.policy
+        policy = self._live().coord.policy
+        assert isinstance(policy, AgentStrategy)  # the environment's runs are built with one
+        return policy
 
     def step(self, choice: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         run, rp = self.run, self.reward_params
@@ -155,21 +163,23 @@ class CoordinationTask:
 
     @property
     def complete(self) -> bool:
-        return all(a.completed_at is not None for a in self.run.coord.agents)
+        return all(a.completed_at is not None for a in self._live().coord.agents)
 
     def info(self) -> dict:
-        run = self.run
+        run = self._live()
         done = [a.completed_at for a in run.coord.agents]
         return {"scene": run.scene.id, "t": round(run.t, 6), "committed": self.committed,
                 "completed": self.complete,
-                "completion_time_s": max(done) if self.complete else None,
+                "completion_time_s": (max(c for c in done if c is not None)
+                                      if self.complete else None),
                 "collisions": len(run.collided)}
 
     # ------------------------------------------------------------ observation
     def observation(self) -> np.ndarray:
-        st = self.run.state
+        run = self._live()
+        st = run.state
         obs = np.zeros(self.obs_size, np.float32)
-        cav_rows = self.run.cav_rows
+        cav_rows = run.cav_rows
         centre = float(np.mean(st.s[cav_rows]))
         k = 0
         for r in cav_rows:
@@ -182,6 +192,6 @@ class CoordinationTask:
             obs[k:k + FEATURES] = (st.s[r] - centre, st.e_y[r], st.v[r], 1.0)
             k += FEATURES
         k = FEATURES * (self.n_cavs + self.max_npcs)
-        obs[k] = self.run.t / self.cfg.simulation.duration
+        obs[k] = run.t / self.cfg.simulation.duration
         obs[k + 1] = 0.0 if self.committed is None else 1.0
         return obs

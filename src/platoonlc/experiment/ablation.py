@@ -13,12 +13,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from platoonlc.config import Config, apply_overrides, preset_config
 from platoonlc.errors import ConfigError
-from platoonlc.experiment.report import _fmt, results_frame, summarise_results
+from platoonlc.experiment.report import fmt, results_frame, summarise_results
 from platoonlc.experiment.runner import run_benchmark
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.scene import Scene
@@ -112,7 +113,8 @@ def variant_row(variant: Variant, rows, strategies: list[str]) -> dict:
     """The table row of one variant from its stored runs."""
     df = results_frame(rows)
     summary = summarise_results(df, strategies)
-    row = {"variant": variant.name, "deviation": variant.deviation, "preset": variant.preset,
+    row: dict[str, Any] = {
+           "variant": variant.name, "deviation": variant.deviation, "preset": variant.preset,
            "overrides": variant.overrides or {}, "runs": len(df),
            "superset_violations": len(summary.get("passive_only_scenes", [])),
            "strategies": {}}
@@ -180,9 +182,9 @@ def ablation_markdown(table: list[dict], strategies: list[str]) -> str:
             r = row["strategies"][s]
             lines.append(
                 f"| {row['variant']} | {row['deviation'] or '-'} | {s} | "
-                f"{r['completions']} / {r['runs']} | {_fmt(r['mean_completion_s'])} | "
+                f"{r['completions']} / {r['runs']} | {fmt(r['mean_completion_s'])} | "
                 f"{r['runs_with_collisions']} | "
                 f"{row['superset_violations'] if s == 'facilitator' else ''} | "
-                f"{r['solver_failures']} | {_fmt(r['median_rms_jerk'])} | "
-                f"{_fmt(r['median_max_lat_accel'])} | {_fmt(r['median_accel_chatter'], 1)} |")
+                f"{r['solver_failures']} | {fmt(r['median_rms_jerk'])} | "
+                f"{fmt(r['median_max_lat_accel'])} | {fmt(r['median_accel_chatter'], 1)} |")
     return "\n".join(lines) + "\n"

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from platoonlc.errors import DataError
-from platoonlc.experiment.report import COMFORT_FIGURES, _fmt, results_frame
+from platoonlc.experiment.report import COMFORT_FIGURES, fmt, results_frame
 from platoonlc.experiment.store import ResultStore
 from platoonlc.simulation.comfort import input_difference
 
@@ -200,16 +201,16 @@ def compare_markdown(result: dict, ref_name: str, other_name: str) -> str:
     """The comparison as a Markdown table plus the lists of differing pairs."""
     g, b = result["groups"], result.get("behaviour", {})
     names = list(g)
-    rows = [
+    rows: list[tuple[str, Callable[[str], str]]] = [
         ("pairs", lambda n: str(g[n]["pairs"])),
         ("same completion outcome",
-         lambda n: f"{g[n]['same_outcome']} ({_fmt(g[n]['outcome_agreement'], 3)})"),
+         lambda n: f"{g[n]['same_outcome']} ({fmt(g[n]['outcome_agreement'], 3)})"),
         (f"completed: {ref_name} / {other_name} / both",
          lambda n: f"{g[n]['completed_ref']} / {g[n]['completed_other']} / "
                    f"{g[n]['completed_both']}"),
         (f"mean completion time where both completed, {ref_name} / {other_name} [s]",
-         lambda n: f"{_fmt(g[n]['mean_time_both_ref_s'])} / "
-                   f"{_fmt(g[n]['mean_time_both_other_s'])}"),
+         lambda n: f"{fmt(g[n]['mean_time_both_ref_s'])} / "
+                   f"{fmt(g[n]['mean_time_both_other_s'])}"),
         (f"runs with a collision, {ref_name} / {other_name}",
          lambda n: f"{g[n]['collision_runs_ref']} / {g[n]['collision_runs_other']}"),
         (f"runs that collide with {other_name} only", lambda n: str(g[n]["new_collision_runs"])),
@@ -218,16 +219,18 @@ def compare_markdown(result: dict, ref_name: str, other_name: str) -> str:
         rows += [
             ("pairs with both input trajectories", lambda n: str(b[n]["input_pairs"])),
             ("CAV acceleration difference, RMS over a run: median / max [m/s²]",
-             lambda n: f"{_fmt(b[n]['rms_a_median'], 3)} / {_fmt(b[n]['rms_a_max'], 3)}"),
+             lambda n: f"{fmt(b[n]['rms_a_median'], 3)} / {fmt(b[n]['rms_a_max'], 3)}"),
             ("CAV steering difference, RMS over a run: median / max [rad]",
-             lambda n: f"{_fmt(b[n]['rms_delta_median'], 4)} / "
-                       f"{_fmt(b[n]['rms_delta_max'], 4)}"),
+             lambda n: f"{fmt(b[n]['rms_delta_median'], 4)} / "
+                       f"{fmt(b[n]['rms_delta_max'], 4)}"),
         ]
+        def comfort_cell(fig: str) -> Callable[[str], str]:
+            return lambda n: (f"{fmt(b[n]['comfort'][fig]['ref'])} / "
+                              f"{fmt(b[n]['comfort'][fig]['other'])}")
+
         for fig, label in COMFORT_FIGURES.items():
             if all(fig in b[n]["comfort"] for n in names):
-                rows.append((f"median {label}, {ref_name} / {other_name}",
-                             lambda n, fig=fig: f"{_fmt(b[n]['comfort'][fig]['ref'])} / "
-                                                f"{_fmt(b[n]['comfort'][fig]['other'])}"))
+                rows.append((f"median {label}, {ref_name} / {other_name}", comfort_cell(fig)))
     lines = [f"| | {' | '.join(names)} |", "|---" * (len(names) + 1) + "|"]
     lines += [f"| {label} | {' | '.join(f(n) for n in names)} |" for label, f in rows]
     for title, key in (("Pairs with different outcomes", "differing"),

@@ -17,13 +17,14 @@ import importlib.resources
 import json
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from platoonlc.config import Config, apply_overrides
 from platoonlc.errors import ConfigError
 from platoonlc.experiment.ablation import run_configs
-from platoonlc.experiment.report import _fmt, results_frame, write_report
+from platoonlc.experiment.report import fmt, results_frame, write_report
 from platoonlc.fileio import write_text_atomic
 from platoonlc.scenarios.scene import Scene
 
@@ -70,7 +71,7 @@ def fault_row(name: str, rows, strategies: list[str], summary: dict, cfg: Config
     the emergency layer was, plus the collisions with a CAV at fault and the plans the
     channel lost."""
     df = results_frame(rows)
-    out = {"row": name, "faults": cfg.faults.describe(), "aeb": cfg.aeb.enabled,
+    out: dict[str, Any] = {"row": name, "faults": cfg.faults.describe(), "aeb": cfg.aeb.enabled,
            "strategies": {}}
     for s in strategies:
         r = summary["strategies"][s]
@@ -124,6 +125,6 @@ def faults_markdown(table: list[dict], strategies: list[str]) -> str:
             lines.append(f"| {row['row']} | {row.get('faults', '?')} | {aeb} | {s} | "
                          f"{r['completions']} / {r['runs']} | "
                          f"{r['runs_with_collisions']} | {r['runs_with_cav_at_fault']} | "
-                         f"{_fmt(r['min_ttc_cav_npc_s'])} | {r['solver_failures']} | "
+                         f"{fmt(r['min_ttc_cav_npc_s'])} | {r['solver_failures']} | "
                          f"{r['v2v_lost']} | {r['runs_with_aeb']} ({r['aeb_steps']}) |")
     return "\n".join(lines) + "\n"

@@ -34,10 +34,10 @@ SCENE_SEED = 0  #: the fixed scenes of the profile
 def _parts():
     """The parts of a run: (label, depth in the tree, functions); a part's time is the
     cumulative time of its functions."""
-    from platoonlc.coordination import coordinator, perception
+    from platoonlc.coordination import coordinator, perception, requests
     from platoonlc.models import geometry
     from platoonlc.planning import backends, hpipm, mpc
-    from platoonlc.simulation import comfort, metrics, simulator
+    from platoonlc.simulation import comfort, metrics, runlog, simulator
     from platoonlc.traffic import eidm
 
     rti, ipopt = backends.RTIBackend, backends.IpoptBackend
@@ -51,11 +51,11 @@ def _parts():
         ("merit evaluations (line search)", 4, [rti._merit]),
         ("IPOPT (rescues, or the ipopt backend)", 4, [ipopt._solve]),
         ("funnels and rollouts", 3, [mpc.MPCPlanner._funnel]),
-        ("request building", 2, [coordinator.Coordinator._request]),
+        ("request building", 2, [requests.RequestBuilder.request]),
         ("perception (predictions)", 2, [perception.predict_all]),
         ("traffic: EIDM", 1, [eidm.eidm_acceleration]),
         ("physics: leaders and collisions", 1, [geometry.leaders, geometry.collisions]),
-        ("logging", 1, [simulator._log_step, simulator._log_frame]),
+        ("logging", 1, [runlog._log_step, runlog._log_frame]),
         ("metrics", 1, [metrics.summarise, comfort.comfort_stats]),
     )
 
@@ -69,7 +69,7 @@ def _cumulative(stats: pstats.Stats, funcs) -> tuple[float, int]:
     """(cumulative seconds, calls) of the functions ``funcs`` in ``stats``."""
     total, calls = 0.0, 0
     for fn in funcs:
-        entry = stats.stats.get(_key(fn))
+        entry = stats.stats.get(_key(fn))  # type: ignore[attr-defined]  # (not in typeshed)
         if entry is not None:
             total += entry[3]
             calls += entry[1]
@@ -102,7 +102,8 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
         seconds, calls = _cumulative(stats, funcs)
         parts.append({"part": label, "depth": depth, "seconds": round(seconds, 4),
                       "share": round(seconds / total, 4) if total else None, "calls": calls})
-    top = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:15]
+    top = sorted(stats.stats.items(),  # type: ignore[attr-defined]  # (not in typeshed)
+                 key=lambda kv: kv[1][2], reverse=True)[:15]
     return {"scenes": k_scenes, "strategy": strategy, "solves": solves,
             "wall_s": round(wall, 3), "profiled_s": round(total, 4),
             "ms_per_solve": round(1e3 * total / solves, 4) if solves else None,

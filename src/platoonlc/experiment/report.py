@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -20,6 +21,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from platoonlc.coordination.strategies import PAPER_STRATEGIES  # noqa: E402
 from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 
 #: Comfort figures of a run (results.csv columns ``comfort_<name>``) with their units, as
@@ -52,7 +54,7 @@ PAPER_TABLE3 = {"passive": {"completions": 27, "mean_completion_s": 12.20},
 
 
 def _flatten(summary: dict) -> dict:
-    row = {}
+    row: dict[str, Any] = {}
     for k, v in summary.items():
         if k in ("collision_pairs", "mode_time_s"):
             row[k] = json.dumps(v)
@@ -119,10 +121,10 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
             "traffic": traffic_figures(d),
         }
     _paired_figures(df, strategies, out)
-    if {"passive", "facilitator"} <= set(strategies):
+    if set(PAPER_STRATEGIES) <= set(strategies):
         comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
                               aggfunc="first")
-        if {"passive", "facilitator"} <= set(comp.columns):
+        if set(PAPER_STRATEGIES) <= set(comp.columns):
             only_passive = comp.index[comp["passive"].astype(bool)
                                       & ~comp["facilitator"].astype(bool)]
             out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
@@ -138,7 +140,7 @@ def traffic_figures(runs: pd.DataFrame) -> dict:
     delay = runs["traffic_npc_delay_s"].astype(float)
     brake = runs["traffic_npc_max_brake"].astype(float)
     ttc = runs["traffic_min_ttc_cav_npc_s"].astype(float).dropna()
-    out = {"npc_delay_mean_s": round(float(delay.mean()), 3),
+    out: dict[str, Any] = {"npc_delay_mean_s": round(float(delay.mean()), 3),
            "npc_brake_p90": round(float(np.percentile(brake, 90)), 3),
            "npc_brake_max": round(float(brake.max()), 3),
            "runs_npc_hard_braking": int((brake > HARD_BRAKE).sum()),
@@ -204,7 +206,7 @@ def motion_distribution(runs: pd.DataFrame) -> dict:
     [s], and the runs in which the emergency layer braked; empty for stores without them."""
     if "motion_max_lat_accel" not in runs or runs["motion_max_lat_accel"].isna().all():
         return {}
-    out = {}
+    out: dict[str, Any] = {}
     for name in MOTION_FIGURES:
         out[name] = _quantiles(runs[f"motion_{name}"])
     lcs = [d for cell in runs["motion_lane_change_s"].dropna()
@@ -216,7 +218,8 @@ def motion_distribution(runs: pd.DataFrame) -> dict:
     return out
 
 
-def _fmt(x, nd=2) -> str:
+def fmt(x: float | None, nd: int = 2) -> str:
+    """``x`` with ``nd`` decimals for the reports' tables, "-" for None or NaN."""
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
 
 
@@ -231,9 +234,9 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
     for s, r in summary["strategies"].items():
         paper = PAPER_TABLE3.get(s, {})
         lines.append(f"| {s} | {r['completions']} / {r['runs']} | "
-                     f"{_fmt(r['mean_completion_s'])} | {_fmt(r.get('median_completion_s'))} "
+                     f"{fmt(r['mean_completion_s'])} | {fmt(r.get('median_completion_s'))} "
                      f"| {paper.get('completions', '-')} | "
-                     f"{_fmt(paper.get('mean_completion_s'))} | {r['runs_with_collisions']} | "
+                     f"{fmt(paper.get('mean_completion_s'))} | {r['runs_with_collisions']} | "
                      f"{r['solver_failures']} |")
     traffic = {s: r.get("traffic", {}) for s, r in summary["strategies"].items()}
     if any(traffic.values()):
@@ -247,10 +250,10 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                   "|---|---|---|---|---|---|"]
         for s, t in traffic.items():
             if t:
-                lines.append(f"| {s} | {_fmt(t['npc_delay_mean_s'], 1)} | "
-                             f"{_fmt(t.get('npc_delay_vs_passive_s'), 1)} | "
-                             f"{_fmt(t['npc_brake_p90'])} / {_fmt(t['npc_brake_max'])} | "
-                             f"{t['runs_npc_hard_braking']} | {_fmt(t['min_ttc_cav_npc_s'])} |")
+                lines.append(f"| {s} | {fmt(t['npc_delay_mean_s'], 1)} | "
+                             f"{fmt(t.get('npc_delay_vs_passive_s'), 1)} | "
+                             f"{fmt(t['npc_brake_p90'])} / {fmt(t['npc_brake_max'])} | "
+                             f"{t['runs_npc_hard_braking']} | {fmt(t['min_ttc_cav_npc_s'])} |")
     if any(t.get("npc_lane_changes") or t.get("replay") for t in traffic.values()):
         lines += ["", "The NPCs' lane changes: by the human drivers' model (those that ended "
                   "right ahead of a CAV, and between two CAVs, into a gap of the platoon), "
@@ -286,7 +289,7 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                   "", "| figure | " + " | ".join(comfort) + " |",
                   "|---" * (len(comfort) + 1) + "|"]
         for name, label in COMFORT_FIGURES.items():
-            cells = [" / ".join(_fmt(c[name][q]) for q in COMFORT_QUANTILES)
+            cells = [" / ".join(fmt(c[name][q]) for q in COMFORT_QUANTILES)
                      if name in c else "-" for c in comfort.values()]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     motion = {s: r.get("motion", {}) for s, r in summary["strategies"].items()}
@@ -296,11 +299,11 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
                   "| figure | " + " | ".join(motion) + " |",
                   "|---" * (len(motion) + 1) + "|"]
         for name, label in MOTION_FIGURES.items():
-            cells = [" / ".join(_fmt(m[name][q]) for q in COMFORT_QUANTILES)
+            cells = [" / ".join(fmt(m[name][q]) for q in COMFORT_QUANTILES)
                      if name in m else "-" for m in motion.values()]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("| lane change, 10-90 % [s]: median / shortest (count) | " + " | ".join(
-            f"{_fmt(m.get('lane_change_median_s'))} / {_fmt(m.get('lane_change_min_s'))} "
+            f"{fmt(m.get('lane_change_median_s'))} / {fmt(m.get('lane_change_min_s'))} "
             f"({m.get('lane_changes', 0)})" if m else "-" for m in motion.values()) + " |")
         lines.append("| runs with emergency braking | " + " | ".join(
             str(m.get("runs_with_emergency", "-")) if m else "-" for m in motion.values())

@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import dataclasses
 from collections import defaultdict
+from typing import Any
 
 import numpy as np
 
 from platoonlc import progress
 from platoonlc.config import Config, preset_config
+from platoonlc.coordination.strategies import PAPER_STRATEGIES
 from platoonlc.experiment.report import COMFORT_FIGURES
 from platoonlc.planning.backends import make_backend
 from platoonlc.planning.problem import Layout
@@ -29,7 +31,7 @@ from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.comfort import input_difference
 from platoonlc.simulation.simulator import simulate
 
-STRATEGY_PAIR = ("passive", "facilitator")
+STRATEGY_PAIR = PAPER_STRATEGIES[::-1]  # the baseline first
 SCENE_SEED = 0  #: the fixed scenes of the solver benchmark
 
 
@@ -49,7 +51,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
     records = []
     pairs = [(sc, st) for sc in scenes for st in STRATEGY_PAIR]
-    outcomes = []
+    outcomes: list[dict[str, Any]] = []
     bar = progress.bar(total=2 * len(pairs), desc="closed loops", unit="run",
                        show=show_progress)
     for sc, st in pairs:
@@ -73,14 +75,15 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     backends = {"ipopt": make_backend(ipopt_cfg.planner, "ipopt", accel),
                 "fast": make_backend(fast_cfg.planner, "fast", accel)}
     u0 = Layout(cfg.planner.horizon, accel).u_idx(0)
-    times = {b: defaultdict(list) for b in backends}
-    fails = {b: defaultdict(int) for b in backends}
-    du, gap = defaultdict(list), defaultdict(list)
-    both_failed = defaultdict(int)  # per mode: problems neither backend solved
+    times: dict[str, defaultdict[Any, list[float]]] = {b: defaultdict(list) for b in backends}
+    fails: dict[str, defaultdict[Any, int]] = {b: defaultdict(int) for b in backends}
+    du: defaultdict[Any, list[float]] = defaultdict(list)
+    gap: defaultdict[Any, list[float]] = defaultdict(list)
+    both_failed: defaultdict[Any, int] = defaultdict(int)  # per mode: neither backend solved
     order = (("ipopt", "fast"), ("fast", "ipopt"))
     for i, (mode, data) in enumerate(progress.bar(records, desc="replay", unit="problem",
                                                   show=show_progress)):
-        out = {}
+        out: dict[str, Any] = {}
         for name in order[i % 2]:
             be = backends[name]
             res = be.solve(data)
@@ -123,7 +126,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     report["scenes"] = k_scenes
     report["problems"] = len(records)
     report["horizon"] = cfg.planner.horizon
-    report["qp_solver"] = backends["fast"].qp_solver
+    report["qp_solver"] = getattr(backends["fast"], "qp_solver", None)  # the RTI backend's
     report["outcomes"] = outcomes
     return report
 

@@ -37,6 +37,7 @@ import copy
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
@@ -142,9 +143,9 @@ class _Car:
     drive_front: float  #: share of the driving force on the front axle [-]
     tau_accel: float
     tau_steer: float
-    tire: object  #: vehiclemodels tyre parameters, peak friction scaled to mu
-    steering: object
-    longitudinal: object
+    tire: Any  #: vehiclemodels tyre parameters, peak friction scaled to mu
+    steering: Any  #: vehiclemodels steering limits
+    longitudinal: Any  #: vehiclemodels longitudinal limits
 
 
 def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:

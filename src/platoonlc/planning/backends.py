@@ -31,14 +31,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Protocol
+from typing import Any, Protocol
 
 import casadi as ca
 import numpy as np
 
 from platoonlc.config import PlannerParams
 from platoonlc.planning import codegen, hpipm
-from platoonlc.planning.problem import NU, Layout, symbolic_problem
+from platoonlc.planning.problem import NU, Layout, SymbolicProblem, symbolic_problem
 
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
 IPOPT_FEASIBILITY_TOL = 1e-4
@@ -47,14 +47,14 @@ IPOPT_FEASIBILITY_TOL = 1e-4
 #: predictor-corrector safeguards) with residual tolerances 1e-6 converges in 6-10
 #: interior-point iterations on this problem; 30 iterations bound the time spent on an
 #: infeasible QP (which is how an infeasible lane change shows up).
-HPIPM_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
+HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
                  "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
 
 
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
 #: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
 #: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
-NATIVE_QP_OPTIONS = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
                      "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
@@ -155,7 +155,7 @@ class IpoptBackend:
 
     def __init__(self, pp: PlannerParams, steer_accel: bool = False):
         prob = symbolic_problem(pp, steer_accel)
-        opts = {
+        opts: dict[str, Any] = {
             "expand": True,
             "print_time": False,
             "error_on_fail": False,
@@ -193,17 +193,19 @@ class _Buffered:
 
     def __init__(self, fun: ca.Function, inputs: list[np.ndarray] | None = None):
         self.fun = fun
-        self.inputs = inputs if inputs is not None else [
+        self.inputs: list[np.ndarray] = inputs if inputs is not None else [
             np.zeros(fun.sparsity_in(i).nnz()) for i in range(fun.n_in())]
-        self.outputs = [np.zeros(fun.sparsity_out(i).nnz()) for i in range(fun.n_out())]
+        self.outputs: list[np.ndarray] = [np.zeros(fun.sparsity_out(i).nnz())
+                                          for i in range(fun.n_out())]
         self.buf, self._eval = self._bind()
 
     def _bind(self):
         buf, ev = self.fun.buffer()
+        # (CasADi's stubs want a size and a Buffer; set_arg takes both from the array.)
         for i, a in enumerate(self.inputs):
-            buf.set_arg(i, memoryview(a))
+            buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
         for i, a in enumerate(self.outputs):
-            buf.set_res(i, memoryview(a))
+            buf.set_res(i, memoryview(a))  # type: ignore[call-arg, arg-type]
         return buf, ev
 
     def __call__(self) -> None:
@@ -227,7 +229,10 @@ class RTIBackend:
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
         self.compiled = False
-        self._native = None
+        #: one HPIPM instance per pattern of finite box bounds (a few: LK/GR, LC), on the
+        #: native path
+        self._native: dict[bytes, hpipm.OcpQP] | None = None
+        self._native_qp: hpipm.OcpQP | None = None
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
@@ -250,16 +255,14 @@ class RTIBackend:
             self._step = np.zeros(self._step_to_w.size)
             self._dx = np.zeros(lay.nw)
             self._lay = lay
-            #: one HPIPM instance per pattern of finite box bounds (a few: LK/GR, LC)
             self._native = {}
-            self._native_qp = None
             return
         # The QP in the step dw: min 1/2 dw'H dw + grad'dw, lbg - g <= Jg dw <= ubg - g,
         # lbx - w <= dw <= ubx - w.
         # f and g at the linearisation point come along, for the merit there.
         qp_data = ca.Function("rti_qp_data", [w, p, lbx, ubx, lbg, ubg],
                               [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
-        structure = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
+        structure: dict[str, Any] = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
                      "ng": [lay.n_path] * n + [0]}
         self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
                             {**structure, "error_on_fail": False,
@@ -277,13 +280,15 @@ class RTIBackend:
                             for i in range(self._qp.n_out())]
         self._qp_x = self._qp_outputs[self._qp.name_out().index("x")]
 
-    def _qp_step(self) -> tuple[bool, np.ndarray, float, tuple]:
+    def _qp_step(self) -> tuple[bool, np.ndarray, float, list[np.ndarray]]:
         """Linearise at the current iterate and solve the QP: (success, step dw, largest
         multiplier of a bound or row, (f, g) at the iterate)."""
         if self._native is not None:
             self._blocks()
             self._fg()
             qp = self._native_qp
+            if qp is None:
+                raise RuntimeError("no HPIPM instance bound for this solve")
             ok = qp.solve() == 0
             self._dx[self._step_to_w] = self._step
             if not ok:
@@ -306,6 +311,8 @@ class RTIBackend:
 
     def _native_for(self, data: NLPData) -> hpipm.OcpQP:
         """The HPIPM instance for the pattern of finite box bounds of ``data``."""
+        if self._native is None:
+            raise RuntimeError("the native QP path is off")
         idx = self._step_to_w
         boxed = np.isfinite(data.lbx[idx]) | np.isfinite(data.ubx[idx])
         key = boxed.tobytes()
@@ -322,11 +329,12 @@ class RTIBackend:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
         # relies on zeroed work memory, which only a newly made buffer guarantees.
         buf, ev = self._qp.buffer()
+        # (CasADi's stubs want a size and a Buffer; set_arg takes both from the array.)
         for i, a in enumerate(self._qp_inputs):
-            buf.set_arg(i, memoryview(a))
+            buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
         for i, a in enumerate(self._qp_outputs):
             a.fill(0.0)
-            buf.set_res(i, memoryview(a))
+            buf.set_res(i, memoryview(a))  # type: ignore[call-arg, arg-type]
         ev()
         return bool(buf.stats().get("success", False))
 
@@ -462,7 +470,7 @@ class _QPSymbols:
     Gauss-Newton Hessian, the gradient and the constraint Jacobian."""
 
     lay: Layout
-    prob: object
+    prob: SymbolicProblem
     w: ca.SX
     p: ca.SX
     g: ca.SX
@@ -501,7 +509,7 @@ def _small_blocks(steer_accel: bool):
 
 def step_permutation(lay: Layout) -> np.ndarray:
     """Indices into w of HPIPM's step vector ([u_k; x_k] per stage, x_0 left out)."""
-    idx = []
+    idx: list[int] = []
     for k in range(lay.n + 1):
         if k < lay.n:
             idx += range(lay.u_idx(k).start, lay.u_idx(k).stop)
@@ -510,7 +518,8 @@ def step_permutation(lay: Layout) -> np.ndarray:
     return np.array(idx)
 
 
-BACKENDS = {"ipopt": IpoptBackend, "fast": RTIBackend}
+BACKENDS: dict[str, Callable[[PlannerParams, bool], Backend]] = {
+    "ipopt": IpoptBackend, "fast": RTIBackend}
 
 
 @lru_cache(maxsize=8)

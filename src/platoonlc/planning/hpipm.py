@@ -145,13 +145,13 @@ class OcpQP:
         if blocks.shape != (n + 1, rec) or step.shape != (n * (nx + nu),):
             raise ValueError("blocks or step of the wrong shape")
         opts = np.array([MODES[mode], iter_max, mu0, tol, tol, tol, tol], float)
-        mask = None
+        mask_ptr = None
         if boxed is not None:
             mask = np.ascontiguousarray(boxed, dtype=np.intc)
             if mask.shape != step.shape:
                 raise ValueError("boxed of the wrong shape")
-            mask = mask.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
-        self._h = self._lib.plc_qp_create(n, nx, nu, ng, cond_stages, _ptr(opts), mask)
+            mask_ptr = mask.ctypes.data_as(ctypes.POINTER(ctypes.c_int))
+        self._h = self._lib.plc_qp_create(n, nx, nu, ng, cond_stages, _ptr(opts), mask_ptr)
         if not self._h:
             raise MemoryError("HPIPM workspace")
         self.blocks, self.step = blocks, step
@@ -189,8 +189,8 @@ def build(dest: Path | None = None, *, quiet: bool = False) -> Path:
     if cc is None:
         raise NativeUnavailable("no C compiler (gcc) found")
     patchelf = _patchelf()
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
         say(f"fetching {PACKAGE} from the package registry")
         subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
                         "--dest", str(tmp), PACKAGE], check=True)

@@ -422,7 +422,7 @@ class MPCPlanner:
         self._stop_release(x0, ubg)
         if self.pp.smooth_stop:
             self._smooth_stop(x0, v_stage, lbx, ubg)
-        retry = None
+        retry: Callable[[], np.ndarray] | None = None
         if req.mode is not Mode.LC:
             # After the input bounds: the funnel's rollouts keep them (a_lo, steer_lim).
             a_lo = lbx[self._ui[:, 0]]
@@ -434,15 +434,16 @@ class MPCPlanner:
             # from it if the warm start leaves the funnel, else keep it for a retry.
             lat = xi[1:, 1:3]
 
-            def retry() -> np.ndarray:
+            def turn_back() -> np.ndarray:
                 w = np.empty_like(w0)
                 w[xi], w[self._ui] = self._rollout(x0, req.kappa, self.pp.dt, None,
                                                    steer_lim, a_lo)
                 return w
 
+            retry = turn_back
             if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
                     or np.any(w0[lat] > ubx[lat] + FUNNEL_TOL)):
-                w0, retry = retry(), None
+                w0, retry = turn_back(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
                        retry_w0=retry)

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import NDArray  # (Layout.np, its parameter count, shadows numpy there)
 
 from platoonlc.config import PlannerParams
 from platoonlc.models.vehicle import euler_step, rss_stopping_distance, stopping_distance
@@ -102,17 +103,17 @@ class Layout:
         start = k * (self.nx + NU) + self.nx
         return slice(start, start + NU)
 
-    def x_rows(self) -> np.ndarray:
+    def x_rows(self) -> NDArray:
         """Indices into w of every state, shape (N+1, nx)."""
         return np.array([np.arange(self.x_idx(k).start, self.x_idx(k).stop)
                          for k in range(self.n + 1)])
 
-    def u_rows(self) -> np.ndarray:
+    def u_rows(self) -> NDArray:
         """Indices into w of every input, shape (N, NU)."""
         return np.array([np.arange(self.u_idx(k).start, self.u_idx(k).stop)
                          for k in range(self.n)])
 
-    def dynamics_rows(self) -> np.ndarray:
+    def dynamics_rows(self) -> NDArray:
         """Indices into g of the dynamics rows (6b), shape (N * nx,)."""
         return (np.arange(self.n)[:, None] * self.ng_stage
                 + np.arange(self.nx)[None, :]).ravel()
@@ -125,7 +126,7 @@ class SymbolicProblem:
     w: ca.SX
     p: ca.SX
     residual: ca.SX
-    linear_cost: ca.SX
+    linear_cost: ca.SX | float
     g: ca.SX
     #: positive semidefinite correction of the Gauss-Newton Hessian (nw x nw, diagonal)
     curvature: ca.SX
@@ -149,7 +150,7 @@ def symbolic_problem(pp: PlannerParams, steer_accel: bool = False) -> SymbolicPr
     y_ref = p[NP_FIXED + 2 * n + 1:NP_FIXED + 3 * n + 2]
     psi_ref = p[NP_FIXED + 3 * n + 2:]
     res = []
-    lin = 0
+    lin: ca.SX | float = 0
     g = []
     curv = ca.SX(lay.nw, lay.nw)
     sqrt_cs_quad = float(np.sqrt(pp.c_s_quad))

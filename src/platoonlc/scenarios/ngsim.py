@@ -268,7 +268,7 @@ def _column_names(layout: _Layout) -> list[str]:
     canon = {c.lower(): c for c in (*NEEDED, *OPTIONAL)}
     canon["location"] = "Location"
     names, seen = [], set()
-    for i, c in enumerate(layout.header):
+    for i, c in enumerate(layout.header or []):
         name = canon.get(c.lower(), c) or f"_unnamed_{i + 1}"
         while name in seen:
             name = f"{name}_{i + 1}"
@@ -337,7 +337,8 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
         else:
             names = _column_names(layout)
             wanted = list(NEEDED) + (["Location"] if layout.name == "combined_csv" else [])
-            wanted += [c for c in OPTIONAL if c.lower() in {h.lower() for h in layout.header}]
+            wanted += [c for c in OPTIONAL
+                       if c.lower() in {h.lower() for h in layout.header or []}]
             reader = pd.read_csv(data, sep=layout.sep, header=0, names=names,
                                  skiprows=layout.skip, skipinitialspace=True,
                                  dtype={"Location": str} if layout.name == "combined_csv"

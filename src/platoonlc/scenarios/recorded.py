@@ -246,10 +246,11 @@ def _reconstructed(by_lane: np.ndarray) -> np.ndarray:
     return out + (by_lane[0] - out[0]) * ramp
 
 
-def require_tracks(scene: Scene, npc: str) -> None:
-    """ConfigError unless ``scene`` has the recorded tracks that ``traffic.npc`` = ``npc``
-    needs (every mode but ``model`` replays them)."""
+def require_tracks(scene: Scene, npc: str) -> RecordedTracks | None:
+    """``scene``'s recorded tracks (None if it has none), or a ConfigError if it has none
+    and ``traffic.npc`` = ``npc`` needs them (every mode but ``model`` replays them)."""
     if npc != "model" and scene.recorded is None:
         raise ConfigError(f"--npc {npc} replays the recorded tracks of an NGSIM scene; scene "
                           f"{scene.id} has none (write scenes with their tracks: `platoonlc "
                           f"scenes --source ngsim --recorded`)")
+    return scene.recorded

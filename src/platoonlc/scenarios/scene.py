@@ -22,6 +22,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from platoonlc.errors import SceneError
 from platoonlc.fileio import read_utf8
@@ -128,7 +129,8 @@ class Scene:
     @property
     def cavs(self) -> list[VehicleSpec]:
         """CAVs ordered by cav_index (front-most first)."""
-        return sorted((v for v in self.vehicles if v.role == "cav"), key=lambda v: v.cav_index)
+        return sorted((v for v in self.vehicles if v.role == "cav"),
+                      key=lambda v: v.cav_index or 0)
 
     def to_dict(self) -> dict:
         return {"id": self.id, "source": self.source, "frame": self.frame,
@@ -158,7 +160,7 @@ class Scene:
                             l_r=None if v.get("l_r") is None
                             else _number(v["l_r"], f"vehicles[{i}].l_r"))
                 for i, v in enumerate(_list(d["vehicles"], "vehicles")))
-            fields = dict(
+            fields: dict[str, Any] = dict(
                 v_des=_number(d["v_des"], "v_des"),
                 frame=None if d.get("frame") is None else _integer(d["frame"], "frame"),
                 draws=None if d.get("draws") is None else _integer(d["draws"], "draws"),
@@ -238,7 +240,7 @@ def validate_scene(scene: Scene) -> None:
         if v.role == "cav":
             if v.lane != "OL":
                 raise SceneError(f"scene {scene.id}: CAV {v.id} must start in the OL")
-            cav_idx.append(v.cav_index)
+            cav_idx.append(v.cav_index or 0)
     if not cav_idx:
         raise SceneError(f"scene {scene.id}: no CAVs")
     if not MIN_CAVS <= len(cav_idx) <= MAX_CAVS:
@@ -252,7 +254,8 @@ def validate_scene(scene: Scene) -> None:
             if b.s - a.s < 0.5 * (a.length + b.length):
                 raise SceneError(
                     f"scene {scene.id}: vehicles {a.id} and {b.id} overlap in the {lane}")
-    cavs = sorted((v for v in scene.vehicles if v.role == "cav"), key=lambda v: v.cav_index)
+    cavs = sorted((v for v in scene.vehicles if v.role == "cav"),
+                  key=lambda v: v.cav_index or 0)
     if any(a.s <= b.s for a, b in zip(cavs, cavs[1:], strict=False)):
         raise SceneError(f"scene {scene.id}: cav_index must increase from front to back")
 

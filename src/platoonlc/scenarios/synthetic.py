@@ -30,6 +30,7 @@ import dataclasses
 import json
 from dataclasses import asdict, dataclass
 from statistics import NormalDist
+from typing import Any
 
 import numpy as np
 
@@ -115,9 +116,9 @@ def lane_statistics(traj: Trajectories, lanes=I80_MAIN_LANES) -> dict[str, np.nd
     if t.empty:
         raise DataError(f"{traj.path}: no rows in lanes {', '.join(map(str, lanes))}")
     means = t.groupby(["frame", "lane"])["v"].mean().unstack()
-    pairs = [means[[a, b]].dropna().to_numpy() for a, b in zip(lanes, lanes[1:], strict=False)
-             if a in means and b in means]
-    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2))
+    per_pair = [means[[a, b]].dropna().to_numpy()
+                for a, b in zip(lanes, lanes[1:], strict=False) if a in means and b in means]
+    pairs = np.concatenate(per_pair) if per_pair else np.zeros((0, 2))
     dev = (t["v"] - t.groupby(["frame", "lane"])["v"].transform("mean")).to_numpy()
     s = t["s"].to_numpy()
     same = ((t["frame"].to_numpy()[1:] == t["frame"].to_numpy()[:-1])
@@ -256,6 +257,7 @@ def synthetic_scene(rng: np.random.Generator, index: int, model: TrafficModel = 
 
 def _queue(rng, vehicles: list[dict], lane: str, mean: float, model: TrafficModel,
            front: dict, rear: dict) -> None:
+    v: dict[str, Any]
     lead = front
     while lead["s"] - front["s"] < AHEAD:
         length, width = _length(rng)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import zlib
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,7 +48,7 @@ class FaultInjector:
         for ev in self.events:
             ev.apply(t, z, self.npc, self.is_cav, a_npc)
 
-    def record(self, ids: np.ndarray) -> list:
+    def record(self, ids: np.ndarray) -> list[Any]:
         """[start s, id of the NPC that braked] of every event that has started."""
         return [ev.record(ids) for ev in self.events if ev.row is not None]
 
@@ -100,9 +101,10 @@ class HardBrake:
         if self.row >= 0:
             a_npc[self.row] = -self.decel
 
-    def record(self, ids: np.ndarray) -> list:
+    def record(self, ids: np.ndarray) -> list[Any]:
         """[start s, id of the NPC that braked] (id None if none was near)."""
-        return [round(self.start, 3), int(ids[self.row]) if self.row >= 0 else None]
+        row = -1 if self.row is None else self.row
+        return [round(self.start, 3), int(ids[row]) if row >= 0 else None]
 
 
 def perceived(snap: Snapshot, npc: np.ndarray, faults: FaultParams,

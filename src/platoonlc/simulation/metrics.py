@@ -4,6 +4,7 @@ statistics."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,11 @@ from platoonlc.models.geometry import time_to_collision
 from platoonlc.planning.mpc import Mode
 from platoonlc.simulation.comfort import ComfortStats
 from platoonlc.simulation.motion import MotionStats
+
+if TYPE_CHECKING:
+    from platoonlc.config import Config
+    from platoonlc.coordination.coordinator import Coordinator
+    from platoonlc.scenarios.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -167,11 +173,13 @@ def _percentile(x, q) -> float:
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
-def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wall_s,
+def summarise(*, scene: Scene, strategy: str, cfg: Config, coord: Coordinator,
+              gaps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], is_cav: np.ndarray,
+              collided: dict[tuple[int, int], float], steps: int, wall_s: float,
               comfort: ComfortStats, npc_delay_s: float, npc_max_brake: float,
-              cav_at_fault: int = 0, fault_log: dict | None = None, aeb_steps: int = 0,
-              first_collision: dict | None = None, motion: MotionStats | None = None,
-              traffic_log: dict | None = None):
+              motion: MotionStats, cav_at_fault: int = 0, fault_log: dict | None = None,
+              aeb_steps: int = 0, first_collision: dict | None = None,
+              traffic_log: dict | None = None) -> RunSummary:
     dt = cfg.simulation.dt
     min_gap = min_ttc = min_gap_c = min_ttc_c = min_ttc_cn = np.inf
     for lead, gap, v in gaps:
@@ -211,7 +219,8 @@ def summarise(*, scene, strategy, cfg, coord, gaps, is_cav, collided, steps, wal
     return RunSummary(
         strategy=strategy, scene_id=scene.id,
         facilitator=coord.fac.index if coord.fac is not None else None, completed=completed,
-        completion_time_s=round(max(times), 6) if completed else None,
+        completion_time_s=(round(max(t for t in times if t is not None), 6) if completed
+                           else None),
         cav_completion_s=[None if t is None else round(t, 6) for t in times],
         collisions=len(collided), collisions_cav_at_fault=int(cav_at_fault),
         collision_pairs=[[a, b, t] for (a, b), t in sorted(collided.items())],

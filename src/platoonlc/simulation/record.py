@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -48,11 +49,11 @@ class RunRecord:
     title: str
     facilitator: int | None
     completion_time_s: float | None
-    plans: dict | None = None
+    plans: dict[int, np.ndarray] | None = None
 
     # -- a run folder ------------------------------------------------------------------
 
-    def write(self, folder: Path, summary: dict) -> None:
+    def write(self, folder: Path, summary: dict[str, Any]) -> None:
         """``trajectories.csv``, ``summary.json`` (``summary``, a RunSummary's dict with the
         run's ``config``) and ``plans.npz`` into ``folder``, each atomically."""
         folder.mkdir(parents=True, exist_ok=True)
@@ -61,8 +62,8 @@ class RunRecord:
         write_text_atomic(folder / SUMMARY, json.dumps(summary, indent=2) + "\n")
         if self.plans is not None:
             with atomic_path(folder / PLANS) as tmp, tmp.open("wb") as fh:
-                np.savez_compressed(fh, **{f"cav_{k}": v.astype(np.float32)
-                                           for k, v in self.plans.items()})
+                arrays = {f"cav_{k}": v.astype(np.float32) for k, v in self.plans.items()}
+                np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]  # (numpy's stub)
 
     @classmethod
     def read(cls, folder: Path) -> RunRecord:
@@ -85,7 +86,7 @@ class RunRecord:
 
     # -- a benchmark's saved run -------------------------------------------------------
 
-    def meta(self) -> dict:
+    def meta(self) -> dict[str, Any]:
         """The record beside the log, as a saved run's Parquet metadata."""
         return {"road": asdict(self.road), "title": self.title, "facilitator": self.facilitator,
                 "completion_time_s": self.completion_time_s}
@@ -128,7 +129,7 @@ class RunRecord:
         return cls.read(folder) if run is None else cls.read_saved(folder, run)
 
 
-def read_plans(path: Path) -> dict | None:
+def read_plans(path: Path) -> dict[int, np.ndarray] | None:
     """The plans a run recorded (``plans.npz``: one array per CAV), or None."""
     if not path.is_file():
         return None

@@ -33,7 +33,8 @@ class RunLog:
                  horizon: int, record_plans: bool, cav_indices: list[int]):
         self.cav_rows, self.width, self.length = cav_rows, width, length
         self.horizon, self.record_plans = horizon, record_plans
-        self.columns = {c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
+        self.columns: dict[str, list[np.ndarray]] = {
+            c: [] for c in ("t", "s", "e_y", "e_psi", "v", "a", "delta", "mode")}
         self.cav_u: list[np.ndarray] = []
         self.cav_v: list[np.ndarray] = []
         self.gaps: list = []

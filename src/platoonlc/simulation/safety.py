@@ -188,7 +188,9 @@ class EmergencyLayer:
         if not p.enabled:
             return self.on
         width, length = self.width, self.length
-        sets = [(*geometry.turned_leaders(z[0], z[1], z[2], width, length), None)]
+        turned_lead, turned_gap = geometry.turned_leaders(z[0], z[1], z[2], width, length)
+        sets: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = [
+            (turned_lead, turned_gap, None)]
         sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
                               self.lane_width, changing & (lane == self.tl_offset))
                  for lane in self.lanes]

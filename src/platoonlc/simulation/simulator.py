@@ -105,6 +105,8 @@ class Simulation:
         record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
 
+    traffic: TrafficModel  #: the run's traffic (:func:`make_traffic`)
+
     def __init__(self, scene: Scene, strategy: str | Strategy, cfg: Config | None = None,
                  recorder: Callable | None = None, record_plans: bool = False):
         self.scene, self.strategy = scene, strategy
@@ -116,8 +118,9 @@ class Simulation:
         """Back to the scene's initial state (the same run again: every generator anew)."""
         scene, strategy = self.scene, self.strategy
         cfg, recorder, record_plans = self._args
-        if getattr(self, "traffic", None) is not None:
-            self.traffic.close()
+        previous: TrafficModel | None = getattr(self, "traffic", None)
+        if previous is not None:
+            previous.close()
         cfg = cfg or preset_config()
         cfg = dataclasses.replace(cfg, road=scene.road(cfg.road))  # the scene's target side
         self.cfg = cfg
@@ -148,7 +151,7 @@ class Simulation:
         self.cav_rows = [int(np.nonzero(cav_index == i)[0][0])
                          for i in range(1, cav_index.max() + 1)]
         cav_rows = self.cav_rows
-        if not isinstance(strategy, str):  # a Strategy object: a fresh one per run
+        if self._strategy0 is not None:  # a Strategy object: a fresh one per run
             strategy = copy.deepcopy(self._strategy0)
             self.strategy = strategy
         name = strategy if isinstance(strategy, str) else strategy.name
@@ -230,67 +233,81 @@ class Simulation:
         if self.done:
             raise RuntimeError("the run has ended: reset() starts it again")
         wall0 = time.perf_counter()
-        cfg, dt, z, u = self.cfg, self.dt, self.z, self.u
-        road, veh_p = cfg.road, cfg.vehicle
-        rows, cav_rows, npc, is_cav = self.rows, self.cav_rows, self.npc, self.is_cav
-        coord = self.coord
+        dt, z, u, coord, npc = self.dt, self.z, self.u, self.coord, self.npc
         step = self.step_index
-        nv = z.shape[1]
         t = step * dt
-        a_prev = u[0].copy()
-        # A CAV braking harder than its planner may (emergency braking, or its release):
-        # the planner resumes from the nearest input it may command itself.
-        beyond = rows[a_prev[rows] < veh_p.a_min] if cfg.aeb.enabled else rows[:0]
-        a_prev[beyond] = veh_p.a_min
-        snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
-                        a=a_prev, delta=u[1].copy(), length=self.length, width=self.width,
-                        is_cav=is_cav, cav_index=self.cav_index)
         # Phase 1: every vehicle decides on the same snapshot (the CAVs on what they
-        # perceive of it).
-        u_new = np.zeros((2, nv))
-        u_new[:, cav_rows] = coord.step(self.faults.perceive(snap), step, t).T
-        for k, (a_k, d_k) in (inputs or {}).items():
-            if not 1 <= int(k) <= len(cav_rows):
-                raise ValueError(f"inputs: no CAV {k} (the CAVs are 1..{len(cav_rows)})")
-            u_new[0, cav_rows[int(k) - 1]], u_new[1, cav_rows[int(k) - 1]] = a_k, d_k
+        # perceive of it), the emergency layer over the CAVs' planners.
+        snap, beyond = self._snapshot()
+        u_new = np.zeros_like(u)
+        u_new[:, self.cav_rows] = coord.step(self.faults.perceive(snap), step, t).T
+        self._override(u_new, inputs or {})
         changing = np.array([a.mode is Mode.LC for a in coord.agents])
         aeb_on = self.safety.act(z, u, u_new, changing, beyond, dt)
         self.runlog.record_emergency(aeb_on, coord.agents)
-        kap = road.kappa(z[0])
+        kap = self.cfg.road.kappa(z[0])
         a_npc, steer = self.traffic.decide(t, z, u, kap)
         self.faults.act(t, z, a_npc)
-        u_new[0, npc] = a_npc[npc]
-        u_new[1, npc] = steer[npc]
-        # vehicles do not reverse
-        u_new[0] = np.maximum(u_new[0], -z[3] / dt)
+        u_new[0, npc], u_new[1, npc] = a_npc[npc], steer[npc]
+        u_new[0] = np.maximum(u_new[0], -z[3] / dt)  # vehicles do not reverse
         u = u_new
-        if npc.any():
-            # What the run costs the traffic (TrafficStats): delay against free flow and
-            # the hardest braking.
-            self.npc_delay += dt * float(np.sum(np.maximum(1.0 - z[3, npc] / self.scene.v_des,
-                                                           0.0)))
-            self.npc_brake = max(self.npc_brake, -float(np.min(u[0, npc])))
-        for a in coord.agents:
-            self.mode_names[a.row] = a.mode.value
-            a.mode_steps[a.mode] += 1
+        self._account(z, u)
         self.runlog.record(t, z, u, self.mode_names)
         # Phase 2: all move, then collisions are checked.
-        z = self.motion.step(z, u, kap, dt, direct=aeb_on | (u[0, cav_rows] < veh_p.a_min))
+        direct = aeb_on | (u[0, self.cav_rows] < self.cfg.vehicle.a_min)
+        z = self.motion.step(z, u, kap, dt, direct=direct)
         self.traffic.settle(t + dt, z)
         self.collisions.check(t + dt, z, self.traffic.replayed())
         self.z, self.u = z, u
         self.step_index = step + 1
-        sim = cfg.simulation
-        done = [a.completed_at for a in coord.agents]
-        self.done = (
-            self.step_index >= self.n_steps
-            # Bodies do not drive through each other: the run ends at its first collision.
-            or (self.first_collision is not None and sim.stop_at_collision)
-            or (sim.stop_when_complete_s >= 0 and all(c is not None for c in done)
-                and t >= max(done) + sim.stop_when_complete_s))
+        self.done = self._ended(t)
         if self.done:
             self.traffic.close()
         self.wall_s += time.perf_counter() - wall0
+
+    def _snapshot(self) -> tuple[Snapshot, np.ndarray]:
+        """(the snapshot every vehicle decides on, the rows of the CAVs that braked harder
+        than their planner may last step: emergency braking, or its release; their planner
+        resumes from the nearest input it may command itself)."""
+        z, u, rows, a_min = self.z, self.u, self.rows, self.cfg.vehicle.a_min
+        a_prev = u[0].copy()
+        beyond = rows[a_prev[rows] < a_min] if self.cfg.aeb.enabled else rows[:0]
+        a_prev[beyond] = a_min
+        snap = Snapshot(s=z[0].copy(), e_y=z[1].copy(), e_psi=z[2].copy(), v=z[3].copy(),
+                        a=a_prev, delta=u[1].copy(), length=self.length, width=self.width,
+                        is_cav=self.is_cav, cav_index=self.cav_index)
+        return snap, beyond
+
+    def _override(self, u_new: np.ndarray, inputs: dict[int, tuple[float, float]]) -> None:
+        """The caller's inputs in place of those CAVs' planned ones (``step(inputs)``)."""
+        rows = self.cav_rows
+        for k, (a_k, d_k) in inputs.items():
+            if not 1 <= int(k) <= len(rows):
+                raise ValueError(f"inputs: no CAV {k} (the CAVs are 1..{len(rows)})")
+            u_new[0, rows[int(k) - 1]], u_new[1, rows[int(k) - 1]] = a_k, d_k
+
+    def _account(self, z: np.ndarray, u: np.ndarray) -> None:
+        """What the step costs the traffic (TrafficStats: delay against free flow, the
+        hardest braking), and each CAV's mode of the step."""
+        npc = self.npc
+        if npc.any():
+            self.npc_delay += self.dt * float(np.sum(np.maximum(
+                1.0 - z[3, npc] / self.scene.v_des, 0.0)))
+            self.npc_brake = max(self.npc_brake, -float(np.min(u[0, npc])))
+        for a in self.coord.agents:
+            self.mode_names[a.row] = a.mode.value
+            a.mode_steps[a.mode] += 1
+
+    def _ended(self, t: float) -> bool:
+        """Whether the run ends after the step at ``t`` [s]: its duration, its first
+        collision (simulation.stop_at_collision: bodies do not drive through each other),
+        or simulation.stop_when_complete_s after the platoon's completion."""
+        sim, agents = self.cfg.simulation, self.coord.agents
+        done = [a.completed_at for a in agents if a.completed_at is not None]
+        return (self.step_index >= self.n_steps
+                or (self.first_collision is not None and sim.stop_at_collision)
+                or (sim.stop_when_complete_s >= 0 and len(done) == len(agents)
+                    and t >= max(done) + sim.stop_when_complete_s))
 
     def result(self) -> RunResult:
         """The run so far (at its end: what :func:`simulate` returns)."""
@@ -373,12 +390,13 @@ def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,
     if cfg.traffic.npc == "model":
         return model
     # NGSIM traffic as recorded (traffic.npc): the NPCs replayed, ``model`` behind them.
-    require_tracks(scene, cfg.traffic.npc)
+    recorded = require_tracks(scene, cfg.traffic.npc)
+    assert recorded is not None  # traffic.npc is not "model"
     if cfg.faults.hard_brake_events:
         raise ConfigError(f"traffic.npc = {cfg.traffic.npc!r}: hard-braking faults drive an "
                           f"NPC by the model, which a replay does not")
     row_of = {v.id: r for r, v in enumerate(scene.vehicles) if v.role == "npc"}
-    rows = np.array([row_of[i] for i in scene.recorded.ids], int)
-    return ReplayTraffic(model, ts, scene.recorded, rows, cfg.traffic, sim.dt)
+    rows = np.array([row_of[i] for i in recorded.ids], dtype=np.int64)
+    return ReplayTraffic(model, ts, recorded, rows, cfg.traffic, sim.dt)
 
 

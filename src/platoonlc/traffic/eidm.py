@@ -21,10 +21,31 @@ the leader [m]; ``gap = inf`` means a free road (then a_EIDM = a [1 - (v/v0)^del
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from platoonlc.errors import ConfigError
+
+
+class DriverParams(Protocol):
+    """What the EIDM functions read of a driver: :class:`EIDMParams`, or per-vehicle arrays
+    of the same fields (the human drivers' ``Drivers``) [units of :class:`EIDMParams`]."""
+
+    @property
+    def a(self) -> float | np.ndarray: ...
+    @property
+    def b(self) -> float | np.ndarray: ...
+    @property
+    def s0(self) -> float | np.ndarray: ...
+    @property
+    def T(self) -> float | np.ndarray: ...  # noqa: N802 (the model's name)
+    @property
+    def v0(self) -> float | np.ndarray: ...
+    @property
+    def delta(self) -> float: ...
+    @property
+    def c(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -60,12 +81,12 @@ class EIDMParams:
             raise ConfigError(f"eidm.c must be in [0, 1], got {self.c!r}")
 
 
-def _desired_gap(v, dv, p: EIDMParams):
+def _desired_gap(v, dv, p: DriverParams):
     """IDM desired gap s* [m]; never below s0 (the dynamic term is clipped at 0)."""
     return p.s0 + np.maximum(0.0, v * p.T + v * dv / (2.0 * np.sqrt(p.a * p.b)))
 
 
-def idm_acceleration(v, v_lead, gap, params: EIDMParams):
+def idm_acceleration(v, v_lead, gap, params: DriverParams):
     """Plain IDM acceleration [m/s^2]; ``gap`` in m (inf = free road)."""
     v = np.asarray(v, dtype=float)
     v_lead = np.asarray(v_lead, dtype=float)
@@ -77,7 +98,7 @@ def idm_acceleration(v, v_lead, gap, params: EIDMParams):
     return params.a * (free - interaction)
 
 
-def cah_acceleration(v, v_lead, gap, a_lead, params: EIDMParams):
+def cah_acceleration(v, v_lead, gap, a_lead, params: DriverParams):
     """Constant-acceleration-heuristic acceleration [m/s^2] (finite gaps only)."""
     v = np.asarray(v, dtype=float)
     v_lead = np.asarray(v_lead, dtype=float)
@@ -92,7 +113,7 @@ def cah_acceleration(v, v_lead, gap, a_lead, params: EIDMParams):
     return np.where((v_lead * dv <= -2.0 * s * a_l) & (denom > 0), first, second)
 
 
-def eidm_acceleration(v, v_lead, gap, a_lead, params: EIDMParams):
+def eidm_acceleration(v, v_lead, gap, a_lead, params: DriverParams):
     """EIDM acceleration [m/s^2], vectorised over numpy arrays.
 
     Args:

@@ -403,7 +403,8 @@ class HumanTraffic(TrafficModel):
         ``anticipation`` nearest vehicles ahead in its band, the most critical of them
         (module docstring)."""
         sc, dr = self.sc, self.dr
-        ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, *self._bands(),
+        band_lo, band_hi = self._bands()
+        ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, band_lo, band_hi,
                                           self.p.anticipation)
         between = np.zeros(z.shape[1])
         want = None

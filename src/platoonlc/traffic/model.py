@@ -109,7 +109,8 @@ def lane_change_report(changes: list[dict], ids: np.ndarray, is_cav: np.ndarray)
 
 
 def lane_keeping_steer(z: np.ndarray, kappa: np.ndarray, wheelbase: np.ndarray,
-                       y_ref: np.ndarray, lateral_gain: float, heading_gain: float,
+                       y_ref: np.ndarray, lateral_gain: float | np.ndarray,
+                       heading_gain: float | np.ndarray,
                        psi_ref: np.ndarray | float = 0.0,
                        path_curvature: np.ndarray | float = 0.0) -> np.ndarray:
     """An NPC's steering [rad]: the road's (and the path's) curvature fed forward, and

@@ -361,8 +361,8 @@ class SumoTraffic(TrafficModel):
             if got is None:  # left the road: on at its speed (the road is long enough)
                 s1[r] = z[0][r] + self.dt * z[3][r]
                 continue
-            s1[r], y1[r], psi1[r] = self.road.pose(*got[tc.VAR_POSITION], got[tc.VAR_ANGLE],
-                                                   half[r])
+            x, y = got[tc.VAR_POSITION]
+            s1[r], y1[r], psi1[r] = self.road.pose(x, y, got[tc.VAR_ANGLE], half[r])
             # SUMO gives every lane of an edge the edge's length (here the OL's arc) and
             # measures speeds along it: off the OL's radius the motion is (1 - kappa e_y)
             # times the speed it reports.
@@ -402,7 +402,8 @@ class SumoTraffic(TrafficModel):
             got = res.get(self.ids[r])
             if got is None:  # not on the road (the road is long enough: never in a run)
                 continue
-            s_sumo, y_sumo, _ = road.pose(*got[tc.VAR_POSITION], got[tc.VAR_ANGLE], half[r])
+            x, y = got[tc.VAR_POSITION]
+            s_sumo, y_sumo, _ = road.pose(x, y, got[tc.VAR_ANGLE], half[r])
             s, y, psi, v = (float(z[k][r]) for k in range(4))
             ds = v * math.cos(psi) / (1.0 - road.kappa * y)
             dy = v * math.sin(psi)

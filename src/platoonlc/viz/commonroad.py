@@ -69,7 +69,7 @@ def _commonroad() -> dict:
             def rectangle(length, width):
                 return RectObstacleShape(width=width, length=length)
         except ImportError:
-            from commonroad.geometry.shape import Rectangle as rectangle
+            from commonroad.geometry.shape import Rectangle as rectangle  # type: ignore[no-redef]
     except ImportError:
         raise ConfigError("--format commonroad needs commonroad-io: "
                           "pip install 'platoonlc[commonroad]'") from None

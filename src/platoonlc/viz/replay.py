@@ -67,7 +67,9 @@ def replay_data(log: pd.DataFrame, road: Road, title: str, facilitator: int | No
     """
     log = log.sort_values(["t", "vehicle_id"], kind="stable")
     times = np.unique(log["t"].to_numpy())
-    vehicles, tracks, series = [], [], {}
+    vehicles: list[dict] = []
+    tracks: list = []
+    series: dict = {}
     for vid, g in log.groupby("vehicle_id", sort=False):  # in the order of the first step
         row = g.iloc[0]
         cav = None if pd.isna(row["cav_index"]) else int(row["cav_index"])

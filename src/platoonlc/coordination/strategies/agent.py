@@ -16,7 +16,7 @@ from platoonlc.coordination.strategies.base import Strategy
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView
     from platoonlc.planning.mpc import Mode, PlanResult
 
 
@@ -32,7 +32,7 @@ class AgentStrategy(Strategy):
     def joint_abort(self) -> bool:  # type: ignore[override]
         return bool(self.delegate is not None and self.delegate.joint_abort)
 
-    def commit(self, coord: CoordinatorView, spec: str) -> None:
+    def commit(self, coord: CoordinatorView[AgentT], spec: str) -> None:
         """Run the strategy ``spec`` from now on (once: a second commit is an error)."""
         from platoonlc.coordination.strategies import make_strategy
 
@@ -42,7 +42,7 @@ class AgentStrategy(Strategy):
         self.delegate.setup(coord)
         self.name = f"agent:{self.delegate.name}"
 
-    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         if self.delegate is not None:
             self.delegate.modes(coord, snap, pred, complete, adopted)
@@ -50,7 +50,7 @@ class AgentStrategy(Strategy):
         for a in coord.agents:
             coord.settle(a, complete)
 
-    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView[AgentT], a: AgentT, done: bool) -> Mode:
         if self.delegate is not None:
             return self.delegate.end_lane_change(coord, a, done)
         return super().end_lane_change(coord, a, done)

@@ -16,17 +16,17 @@ from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView
     from platoonlc.planning.mpc import PlanResult
 
 
 class AutoStrategy(FacilitatorStrategy):
     """The facilitator strategy with the facilitator chosen by whoever first can go."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         super().__init__("auto", 1)
 
-    def start(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def start(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               adopted: dict[int, PlanResult]) -> bool:
         switched, trials, solved, fresh = self.platoon_trial(coord, snap, pred, adopted)
         if switched:

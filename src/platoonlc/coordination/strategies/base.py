@@ -18,7 +18,7 @@ from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView
     from platoonlc.planning.mpc import PlanResult
 
 
@@ -34,16 +34,16 @@ class Strategy:
     name: str = ""
     joint_abort: bool = False
 
-    def setup(self, coord: CoordinatorView) -> None:
+    def setup(self, coord: CoordinatorView[AgentT]) -> None:
         """Called once, when the coordinator is built (e.g. to name the facilitator)."""
 
-    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         """Set every CAV's ``mode`` for this step. ``complete`` holds LC_complete^i; a trial
         plan put into ``adopted`` is the CAV's plan of this step (no second solve)."""
         raise NotImplementedError
 
-    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView[AgentT], a: AgentT, done: bool) -> Mode:
         """The mode after CAV ``a``'s LC solve failed: ``done`` if the lane change ends with
         the CAV in the TL (it is then already marked so), else it aborts to the OL."""
         return Mode.LK

@@ -19,7 +19,7 @@ from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView, Trials
     from platoonlc.planning.mpc import PlanResult
 
 
@@ -31,12 +31,21 @@ class FacilitatorStrategy(Strategy):
         #: 1-based index of the facilitator, None for the last CAV
         self.k = k
 
-    def setup(self, coord: CoordinatorView) -> None:
+    def setup(self, coord: CoordinatorView[AgentT]) -> None:
         coord.set_facilitator(coord.agents[-1] if self.k is None else coord.agents[self.k - 1])
 
     @staticmethod
-    def platoon_trial(coord: CoordinatorView, snap: Snapshot, pred: Predictions,
-                      adopted: dict[int, PlanResult]):
+    def facilitator(coord: CoordinatorView[AgentT]) -> AgentT:
+        """The facilitator (named once, in :meth:`setup`)."""
+        f = coord.fac
+        if f is None:
+            raise RuntimeError("the facilitator strategy runs without a facilitator")
+        return f
+
+    @staticmethod
+    def platoon_trial(coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
+                      adopted: dict[int, PlanResult]
+                      ) -> tuple[bool, Trials, set[int], list[AgentT]]:
         """The whole platoon at once, while nobody has left the OL: (switched, trials,
         solved, fresh), ``fresh`` the CAVs in LK in the OL."""
         fresh = [a for a in coord.agents if a.mode is Mode.LK and not a.in_tl]
@@ -47,11 +56,11 @@ class FacilitatorStrategy(Strategy):
             return switched, trials, solved, fresh
         return False, {}, set(), fresh
 
-    def start(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def start(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               adopted: dict[int, PlanResult]) -> bool:
         """LK -> LC of the facilitator, or of the whole platoon at once if that is feasible
         (True then: the step's modes are decided)."""
-        f = coord.fac
+        f = self.facilitator(coord)
         switched, trials, solved, _ = self.platoon_trial(coord, snap, pred, adopted)
         if switched:
             return True
@@ -68,11 +77,11 @@ class FacilitatorStrategy(Strategy):
             adopted[f.index] = res
         return False
 
-    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
-        f = coord.fac
+        f = self.facilitator(coord)
         others = coord.formation
         co = coord.cfg.coordination
         lc_p = all(b.in_tl for b in others)
@@ -119,11 +128,12 @@ class FacilitatorStrategy(Strategy):
                                              lc_complete=False, lc_complete_1=lc_1,
                                              lc_complete_p=lc_p, r_satisfied=True,
                                              in_target_lane=b.in_tl)
-                if trials[b.index] is not None:
-                    adopted[b.index] = trials[b.index]
+                trial = trials[b.index]
+                if trial is not None:
+                    adopted[b.index] = trial
 
-    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
-        f = coord.fac
+    def end_lane_change(self, coord: CoordinatorView[AgentT], a: AgentT, done: bool) -> Mode:
+        f = self.facilitator(coord)
         lc_p = done and all(b.in_tl for b in coord.formation)
         if a is f:
             return facilitator_transition(a.mode, lc_feasible=False, lc_complete=done,
@@ -131,4 +141,5 @@ class FacilitatorStrategy(Strategy):
         return follower_transition(a.mode, lc_feasible=False, lc_complete=done,
                                    lc_complete_1=True, lc_complete_p=lc_p, r_satisfied=False,
                                    in_target_lane=done,
-                                   hold_slot=coord.holds_slot(a, coord.snapshot))
+                                   hold_slot=coord.snapshot is not None
+                                   and coord.holds_slot(a, coord.snapshot))

@@ -11,7 +11,7 @@ from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView
     from platoonlc.planning.mpc import PlanResult
 
 
@@ -22,7 +22,7 @@ class PassiveStrategy(Strategy):
     name = "passive"
     joint_abort = True
 
-    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
@@ -36,9 +36,10 @@ class PassiveStrategy(Strategy):
             for a in waiting:
                 a.mode = passive_transition(a.mode, all_feasible=go, lc_complete=False,
                                             any_infeasible=False, in_target_lane=False)
-                if go:
-                    adopted[a.index] = trials[a.index]
+                trial = trials[a.index]
+                if go and trial is not None:
+                    adopted[a.index] = trial
 
-    def end_lane_change(self, coord: CoordinatorView, a: AgentView, done: bool) -> Mode:
+    def end_lane_change(self, coord: CoordinatorView[AgentT], a: AgentT, done: bool) -> Mode:
         return passive_transition(a.mode, all_feasible=False, lc_complete=done,
                                   any_infeasible=not done, in_target_lane=done)

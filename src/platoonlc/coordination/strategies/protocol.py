@@ -10,7 +10,7 @@ a strategy written against this page works with any coordinator that keeps it.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, TypeVar, runtime_checkable
 
 if TYPE_CHECKING:
     from platoonlc.config import Config
@@ -40,9 +40,15 @@ class AgentView(Protocol):
     lc_with_platoon: bool
 
 
+#: the coordinator's own CAV type (a strategy reads it as an :class:`AgentView`)
+AgentT = TypeVar("AgentT", bound=AgentView)
+
+
 @runtime_checkable
-class CoordinatorView(Protocol):
-    """The coordinator as a strategy sees it.
+class CoordinatorView(Protocol[AgentT]):
+    """The coordinator as a strategy sees it, generic in the coordinator's CAV type (a
+    strategy's methods take ``CoordinatorView[AgentT]`` and read each CAV through
+    :class:`AgentView`).
 
     Attributes:
         agents: the CAVs, front to back.
@@ -52,37 +58,37 @@ class CoordinatorView(Protocol):
         snapshot: the snapshot of the step being decided.
     """
 
-    agents: list
+    agents: list[AgentT]
     cfg: Config
-    fac: AgentView | None
-    formation: list
+    fac: AgentT | None
+    formation: list[AgentT]
     snapshot: Snapshot | None
 
-    def set_facilitator(self, fac: AgentView | None) -> None:
+    def set_facilitator(self, fac: AgentT | None) -> None:
         """Name the facilitator (None: none); the formation and its slots follow."""
 
-    def settle(self, a: AgentView, complete: dict[int, bool]) -> None:
+    def settle(self, a: AgentT, complete: dict[int, bool]) -> None:
         """Mark ``a`` in the TL if it is in LC and its LC_complete (``complete``) holds."""
 
-    def committed(self, a: AgentView, snap: Snapshot) -> bool:
+    def committed(self, a: AgentT, snap: Snapshot) -> bool:
         """Whether ``a``'s lane change is committed (its centre in the TL, or complete)."""
 
-    def holds_slot(self, a: AgentView, snap: Snapshot) -> bool:
+    def holds_slot(self, a: AgentT, snap: Snapshot) -> bool:
         """Whether ``a``, a follower, keeps regulating its slot (it has not merged behind
         the facilitator)."""
 
-    def r_satisfied(self, a: AgentView, snap: Snapshot) -> bool:
+    def r_satisfied(self, a: AgentT, snap: Snapshot) -> bool:
         """Whether follower ``a`` has reached its slot (r_satisfied of Table 1)."""
 
-    def waiting(self) -> list:
+    def waiting(self) -> list[AgentT]:
         """The followers still in the OL and not changing lanes."""
 
-    def group_trial(self, group: list, snap: Snapshot, pred: Predictions,
+    def group_trial(self, group: list[AgentT], snap: Snapshot, pred: Predictions,
                     all_or_nothing: bool) -> tuple[Trials, set[int]]:
         """LC_feasible of each CAV of ``group`` changing lanes together: (each one's trial
         plan or None, the indices that were solved)."""
 
-    def go_together(self, group: list, snap: Snapshot, pred: Predictions,
+    def go_together(self, group: list[AgentT], snap: Snapshot, pred: Predictions,
                     adopted: dict[int, PlanResult]) -> tuple[bool, Trials, set[int]]:
         """The group trial, all or nothing; on success every CAV of ``group`` is in LC with
         its trial plan in ``adopted``: (switched, trials, solved)."""

@@ -16,7 +16,7 @@ from platoonlc.planning.mpc import Mode
 
 if TYPE_CHECKING:
     from platoonlc.coordination.perception import Predictions, Snapshot
-    from platoonlc.coordination.strategies.protocol import AgentView, CoordinatorView
+    from platoonlc.coordination.strategies.protocol import AgentT, CoordinatorView
     from platoonlc.planning.mpc import PlanResult
 
 
@@ -28,11 +28,11 @@ class SequentialStrategy(Strategy):
         self.name = name
         self.leader_first = leader_first
 
-    def order(self, coord: CoordinatorView) -> list[AgentView]:
+    def order(self, coord: CoordinatorView[AgentT]) -> list[AgentT]:
         """The CAVs in the order they change lanes."""
         return list(coord.agents) if self.leader_first else coord.agents[::-1]
 
-    def modes(self, coord: CoordinatorView, snap: Snapshot, pred: Predictions,
+    def modes(self, coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
