@@ -3,7 +3,7 @@ statistics."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -15,7 +15,7 @@ from platoonlc.simulation.motion import MotionStats
 
 if TYPE_CHECKING:
     from platoonlc.config import Config
-    from platoonlc.coordination.coordinator import Coordinator
+    from platoonlc.coordination.coordinator import AgentStats, Coordinator
     from platoonlc.scenarios.scene import Scene
 
 
@@ -49,6 +49,16 @@ class SolverStats:
     aborts: int
     rear_unsafe: int = 0
     stop_unsafe: int = 0
+
+    @classmethod
+    def total(cls, agents: list[AgentStats]) -> SolverStats:
+        """The run's figures from its CAVs' counters (each counter of
+        :class:`~platoonlc.coordination.coordinator.AgentStats` summed, the solve times
+        pooled)."""
+        ms = np.concatenate([np.asarray(a.solve_ms, float) for a in agents])
+        counts = {f.name: sum(getattr(a, f.name) for a in agents)
+                  for f in fields(cls) if f.name not in ("median_ms", "p99_ms")}
+        return cls(median_ms=_percentile(ms, 50), p99_ms=_percentile(ms, 99), **counts)
 
 
 @dataclass(frozen=True)
@@ -203,19 +213,7 @@ def summarise(*, scene: Scene, strategy: str, cfg: Config, coord: Coordinator,
     agents = coord.agents
     times = [a.completed_at for a in agents]
     completed = all(t is not None for t in times) and not collided
-    all_ms = np.concatenate([np.asarray(a.stats.solve_ms, float) for a in agents])
-    solver = SolverStats(
-        solves=sum(a.stats.solves for a in agents),
-        failures=sum(a.stats.failures for a in agents),
-        median_ms=_percentile(all_ms, 50), p99_ms=_percentile(all_ms, 99),
-        lc_trials=sum(a.stats.lc_trials for a in agents),
-        lc_trials_feasible=sum(a.stats.lc_trials_feasible for a in agents),
-        prechecks_rejected=sum(a.stats.prechecks_rejected for a in agents),
-        fallback_steps=sum(a.stats.fallback_steps for a in agents),
-        aborts=sum(a.stats.aborts for a in agents),
-        rear_unsafe=sum(a.stats.rear_unsafe for a in agents),
-        stop_unsafe=sum(a.stats.stop_unsafe for a in agents),
-    )
+    solver = SolverStats.total([a.stats for a in agents])
     return RunSummary(
         strategy=strategy, scene_id=scene.id,
         facilitator=coord.fac.index if coord.fac is not None else None, completed=completed,
