@@ -44,6 +44,8 @@ def test_json_round_trip(tmp_path):
         {"id": 900 + k, "role": "cav", "cav_index": 4 + k, "lane": "OL",
          "s": -100.0 - 10 * k, "v": 10.0, "length": 4.47, "width": 2.0} for k in range(4)),
      "7 CAVs; a platoon has 2..6"),
+    (lambda d: next(v for v in d["vehicles"] if v["cav_index"] == 2).update(cav_index=None),
+     r"cav_index must be 1\.\.n, got \[0, 1, 3\]"),
 ])
 def test_bad_scenes(tmp_path, mutate, needle):
     d = builtin_scene().to_dict()
