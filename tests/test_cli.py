@@ -142,7 +142,7 @@ def test_ablation_runs_each_variant_on_the_same_scenes(tmp_path):
     assert table[1]["overrides"] == {"coordination": {"slot_formula": "printed"}}
     assert all(row["runs"] == 2 for row in table)
     md = (out / "ablation.md").read_text()
-    assert md.count("| default |") == 2 and md.count("| slots-as-printed | 10 |") == 2
+    assert md.count("| default |") == 2 and md.count("| slots-as-printed | slots |") == 2
     for v in ("default", "slots-as-printed"):
         assert (out / v / "results.sqlite").is_file()
     r = run("ablation", "--count", "1", "--variants", "nonsense", "--out", str(tmp_path / "x"))

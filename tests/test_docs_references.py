@@ -152,3 +152,29 @@ def test_every_code_reference_in_the_docs_resolves(doc):
     bad = [f"{name}:{line}: `{ref}`: {problem(ref)}" for name, line, ref in references()
            if name == doc and problem(ref) is not None]
     assert not bad, "\n".join(bad)
+
+
+def deviation_anchors() -> list[str]:
+    """The stable names of docs/deviations.md, one per item, in order."""
+    text = (ROOT / "docs" / "deviations.md").read_text()
+    items = re.findall(r"^ *\d+[a-z]?\. (.{0,60})", text, re.M)
+    names = [m.group(1) for m in map(re.compile(r'<a id="([a-z0-9-]+)"></a>\*\*').match, items)
+             if m]
+    assert len(names) == len(items), "every deviation has its <a id=...> name"
+    return names
+
+
+def test_every_deviation_has_a_stable_name_and_every_reference_to_one_resolves():
+    names = deviation_anchors()
+    assert len(names) == len(set(names)) > 50
+    from platoonlc.experiment.ablation import VARIANTS
+
+    refs = {v.deviation for v in VARIANTS if v.deviation}
+    for path in [*(SRC / "platoonlc").rglob("*.py"), *(ROOT / "tests").rglob("*.py"), *DOCS]:
+        refs |= set(re.findall(r"deviations\.md#([a-z0-9-]+)", path.read_text()))
+    assert refs - set(names) == set(), "names that docs/deviations.md does not have"
+    assert len(refs) > 20
+    # The code names deviations by name, not by their number (which moves).
+    numbered = [f"{p.name}: {m}" for p in (SRC / "platoonlc").rglob("*.py")
+                for m in re.findall(r"deviations?(?:\.md)? \d+[a-z]?\b", p.read_text())]
+    assert not numbered, numbered

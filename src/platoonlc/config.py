@@ -93,7 +93,7 @@ class PlannerParams:
             last ACC row [m/s^2] (not in the paper; see docs/deviations).
         brake_jerk: jerk j with which the CAV builds its braking up in the two
             safe-stopping rows [m/s^3] (models.vehicle.stopping_distance). 0: braking at
-            once, in every preset (docs/deviations.md 41 measures 2 with the realistic
+            once, in every preset (docs/deviations.md#braking-ramp measures 2 with the realistic
             preset).
         safe_distance: what the two safe-stopping rows assume: ``comfort`` (the CAV and
             every leader brake at terminal_brake, at once) or ``rss`` (the rule of
@@ -103,14 +103,14 @@ class PlannerParams:
             worst case from now, an NPC at simulation.npc_max_brake, a CAV at aeb.decel).
         smooth_stop: brake no harder, at each stage, than the car can ease off from at its
             jerk bound j before it stops, |a_k| <= v_k j / |a_min| (a jerk-limited car that
-            brakes at a_min to a standstill stops with a jolt; docs/deviations.md 49).
+            brakes at a_min to a standstill stops with a jolt; docs/deviations.md#smooth-stop).
         response_time: rho of the ``rss`` rows [s]: a control step plus the drive/brake
             actuator's lag (plant.tau_accel), after which the CAV's braking acts.
         rss_margin_s: the planner's ``rss`` rows take a response this much longer than
             response_time [s], while the emergency layer keeps response_time: a tightened
             constraint, so that what a plan could not foresee (a leader braking harder than
             it shared, or than it was predicted to) uses up the margin before it breaks
-            the emergency layer's rule (docs/deviations.md 59).
+            the emergency layer's rule (docs/deviations.md#rss-margin).
         rss_brake: a_brake,min of the ``rss`` rows [m/s^2]: the braking the CAV guarantees
             after rho (its emergency layer, aeb.decel, brakes at least this hard).
         c_y: tracking weight of e_y [1/m] (enters squared, ||Q z||^2).
@@ -145,7 +145,7 @@ class PlannerParams:
             forward progress (cos e_psi); the weave grows until the lane bound makes the
             problem infeasible. 0.1 rad costs at most 0.5 % of forward speed. (Since the
             gap term counts the distance driven, not s, the bound rarely binds: see
-            docs/deviations.md 9.)
+            docs/deviations.md#gap-on-distance-driven.)
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
         rti_rescue_qp: ``fast``: an LK or GR solve whose QP failed goes to the IPOPT rescue
@@ -163,7 +163,7 @@ class PlannerParams:
         track_lane_speed: track the speed along the lane, v cos e_psi (not in the paper;
             False tracks v, as eq. 6 does).
         lane_set: the state set Z of e_y in LK and GR mode: ``lane`` (the CAV's own lane,
-            widened by the funnel of docs/deviations.md 5c) or ``road`` (the carriageway,
+            widened by the funnel of docs/deviations.md#lane-funnel) or ``road`` (the carriageway,
             the paper's "road boundaries").
         lc_terminal_steer: the LC terminal set also fixes delta_{N-1} to the steering that
             holds the TL centre line, atan(L kappa / (1 - kappa e_y,TL)) (0 on a straight
@@ -265,13 +265,14 @@ class PerceptionParams:
         sigma2: variance of the NPC acceleration noise of eq. (3) [m^2/s^4].
         npc_lc_v_lat: lateral speed above which an NPC is taken to be changing lanes and
             predicted on sideways to the next lane's centre [m/s]; 0: every NPC keeps its
-            lane, as eq. (3) (deviation 57). A human lane change of 3.8 m in 3-5 s moves
-            sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
+            lane, as eq. (3) (docs/deviations.md#npc-lc-prediction). A human lane change of
+            3.8 m in 3-5 s moves sideways at up to 1.4-2.4 m/s; lane keepers at about 0.
         chance_risk: the risk level epsilon of the chance-constrained safety rows [-]: an
             NPC's predicted position enters the rows to a CAV ahead of it and behind it as
             its mean moved by z_(1-epsilon) times its standard deviation under eq. (3)
             (``sigma2``), so that each row holds with probability 1 - epsilon under the
-            prediction's own noise; 0: the mean alone, as eq. (6) (deviation 58).
+            prediction's own noise; 0: the mean alone, as eq. (6)
+            (docs/deviations.md#chance-constraints).
     """
 
     d_gap: float = 2.0
@@ -332,7 +333,7 @@ class CoordinationParams:
             row without slack: the CAV can still stop behind the car ahead in the lane it
             leaves (meant for a jerk-limited car, which cannot undo a lane change that
             first speeds up towards a slow leader; off in every preset, see
-            docs/deviations.md 42). False: slack allowed.
+            docs/deviations.md#lc-start-stop-safe). False: slack allowed.
         lc_duration_s: length of the lane-change path tracked in LC mode [s]: from where
             and when the lane change starts, a minimum-jerk (quintic) path to the TL centre
             in this time, e_y and its heading being the LC mode's references at each stage;
@@ -346,19 +347,20 @@ class CoordinationParams:
         drop_plan_on_abort: an aborted lane change's plan is not the fallback: until a solve
             succeeds again, a CAV whose lane change was aborted holds its lane and brakes
             (the fallback without a plan) instead of driving on along the plan into the TL
-            (on in the default preset; docs/deviations.md 53).
+            (on in the default preset; docs/deviations.md#drop-plan-on-abort).
         lc_keeps_slot: in the facilitator strategy a follower keeps regulating its slot
             (the GR mode's gap term, q_d) during its own lane change, so that it merges
             where its slot is, and one that merged behind the facilitator keeps its lane
             instead of holding a slot ahead of it (on in the default preset;
-            docs/deviations.md 54). False: the LC mode tracks a speed only, as in the paper.
+            docs/deviations.md#sequence-in-time). False: the LC mode tracks a speed only, as in
+            the paper.
         sequence_from_crossing: in the facilitator strategy the sequence goes on as soon as
             the facilitator's centre has crossed into the TL, where keep_tl_after_crossing
             commits its lane change: the followers form up (LK -> GR, LC_complete^1 read as
             "committed") and the facilitator regulates its gap (the GR mode's gap term and
             speed reference) while it finishes its lateral move (on in the default preset;
-            docs/deviations.md 54). False: only once its lane change is complete, as in the
-            paper.
+            docs/deviations.md#sequence-in-time). False: only once its lane change is
+            complete, as in the paper.
     """
 
     n_cavs: int = 3

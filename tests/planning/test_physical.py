@@ -1,5 +1,5 @@
 """The planner parts of the physical preset: lateral limits, RSS rows at every stage, the
-brake release near a standstill (docs/deviations.md 45, 47, 49)."""
+brake release near a standstill (docs/deviations.md#lateral-limits, #rss-rows, #smooth-stop)."""
 
 import dataclasses
 

@@ -56,13 +56,13 @@ def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
     With ``risk`` epsilon > 0 an NPC's ``s_margin`` is z_(1-epsilon) times the standard
     deviation of its s under eq. (3): a row ``s_i <= s_j - margin - d_safe`` then holds with
     probability 1 - epsilon for a leader j whose s is normal with that mean and variance
-    (deviation 58).
+    (docs/deviations.md#chance-constraints).
 
     An NPC moving sideways faster than ``lc_v_lat`` [m/s] (0: never) is taken to be
     changing lanes: its e_y is predicted on at that lateral speed, v sin(e_psi), up to the
     centre of the lane it moves towards (the road's two lanes bound it), so that the
     lane it enters sees it ahead from the moment the move is seen, not only once its
-    footprint reaches in (deviation 57)."""
+    footprint reaches in (docs/deviations.md#npc-lc-prediction)."""
     npc = ~snap.is_cav
     ps = np.empty((snap.s.size, n + 1))
     pe = np.repeat(snap.e_y[:, None], n + 1, axis=1)

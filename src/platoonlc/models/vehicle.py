@@ -68,7 +68,7 @@ class VehicleParams:
             acceleration has the side-slip term v d(beta)/dt, beta ~ l_r delta / L, so a
             steering rate that reverses within a step is a step of v (l_r / L) 2 d delta/dt
             in lateral acceleration: the lateral jerk bound above, on v^2 d delta/dt / L,
-            cannot see it (docs/deviations.md 51).
+            cannot see it (docs/deviations.md#steer-accel).
     """
 
     l_f: float = 2.235

@@ -6,7 +6,7 @@ first, alone, then regulates the gap ahead of itself in the TL (GR) until the ot
 moved into it; the others form up ahead of it in their platoon order (slots of
 :meth:`Coordinator.set_facilitator`), move to their slots in GR and change lanes there,
 front to back. Whenever the whole platoon, or every CAV still waiting, can change lanes at
-once, it does (docs/deviations.md 29).
+once, it does (docs/deviations.md#simultaneous-followers).
 """
 
 from __future__ import annotations
