@@ -266,8 +266,7 @@ def demo(out: Path, preset: str, config: Path | None, duration: float | None,
          solver: str | None, traffic: str | None, net: Path | None, edge: str | None,
          force: bool) -> None:
     """Run the built-in dense scene with both strategies and compare them."""
-    _claim(out, force, ["comparison.md", *(f"{s}/summary.json" for s in ("facilitator",
-                                                                        "passive"))])
+    _claim(out, force, ["comparison.md", *(f"{s}/summary.json" for s in PAPER_STRATEGIES)])
     cfg = _load(preset, config)
     if duration is None and cfg.simulation.duration == preset_config(preset).simulation.duration:
         duration = DEMO_DURATION_S
