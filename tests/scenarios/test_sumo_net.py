@@ -80,8 +80,9 @@ def test_a_curved_edge_gives_its_lane_width_and_curvature(tmp_path):
 def test_sections_the_road_cannot_be_are_refused(tmp_path):
     left = _arc(1 / 300, 150.0, 31, theta0=0.0, start=(0.0, 0.0))
     right = _arc(-1 / 300, 150.0, 31, theta0=0.5, start=tuple(left[-1]))
-    with pytest.raises(ConfigError, match="not one curve"):
-        read_net_road(_net(tmp_path, np.r_[left, right[1:]]), "road")
+    sbend = _net(tmp_path, np.r_[left, right[1:]])
+    with pytest.raises(ConfigError, match=rf"'road' of {sbend.name}: lane 0 is not one curve"):
+        read_net_road(sbend, "road")
     with pytest.raises(ConfigError, match="1 lane"):
         read_net_road(_net(tmp_path, _arc(0.0, 200.0, 3), lanes=1), "road")
     with pytest.raises(ConfigError, match="no such edge"):

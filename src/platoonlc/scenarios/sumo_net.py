@@ -169,9 +169,13 @@ def read_net_road(net: Path, edge_spec: str) -> NetRoad:
     shape = np.asarray(lanes[lane].getShape(), float)[:, :2]
     if len(shape) < 2:
         raise DataError(f"--edge {edge_id!r}: lane {lane} has no shape")
-    kappa, length, err = fit_arc(shape)
+    try:
+        kappa, length, err = fit_arc(shape)
+    except DataError as exc:
+        raise DataError(f"--edge {edge_id!r} of {net.name}: lane {lane}: {exc}") from None
     if err > FIT_TOLERANCE:
-        raise ConfigError(f"--edge {edge_id!r}: lane {lane} is not one curve (the arc of "
-                          f"curvature {kappa:.5f} 1/m is {err:.2f} m off its shape, more than "
-                          f"{FIT_TOLERANCE} m); the road has one curvature: choose a section")
+        raise ConfigError(f"--edge {edge_id!r} of {net.name}: lane {lane} is not one curve "
+                          f"(the arc of curvature {kappa:.5f} 1/m is {err:.2f} m off its shape, "
+                          f"more than {FIT_TOLERANCE} m); the road has one curvature: choose a "
+                          f"section")
     return NetRoad(net, edge_id, lane, len(lanes), float(np.mean(widths)), kappa, length, err)
