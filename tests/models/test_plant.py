@@ -92,6 +92,33 @@ def test_a_stopped_car_stays_stopped_and_never_reverses():
     assert z[3, 0] == 0.0 and np.isfinite(z).all()
 
 
+def test_a_car_that_braked_to_a_stop_pulls_away_as_commanded():
+    # An emergency stop leaves the brake actuator far below 0; then the planner's command
+    # rises from 0 at its jerk bound. The car standing on its brakes is held, not slowed by a
+    # "resistance": it moves once its brakes are released, and its acceleration (from its
+    # speed) follows the command's ramp. (Before, the feedforward took the held car's
+    # missing deceleration for a resistance and kept the actuator negative for 2 s, until
+    # the car lurched off at 0.9 m/s^2 in one step: 12.5 m/s^3, synthetic-0067.)
+    plant = Plant(PlantParams(model="single_track"), [(L_F, L_R)],
+                  np.array([[0.0], [0.0], [0.0], [1.0]]), np.zeros(1))
+    for _ in range(20):
+        z = plant.step(np.array([[-8.0], [0.0]]), straight, DT, direct=np.array([True]))
+    assert z[3, 0] == 0.0 and plant.x[0][ACC] < -4.0
+    v = [0.0]
+    for k in range(1, 41):  # the command: 0.1 m/s^2 more each step (2 m/s^3)
+        v.append(plant.step(np.array([[0.1 * k], [0.0]]), straight, DT)[3, 0])
+    acc = np.diff(v) / DT
+    jerk = np.diff(acc) / DT
+    # The brakes release at the actuator's limit (mu g feedforward, 0.15 s from -7.9 m/s^2)
+    # and the car moves in the fourth step; from the step after, it follows the command's
+    # ramp at 2 m/s^3. The start itself is a jerk of 6.7 m/s^3: the command rose while the
+    # brakes released.
+    assert v[3] == 0.0 and v[4] > 0.0
+    assert np.abs(jerk[4:]).max() == pytest.approx(2.0, abs=1e-6)
+    assert np.abs(jerk).max() < 7.0
+    assert acc[-1] == pytest.approx(3.95, abs=0.05)
+
+
 @pytest.mark.parametrize("field, value", [("model", "bicycle"), ("mu", 0.0),
                                           ("tau_accel", -1.0), ("substeps", 0),
                                           ("parameter_set", 4)])

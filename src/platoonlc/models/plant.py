@@ -291,8 +291,12 @@ class Plant:
         for i, car in enumerate(self.cars):
             a_cmd = float(u[0, i])
             if self.params.accel_feedforward and not (direct is not None and direct[i]):
-                resistance = rhs(self.x[i], a_cmd, float(u[1, i]), car, kappa)[V] \
-                    - self.x[i][ACC]
+                # What the road and the air take of the actuator's acceleration; none for a
+                # car standing on its brakes (it is held, and its missing deceleration is
+                # not a resistance to make up for: that kept the brakes on after a stop).
+                held = self.x[i][V] <= 0.0 and self.x[i][ACC] <= 0.0
+                resistance = 0.0 if held else (
+                    rhs(self.x[i], a_cmd, float(u[1, i]), car, kappa)[V] - self.x[i][ACC])
                 a_cmd = lag_feedforward(a_cmd - resistance, self.x[i][ACC], car.tau_accel,
                                         dt, car.mu * G)
             d_cmd = float(u[1, i])
