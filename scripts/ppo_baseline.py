@@ -2,14 +2,17 @@
 """A short PPO run (stable-baselines3) on the coordination environment: does an agent learn
 to commit to a coordination that completes, against waiting and a random policy?
 
-    python scripts/ppo_baseline.py --steps 3000 --out docs/img/ppo_curve.png
+    python scripts/ppo_baseline.py --steps 800 --out docs/img/ppo_curve.png
 
 Needs the ``rl`` and ``rl-train`` extras (``pip install 'platoonlc[rl,rl-train]'``). The
-scenes are synthetic-0003, -0015 and -0020 of seed 0, where the paper's facilitator
-completes and the passive baseline does not (docs/results.md, Table 3 runs); the curve is
-the mean return of the last episodes against the training steps, beside the returns of
-three fixed policies on the same scenes (always wait, facilitator:1 at once, passive at
-once). One thread (torch) so that the run's time is the environment's.
+scenes are synthetic-0015, -0048 and -0188 of seed 0, where the paper's facilitator
+completes among the default preset's human drivers and the passive baseline does not
+(docs/results.md, Table 3); the curve is the mean return of the last episodes against the
+training steps, beside the returns of three fixed policies on the same scenes (always
+wait, facilitator:1 at once, passive at once). A decision every 2.5 s and a reward of
+completion and time only (``--delay-weight 0``: the NPC-delay term is set by the scene,
+not by the choice, and drowned the signal of the first run). One thread (torch) so that
+the run's time is the environment's.
 """
 
 from __future__ import annotations
@@ -29,10 +32,11 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 
+from platoonlc.envs.core import RewardParams  # noqa: E402
 from platoonlc.envs.gym_env import PlatoonLaneChangeEnv  # noqa: E402
 from platoonlc.scenarios.synthetic import synthetic_scenes  # noqa: E402
 
-SCENES = (3, 15, 20)
+SCENES = (15, 48, 188)
 
 
 class Returns(BaseCallback):
@@ -62,36 +66,42 @@ def fixed_return(env, action: int, scene: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--steps", type=int, default=800)
+    ap.add_argument("--decision-period", type=float, default=2.5, help="[s]")
+    ap.add_argument("--delay-weight", type=float, default=0.0,
+                    help="reward per vehicle-second of NPC delay (the environment's 0.01)")
+    ap.add_argument("--n-steps", type=int, default=64, help="PPO's rollout length")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("docs/img/ppo_curve.png"))
     a = ap.parse_args()
     torch.set_num_threads(1)
     pool = synthetic_scenes(max(SCENES) + 1, 0)
     scenes = [pool[i] for i in SCENES]
-    env = Monitor(PlatoonLaneChangeEnv(scenes=scenes))
+    env = Monitor(PlatoonLaneChangeEnv(scenes=scenes, decision_period=a.decision_period,
+                                       reward=RewardParams(delay=a.delay_weight)))
     t0 = time.perf_counter()
     baselines = {name: float(np.mean([fixed_return(env.unwrapped, act, k)
                                       for k in range(len(scenes))]))
                  for name, act in (("always wait", 0), ("facilitator:1 at once", 2),
                                    ("passive at once", 1))}
-    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=10, gamma=0.99,
+    print(json.dumps({"baselines": baselines}), flush=True)
+    model = PPO("MlpPolicy", env, n_steps=a.n_steps, batch_size=32, n_epochs=10, gamma=0.99,
                 learning_rate=3e-4, seed=a.seed, verbose=0)
     cb = Returns()
     model.learn(total_timesteps=a.steps, callback=cb)
     wall = time.perf_counter() - t0
     steps, rets = (np.array(x) for x in zip(*cb.points, strict=True))
-    window = 9
+    window = max(1, min(9, len(rets)))
     smooth = np.convolve(rets, np.ones(window) / window, mode="valid")
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(steps, rets, ".", alpha=0.35, label="PPO: each episode's return")
     ax.plot(steps[window - 1:], smooth, "-", label=f"PPO: mean of {window} episodes")
     for (name, v), style in zip(baselines.items(), (":", "--", "-."), strict=True):
         ax.axhline(v, ls=style, color="k", alpha=0.6, label=f"{name}: {v:.2f}")
-    ax.set_xlabel("training steps (decisions, 0.5 s each)")
+    ax.set_xlabel(f"training steps (decisions, {a.decision_period:g} s each)")
     ax.set_ylabel("episode return")
     ax.set_title(f"PPO on synthetic-{', -'.join(f'{i:04d}' for i in SCENES)} "
-                 f"(seed {a.seed}, {a.steps} steps)")
+                 f"(seed {a.seed}, {a.steps} steps)", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
