@@ -52,17 +52,10 @@ HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max
 
 
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
-#: iteration limit and tolerance as the plugin's and a larger initial barrier parameter
-#: (tuned on the QPs of the built-in scene, docs/solver.md); partial condensing per
-#: :data:`NATIVE_QP_STAGES_PER_BLOCK`.
-NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6,
-                                     "mu0": 100.0}
-
-#: Partial condensing: the horizon's stages condensed in blocks of this many (20 blocks at
-#: the default's N = 80, 10 at N = 40). Measured alternated on the built-in scene's QPs
-#: (session 16): at N = 40 blocks of 4 took 0.42 ms against 0.49 ms for blocks of 2; at
-#: N = 80, 1.36 ms against 1.46 (blocks of 8) and 1.55 (blocks of 2).
-NATIVE_QP_STAGES_PER_BLOCK = 4
+#: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
+#: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
+                     "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
 #: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
@@ -327,10 +320,8 @@ class RTIBackend:
         if qp is None:
             if len(self._native) >= MAX_NATIVE_PATTERNS:
                 self._native.pop(next(iter(self._native)))
-            blocks = max(1, self._lay.n // NATIVE_QP_STAGES_PER_BLOCK)
             qp = hpipm.OcpQP(self._lay.n, self._lay.nx, NU, self._lay.n_path,
-                             self._records, self._step, boxed, cond_stages=blocks,
-                             **NATIVE_QP_OPTIONS)
+                             self._records, self._step, boxed, **NATIVE_QP_OPTIONS)
             self._native[key] = qp
         return qp
 
