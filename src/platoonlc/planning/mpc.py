@@ -189,6 +189,10 @@ class MPCPlanner:
             self._lbg_base[rows + 3], self._ubg_base[rows + 3] = -q, q
         #: the rate rows of a and of delta
         self._rate_a_rows, self._rate_delta_rows = rows, rows + 1
+        #: the smooth stop's time constant T = -a_min / j [s] at the jerk j the brakes are
+        #: released at (:meth:`_smooth_stop`, :meth:`_rollout`); None without a finite j
+        jerk = da_hi / planner.dt
+        self._stop_time = -vehicle.a_min / jerk if np.isfinite(jerk) and jerk > 0 else None
         #: the front_ub entry of each ACC row
         self._acc_entries = np.r_[np.arange(self.n - 1), self.n]
 
@@ -276,7 +280,7 @@ class MPCPlanner:
         (:meth:`_lateral_arrays`), the same the solve then imposes, or None."""
         vp, pp, n = self.vp, self.pp, self.n
         dt, wb = pp.dt, vp.wheelbase
-        da_lo, da_hi, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+        da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
         xs = np.empty((n + 1, self._lay.nx))
         us = np.zeros((n, NU))
         xs[0] = x0
@@ -284,9 +288,7 @@ class MPCPlanner:
         acc, delta = float(x0[4]), float(x0[5])
         q = vp.steer_accel_step(dt)
         change = float(x0[DDELTA_PREV]) if self._accel else 0.0
-        jerk = da_hi / dt  # the bound the brakes are released at (as in _smooth_stop)
-        stop_time = (-vp.a_min / jerk if self.pp.smooth_stop and np.isfinite(jerk)
-                     and jerk > 0 else 0.0)
+        stop_time = self._stop_time if self.pp.smooth_stop else None
         for k in range(n):
             kap = float(kappa[k])
             _, y, h, v = z
@@ -307,7 +309,7 @@ class MPCPlanner:
             else:
                 delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
             acc = max(acc + da_lo, vp.a_min if a_lo is None else float(a_lo[k]))
-            if stop_time > 0.0:
+            if stop_time is not None:
                 # the smooth stop at its own speed: the plan cannot stop more abruptly
                 acc = max(acc, -max(v - vp.v_min, 0.0) / stop_time)
             if v + acc * dt < vp.v_min:
@@ -498,8 +500,7 @@ class MPCPlanner:
         excludes what the rate bound (or the brake release) lets a_k reach from a_prev."""
         ui = self._ui
         rows = self._rate_a_rows
-        jerk = self._ubg_base[rows[0]] / self.pp.dt
-        if not np.isfinite(jerk):
+        if self._stop_time is None:
             return
         v_hat = v_stage - self.vp.v_min
         # |a| <= v / T with T = -a_min / j: a braking car's speed then decays with time
@@ -507,8 +508,7 @@ class MPCPlanner:
         # jerk bound, and the brakes are off when it stands (the square root sqrt(2 j v)
         # of a stop at constant jerk is looser above 2 j T^2 and leaves a last step of
         # jerk at 20 Hz).
-        stop_time = -self.vp.a_min / jerk
-        floor = -np.maximum(v_hat, 0.0) / stop_time
+        floor = -np.maximum(v_hat, 0.0) / self._stop_time
         # Never above what a_k can reach from a_0 at the rate bound (or the brake release).
         floor = np.minimum(floor, x0[4] + np.cumsum(ubg[rows]))
         lbx[ui[:, 0]] = np.maximum(lbx[ui[:, 0]], floor)
