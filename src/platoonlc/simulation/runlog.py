@@ -41,18 +41,16 @@ class RunLog:
         self.emergency: list[np.ndarray] = []
         self.plans: dict[int, list] = {i: [] for i in cav_indices}
 
-    def record_emergency(self, on: np.ndarray, agents) -> None:
-        """The emergency layer's decision of this step, and (record_plans) the plan each
-        CAV of ``agents`` executes."""
-        self.emergency.append(on.copy())
+    def record(self, t: float, z: np.ndarray, u: np.ndarray, modes: np.ndarray,
+               emergency: np.ndarray, agents) -> None:
+        """The step at time ``t`` [s]: states ``z`` (4, vehicles), the inputs ``u`` about to
+        be applied (2, vehicles), each vehicle's mode name, which CAVs the emergency layer
+        brakes, and (record_plans) the plan each CAV of ``agents`` executes."""
+        _log_step(self.columns, t, z, u, modes)
+        self.emergency.append(emergency.copy())
         if self.record_plans:
             for a in agents:
                 self.plans[a.index].append(_executed_plan(a, self.horizon))
-
-    def record(self, t: float, z: np.ndarray, u: np.ndarray, modes: np.ndarray) -> None:
-        """The step at time ``t`` [s]: states ``z`` (4, vehicles), the inputs ``u`` about to
-        be applied (2, vehicles), each vehicle's mode name."""
-        _log_step(self.columns, t, z, u, modes)
         rows = self.cav_rows
         self.cav_u.append(u[:, rows].T.copy())
         self.cav_v.append(z[3, rows].copy())

@@ -244,7 +244,6 @@ class Simulation:
         self._override(u_new, inputs or {})
         changing = np.array([a.mode is Mode.LC for a in coord.agents])
         aeb_on = self.safety.act(z, u, u_new, changing, beyond, dt)
-        self.runlog.record_emergency(aeb_on, coord.agents)
         kap = self.cfg.road.kappa(z[0])
         a_npc, steer = self.traffic.decide(t, z, u, kap)
         self.faults.act(t, z, a_npc)
@@ -252,7 +251,7 @@ class Simulation:
         u_new[0] = np.maximum(u_new[0], -z[3] / dt)  # vehicles do not reverse
         u = u_new
         self._account(z, u)
-        self.runlog.record(t, z, u, self.mode_names)
+        self.runlog.record(t, z, u, self.mode_names, aeb_on, coord.agents)
         # Phase 2: all move, then collisions are checked.
         direct = aeb_on | (u[0, self.cav_rows] < self.cfg.vehicle.a_min)
         z = self.motion.step(z, u, kap, dt, direct=direct)
