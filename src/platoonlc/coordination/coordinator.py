@@ -156,8 +156,8 @@ class Coordinator:
         self.formation = [a for a in self.agents if a is not fac] if fac is not None else []
         self.slot_offset, self.front_offset = self._slots() if fac is not None else ({}, 0.0)
 
-    def _fac(self) -> CAVAgent:
-        """The facilitator, in a strategy that has named one."""
+    def facilitator(self) -> CAVAgent:
+        """The facilitator, in a strategy that has named one (an error otherwise)."""
         if self.fac is None:
             raise RuntimeError(f"strategy {self.strategy!r} has no facilitator")
         return self.fac
@@ -195,7 +195,7 @@ class Coordinator:
         """
         d_gap = self.cfg.perception.d_gap
         n = len(self.agents)
-        f = self._fac()
+        f = self.facilitator()
         others = self.formation
         if self.cfg.coordination.slot_formula == "printed":
             # eq. (Pi) as printed, d^i_des = (n - i) d_safe: the last CAV's slot is the
@@ -239,7 +239,7 @@ class Coordinator:
         """CAV ``a`` is ahead of the facilitator, where the slots are. A follower that
         changed lanes behind it (several at once, wherever they were) cannot reach its
         slot without passing it in its lane."""
-        return bool(snap.s[a.row] > snap.s[self._fac().row])
+        return bool(snap.s[a.row] > snap.s[self.facilitator().row])
 
     def holds_slot(self, a: CAVAgent, snap: Snapshot) -> bool:
         """A follower in the TL holds its slot (GR) until LC_complete^P
@@ -250,7 +250,7 @@ class Coordinator:
                                              or self.ahead_of_facilitator(a, snap))
 
     def r_satisfied(self, a: CAVAgent, snap: Snapshot) -> bool:
-        f = self._fac()
+        f = self.facilitator()
         d = snap.s[f.row] - snap.s[a.row]
         return bool(abs(d - self.slot_offset[a.index]) <= self.cfg.coordination.slot_tol)
 

@@ -35,14 +35,6 @@ class FacilitatorStrategy(Strategy):
         coord.set_facilitator(coord.agents[-1] if self.k is None else coord.agents[self.k - 1])
 
     @staticmethod
-    def facilitator(coord: CoordinatorView[AgentT]) -> AgentT:
-        """The facilitator (named once, in :meth:`setup`)."""
-        f = coord.fac
-        if f is None:
-            raise RuntimeError("the facilitator strategy runs without a facilitator")
-        return f
-
-    @staticmethod
     def platoon_trial(coord: CoordinatorView[AgentT], snap: Snapshot, pred: Predictions,
                       adopted: dict[int, PlanResult]
                       ) -> tuple[bool, Trials, set[int], list[AgentT]]:
@@ -60,7 +52,7 @@ class FacilitatorStrategy(Strategy):
               adopted: dict[int, PlanResult]) -> bool:
         """LK -> LC of the facilitator, or of the whole platoon at once if that is feasible
         (True then: the step's modes are decided)."""
-        f = self.facilitator(coord)
+        f = coord.facilitator()
         switched, trials, solved, _ = self.platoon_trial(coord, snap, pred, adopted)
         if switched:
             return True
@@ -81,7 +73,7 @@ class FacilitatorStrategy(Strategy):
               complete: dict[int, bool], adopted: dict[int, PlanResult]) -> None:
         for a in coord.agents:
             coord.settle(a, complete)
-        f = self.facilitator(coord)
+        f = coord.facilitator()
         others = coord.formation
         co = coord.cfg.coordination
         lc_p = all(b.in_tl for b in others)
@@ -133,7 +125,7 @@ class FacilitatorStrategy(Strategy):
                     adopted[b.index] = trial
 
     def end_lane_change(self, coord: CoordinatorView[AgentT], a: AgentT, done: bool) -> Mode:
-        f = self.facilitator(coord)
+        f = coord.facilitator()
         lc_p = done and all(b.in_tl for b in coord.formation)
         if a is f:
             return facilitator_transition(a.mode, lc_feasible=False, lc_complete=done,

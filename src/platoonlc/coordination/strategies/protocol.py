@@ -67,6 +67,9 @@ class CoordinatorView(Protocol[AgentT]):
     def set_facilitator(self, fac: AgentT | None) -> None:
         """Name the facilitator (None: none); the formation and its slots follow."""
 
+    def facilitator(self) -> AgentT:
+        """The facilitator, in a strategy that has named one (an error otherwise)."""
+
     def settle(self, a: AgentT, complete: dict[int, bool]) -> None:
         """Mark ``a`` in the TL if it is in LC and its LC_complete (``complete``) holds."""
 
