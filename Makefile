@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint typecheck clean browser dist-check docs
+.PHONY: demo test lint typecheck clean browser dist-check docs acados
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,21 @@ $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 $(VENV)/.native: $(VENV)/.installed src/platoonlc/planning/native/ocp_qp.c
 	$(BIN)/python -m platoonlc.planning.native build
 	touch $@
+
+# acados' Python interface and libraries from the same registry package, without its
+# vendored casadi, for scripts/acados_rti.py (acados' SQP-RTI against the fast backend on
+# the same problems; docs/solver.md). Not part of the demo or the tests.
+ACADOS_PY := $(VENV)/lib/acados-py
+$(ACADOS_PY)/.installed: $(VENV)/.installed
+	rm -rf $(ACADOS_PY) && mkdir -p $(ACADOS_PY)/tmp
+	$(BIN)/python -m pip download --quiet --no-deps --dest $(ACADOS_PY)/tmp \
+	  "$$($(BIN)/python -c 'from platoonlc.planning.hpipm import PACKAGE; print(PACKAGE)')"
+	$(BIN)/python -m zipfile -e $(ACADOS_PY)/tmp/*.whl $(ACADOS_PY)/tmp/x
+	mv $(ACADOS_PY)/tmp/x/*.data/purelib/acados $(ACADOS_PY)/ && rm -rf $(ACADOS_PY)/tmp
+	chmod +x $(ACADOS_PY)/acados/install/bin/t_renderer
+	touch $@
+
+acados: $(ACADOS_PY)/.installed $(VENV)/.native
 
 demo: $(VENV)/.installed $(VENV)/.native
 	$(BIN)/platoonlc demo --out $(OUT) --force
