@@ -59,6 +59,7 @@ from platoonlc.simulation.simulator import simulate  # noqa: E402
 
 SMALL = 3  #: horizon of the problem whose stages are taken (first, middle, terminal)
 NPS = NP_FIXED + 4 + 3  #: stage parameters: fixed, kappa, s_ref, y_ref, psi_ref, selectors
+LARGE_DIFF = 1e-3  #: a first input this far from the fast backend's is listed
 BIG = 1e8  #: an absent bound, for acados (which has no masks in this version)
 
 
@@ -151,7 +152,9 @@ def build_solver(pp, steer_accel, rti: bool, idxbx, idxbu, workdir: Path):
     ocp.constraints.lbu = -BIG * np.ones(len(idxbu))
     ocp.constraints.ubu = BIG * np.ones(len(idxbu))
     so = ocp.solver_options
-    so.tf = n * pp.dt
+    # acados scales each stage cost by its time step; the dynamics are discrete (the
+    # planner's own Euler step), so steps of 1 leave the cost as the planner's
+    so.tf = float(n)
     so.integrator_type = "DISCRETE"
     so.qp_solver = "PARTIAL_CONDENSING_HPIPM"
     so.qp_solver_cond_N = min(int(NATIVE_QP_OPTIONS["cond_stages"]), n)
@@ -194,8 +197,9 @@ def acados_solve(solver, lay, pp, data, idxbx, idxbu):
     lo_u, hi_u = _clamp(lbw[lay.u_rows()]), _clamp(ubw[lay.u_rows()])
     rows = np.arange(n)[:, None] * lay.ng_stage + nx + np.arange(lay.n_path)[None, :]
     lo_h, hi_h = _clamp(lbg[rows]), _clamp(ubg[rows])
-    solver.set(0, "lbx", xs[0])
-    solver.set(0, "ubx", xs[0])
+    x0 = lbw[lay.x_idx(0)]  # fixed: lbx = ubx there (the guess need not start on it)
+    solver.set(0, "lbx", x0)
+    solver.set(0, "ubx", x0)
     for k in range(n + 1):
         stage = np.zeros(NPS)
         stage[:NP_FIXED] = pv[:NP_FIXED]
@@ -261,6 +265,7 @@ def main(preset: str, seconds: float) -> None:
     failed: dict[str, int] = {k: 0 for k in times}
     modes: dict[str, dict[str, list[float]]] = {k: {} for k in times}
     fast_steps = 0
+    large: dict[str, list[tuple]] = {k: [] for k in solvers}
     for i, (mode, d) in enumerate(records):
         order = ["fast", *solvers] if i % 2 == 0 else [*solvers, "fast"]
         ref = None
@@ -273,6 +278,7 @@ def main(preset: str, seconds: float) -> None:
                 failed["fast"] += not r.converged
                 fast_steps += r.iterations
                 ref = r.w if r.converged else None
+                ref_info = (mode, r.iterations, r.status)
             else:
                 solver, slay = solvers[name]
                 wall, tot, status, w = acados_solve(solver, slay, pp, d, idxbx, idxbu)
@@ -284,11 +290,13 @@ def main(preset: str, seconds: float) -> None:
         if ref is not None:
             for name, w in out.items():
                 diff[name].append(float(np.max(np.abs(w[iu] - ref[iu]))))
+                if diff[name][-1] > LARGE_DIFF:
+                    large[name].append((*ref_info, round(diff[name][-1], 4)))
     print(f"{len(records)} problems, preset {preset}, N = {pp.horizon}, "
           f"{len(idxbx)} boxed states, {len(idxbu)} boxed inputs")
     print("| solver | wall median / p99 [ms] | acados time_tot median / p99 [ms] "
           "| of which linearisation / QP, median [ms] | SQP steps, mean | failed "
-          "| first input vs fast: median / max |")
+          "| first input vs fast: median / p90 / max |")
     print("|---|---|---|---|---|---|---|")
     for name, t in times.items():
         c, dd = core.get(name), diff.get(name)
@@ -302,8 +310,13 @@ def main(preset: str, seconds: float) -> None:
         else:
             cells += ["–", "–", f"{fast_steps / len(records):.2f}"]
         cells += [str(failed[name]),
-                  f"{np.median(dd):.2g} / {np.max(dd):.2g}" if dd else "–"]
+                  f"{np.median(dd):.2g} / {np.percentile(dd, 90):.2g} / {np.max(dd):.2g}" if dd
+                  else "–"]
         print("| " + " | ".join(cells) + " |")
+    for name, cases in large.items():
+        print(f"{name}: {len(cases)} problems with a first input more than {LARGE_DIFF:g} "
+              f"from fast's; the largest (mode, fast's SQP steps and status, difference): "
+              f"{sorted(cases, key=lambda c: -c[-1])[:6]}")
     for name, m in modes.items():
         print(name, {k: round(float(np.median(v)), 3) for k, v in sorted(m.items())})
 
