@@ -2,7 +2,7 @@
 """A short PPO run (stable-baselines3) on the coordination environment: does an agent learn
 to commit to a coordination that completes, against waiting and a random policy?
 
-    python scripts/ppo_baseline.py --steps 800 --out docs/img/ppo_curve.png
+    python scripts/ppo_baseline.py --out docs/img/ppo_curve.png   # docs/rl.md's run
 
 Needs the ``rl`` and ``rl-train`` extras (``pip install 'platoonlc[rl,rl-train]'``). The
 scenes are synthetic-0015, -0048 and -0188 of seed 0, where the paper's facilitator
@@ -11,8 +11,11 @@ completes among the default preset's human drivers and the passive baseline does
 training steps, beside the returns of three fixed policies on the same scenes (always
 wait, facilitator:1 at once, passive at once). A decision every 2.5 s and a reward of
 completion and time only (``--delay-weight 0``: the NPC-delay term is set by the scene,
-not by the choice, and drowned the signal of the first run). One thread (torch) so that
-the run's time is the environment's.
+not by the choice, and drowned the signal of the first run). Two environments side by
+side, each in its own process, and a learning rate of 1e-3 (with one environment and
+3e-4, 800 steps were 12 updates, too few for the policy to settle). One torch thread per
+process, so that the run's time is the environments'. Writes the plot and, beside it, a
+JSON file with every episode's return and the summary.
 """
 
 from __future__ import annotations
@@ -80,18 +83,18 @@ def greedy_return(model: PPO, env, scene: int) -> tuple[float, list[int]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=800)
+    ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--decision-period", type=float, default=2.5, help="[s]")
     ap.add_argument("--delay-weight", type=float, default=0.0,
                     help="reward per vehicle-second of NPC delay (the environment's 0.01)")
-    ap.add_argument("--n-steps", type=int, default=64,
+    ap.add_argument("--n-steps", type=int, default=32,
                     help="PPO's rollout length per environment")
     ap.add_argument("--batch", type=int, default=32, help="PPO's minibatch size")
-    ap.add_argument("--lr", type=float, default=3e-4, help="PPO's learning rate")
-    ap.add_argument("--envs", type=int, default=1,
+    ap.add_argument("--lr", type=float, default=1e-3, help="PPO's learning rate")
+    ap.add_argument("--envs", type=int, default=2,
                     help="environments run side by side, each in its own process")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--window", type=int, default=9, help="episodes in the running mean")
+    ap.add_argument("--window", type=int, default=20, help="episodes in the running mean")
     ap.add_argument("--out", type=Path, default=Path("docs/img/ppo_curve.png"))
     a = ap.parse_args()
     torch.set_num_threads(1)
