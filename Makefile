@@ -54,10 +54,13 @@ browser:
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
 	  echo "chromium could not be installed: the browser test will skip"
 
+# The tests run in PYTEST_WORKERS processes side by side (pytest-xdist; 0 runs them in
+# this one).
+PYTEST_WORKERS ?= 2
 test: $(VENV)/.installed-test $(VENV)/.native browser
 	$(BIN)/ruff check src tests scripts
 	$(BIN)/mypy
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS)
 
 # The API reference from the docstrings (pdoc), the README on its first page: site/index.html
 docs: $(VENV)/.installed-test
