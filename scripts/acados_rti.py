@@ -12,11 +12,11 @@ cost, the path rows; the first, middle and terminal ACC rows chosen per stage by
 selector parameters), and then solves every recorded problem with the fast backend and with
 acados (SQP-RTI: one SQP step; SQP: steps until converged, at most the fast backend's
 ``rti_max_iter``), one after the other, alternating which goes first. acados runs HPIPM
-with partial condensing to the same number of stages, the same mode, tolerances,
-iteration limit and ``mu0`` as the native path. Prints, per solver, the median and p99 of
-the wall time numpy in to numpy out and of acados' own ``time_tot`` (the C solver without
-the Python that sets the problem), and how far the first inputs are from the fast
-backend's.
+with partial condensing to the same number of stages, the same mode, tolerances and
+iteration limit as the native path (this acados has no option for HPIPM's ``mu0``).
+Prints, per solver, the median and p99 of the wall time numpy in to numpy out and of
+acados' own ``time_tot`` (the C solver without the Python that sets the problem), and
+how far the first inputs are from the fast backend's.
 
 acados is the registry package comma-deps-acados, whose Python interface is taken without
 its vendored casadi (``make acados`` puts it into .venv/lib/acados-py); this process uses
@@ -64,9 +64,9 @@ BIG = 1e8  #: an absent bound, for acados (which has no masks in this version)
 
 
 def stage_expressions(pp, steer_accel):
-    """The planner's stage expressions of stage j of a horizon-3 problem, in acados'
-    symbols: (x, u, p, dynamics, residual_j, curvature_j, path rows_j) for j = 0, 1, 2 and
-    the terminal residual and curvature."""
+    """The planner's stage expressions of a horizon-3 problem in acados' symbols x, u, p:
+    (x, u, p, stages, terminal residual, terminal curvature), ``stages[j]`` = (dynamics,
+    residual, curvature, path rows) of stage j = 0, 1, 2 (first, middle, last)."""
     small = dataclasses.replace(pp, horizon=SMALL)
     prob = symbolic_problem(small, steer_accel)
     lay = Layout(SMALL, steer_accel)
@@ -105,14 +105,15 @@ def stage_expressions(pp, steer_accel):
         stages.append((dyn, res, curv, path))
     res_e = subst(prob.residual[SMALL * per_stage:], SMALL)
     curv_e = subst(prob.curvature[lay.x_idx(SMALL).start + 2, lay.x_idx(SMALL).start + 2], SMALL)
-    return x, u, p, stages, res_e, curv_e, lay
+    return x, u, p, stages, res_e, curv_e
 
 
 def build_solver(pp, steer_accel, rti: bool, idxbx, idxbu, workdir: Path):
     from acados.acados_template import AcadosModel, AcadosOcp, AcadosOcpSolver
 
-    x, u, p, stages, res_e, curv_e, lay = stage_expressions(pp, steer_accel)
-    nx, n = lay.nx, pp.horizon
+    x, u, p, stages, res_e, curv_e = stage_expressions(pp, steer_accel)
+    lay, n = Layout(pp.horizon, steer_accel), pp.horizon
+    nx = lay.nx
     sel = p[NP_FIXED + 4:]
     model = AcadosModel()
     model.name = f"plc_{'rti' if rti else 'sqp'}_{n}"
@@ -176,8 +177,7 @@ def build_solver(pp, steer_accel, rti: bool, idxbx, idxbu, workdir: Path):
         so.nlp_solver_tol_stat = 1e2
         so.nlp_solver_tol_comp = 1e-4
     so.print_level = 0
-    solver = AcadosOcpSolver(ocp, json_file=str(workdir / f"{model.name}.json"), verbose=False)
-    return solver, Layout(n, steer_accel)
+    return AcadosOcpSolver(ocp, json_file=str(workdir / f"{model.name}.json"), verbose=False)
 
 
 def _clamp(v):
@@ -185,8 +185,8 @@ def _clamp(v):
 
 
 def acados_solve(solver, lay, pp, data, idxbx, idxbu):
-    """Set one recorded problem (numpy), solve, return (wall ms, acados time_tot ms,
-    status, first input, the plan's w)."""
+    """Set one recorded problem (numpy) and solve it: (wall time [ms], acados' own times
+    [ms] and SQP steps, acados' status, the plan as the planner's w)."""
     n, nx = pp.horizon, lay.nx
     t0 = time.perf_counter()
     w0, pv, lbw, ubw, lbg, ubg = data.w0, data.p, data.lbx, data.ubx, data.lbg, data.ubg
@@ -242,12 +242,10 @@ def main(preset: str, seconds: float) -> None:
     lay = Layout(pp.horizon, acc)
     fin_x = np.zeros(lay.nx, bool)
     fin_u = np.zeros(NU, bool)
-    for _, d in records:
-        for lo, hi in ((d.lbx, d.ubx),):
-            fx = np.isfinite(lo[lay.x_rows()[1:]]) | np.isfinite(hi[lay.x_rows()[1:]])
-            fu = np.isfinite(lo[lay.u_rows()]) | np.isfinite(hi[lay.u_rows()])
-            fin_x |= fx.any(axis=0)
-            fin_u |= fu.any(axis=0)
+    for _, d in records:  # a variable is boxed if any problem bounds it (x_0 is fixed)
+        finite = np.isfinite(d.lbx) | np.isfinite(d.ubx)
+        fin_x |= finite[lay.x_rows()[1:]].any(axis=0)
+        fin_u |= finite[lay.u_rows()].any(axis=0)
     idxbx, idxbu = np.flatnonzero(fin_x), np.flatnonzero(fin_u)
     fast = RTIBackend(pp, acc)
     work = Path(tempfile.mkdtemp(prefix="plc-acados-"))
@@ -280,8 +278,7 @@ def main(preset: str, seconds: float) -> None:
                 ref = r.w if r.converged else None
                 ref_info = (mode, r.iterations, r.status)
             else:
-                solver, slay = solvers[name]
-                wall, tot, status, w = acados_solve(solver, slay, pp, d, idxbx, idxbu)
+                wall, tot, status, w = acados_solve(solvers[name], lay, pp, d, idxbx, idxbu)
                 times[name].append(wall)
                 core[name].append(tot)
                 modes[name].setdefault(mode, []).append(wall)

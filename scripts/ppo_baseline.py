@@ -58,24 +58,14 @@ class Returns(BaseCallback):
         return True
 
 
-def fixed_return(env, action: int, scene: int) -> float:
-    env.reset(options={"scene": scene})
-    total = 0.0
-    while True:
-        _, r, term, trunc, _ = env.step(action)
-        total += r
-        if term or trunc:
-            return total
-
-
-def greedy_return(model: PPO, env, scene: int) -> tuple[float, list[int]]:
-    """The trained policy's deterministic return on one scene, and the actions it took."""
+def episode(env, scene: int, policy) -> tuple[float, list[int]]:
+    """One episode on ``scene``, ``policy(obs)`` choosing each action: (return, actions)."""
     obs, _ = env.reset(options={"scene": scene})
     total, actions = 0.0, []
     while True:
-        action, _ = model.predict(obs, deterministic=True)
-        actions.append(int(action))
-        obs, r, term, trunc, _ = env.step(int(action))
+        action = int(policy(obs))
+        actions.append(action)
+        obs, r, term, trunc, _ = env.step(action)
         total += r
         if term or trunc:
             return total, actions
@@ -107,7 +97,7 @@ def main() -> None:
 
     t0 = time.perf_counter()
     probe = make_env().unwrapped
-    baselines = {name: float(np.mean([fixed_return(probe, act, k)
+    baselines = {name: float(np.mean([episode(probe, k, lambda _, a=act: a)[0]
                                       for k in range(len(scenes))]))
                  for name, act in (("always wait", 0), ("facilitator:1 at once", 2),
                                    ("passive at once", 1))}
@@ -119,7 +109,8 @@ def main() -> None:
     cb = Returns()
     model.learn(total_timesteps=a.steps, callback=cb)
     wall = time.perf_counter() - t0
-    greedy = [greedy_return(model, probe, k) for k in range(len(scenes))]
+    greedy = [episode(probe, k, lambda obs: model.predict(obs, deterministic=True)[0])
+              for k in range(len(scenes))]
     greedy_mean = float(np.mean([g for g, _ in greedy]))
     steps, rets = (np.array(x) for x in zip(*cb.points, strict=True))
     window = max(1, min(a.window, len(rets)))
