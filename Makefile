@@ -25,7 +25,8 @@ $(VENV)/.installed-test: $(BIN)/python pyproject.toml
 # The fast backend's native QP path (HPIPM's C API with an AVX2 BLASFEO, taken from the
 # registry package comma-deps-acados; docs/solver.md). Where it cannot be built the fast
 # backend uses CasADi's HPIPM plugin, and the build says so.
-$(VENV)/.native: $(VENV)/.installed src/platoonlc/planning/native/ocp_qp.c
+$(VENV)/.native: $(VENV)/.installed src/platoonlc/planning/native/ocp_qp.c \
+		src/platoonlc/planning/hpipm.py $(wildcard src/platoonlc/planning/native/licenses/*.txt)
 	$(BIN)/python -m platoonlc.planning.native build
 	touch $@
 

@@ -103,3 +103,13 @@ def test_the_stage_layout_agrees_with_the_c_layer():
     assert hpipm.stage_size(nx, nu, ng) == sum(blocks)
     if hpipm.available():
         assert hpipm._library().plc_qp_stage_size(nx, nu, ng) == sum(blocks)
+
+
+@NATIVE
+def test_the_bundled_libraries_licences_are_shipped_beside_them():
+    d = hpipm.native_dir()
+    notice = (d / "NOTICE.md").read_text()
+    for name in ("HPIPM", "BLASFEO"):
+        text = (d / f"{name}-LICENSE.txt").read_text()
+        assert text.startswith(f"{name} -- ") and "2-Clause BSD License" in text
+        assert f"{name}-LICENSE.txt" in notice

@@ -67,6 +67,8 @@ MAX_NATIVE_PATTERNS = 16
 #: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
 MERIT_MARGIN = 2.0
+#: IPOPT's return status at its iteration limit (CasADi's name for it).
+IPOPT_ITERATION_LIMIT = "Maximum_Iterations_Exceeded"
 LINE_SEARCH_STEPS = 3
 
 
@@ -225,6 +227,10 @@ class RTIBackend:
         n = pp.horizon
         q = _QPSymbols.of(pp, steer_accel)
         lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
+        #: the merit's violations: below and above each row, below and above each bound
+        self._violations = np.zeros(2 * (lay.ng + lay.nw))
+        cuts = np.cumsum([lay.ng, lay.ng, lay.nw])
+        self._violation_parts = tuple(np.split(self._violations, cuts))
         lbx, ubx, lbg, ubg, hess, grad, jg = q.lbx, q.ubx, q.lbg, q.ubg, q.hess, q.grad, q.jg
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
@@ -344,13 +350,26 @@ class RTIBackend:
         if g is None:
             self._fg()
             f, g = self._fg.outputs
-        lo = np.concatenate((data.lbg - g, g - data.ubg, data.lbx - self._w,
-                             self._w - data.ubx))
+        # In one preallocated array, in this order: the sum is the same to the bit as
+        # over a newly concatenated one, and the line search's ties fall the same way.
+        lo = self._violations
+        below_g, above_g, below_x, above_x = self._violation_parts
+        np.subtract(data.lbg, g, out=below_g)
+        np.subtract(g, data.ubg, out=above_g)
+        np.subtract(data.lbx, self._w, out=below_x)
+        np.subtract(self._w, data.ubx, out=above_x)
         np.maximum(lo, 0.0, out=lo)
         return float(f[0]) + mu * float(lo.sum()), float(lo.max(initial=0.0))
 
     def solve(self, data: NLPData) -> BackendResult:
         return solve_with_retry(self._solve, data, self.feasibility_tol)
+
+    def _rescuer(self) -> Backend:
+        """The IPOPT backend of the rescue, with planner.rti_rescue_max_iter."""
+        pp = self._pp
+        if pp.rti_rescue_max_iter:
+            pp = dataclasses.replace(pp, max_iter=pp.rti_rescue_max_iter)
+        return make_backend(pp, "ipopt", self._steer_accel)
 
     def _solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
@@ -399,11 +418,13 @@ class RTIBackend:
         f = float(self._fg.outputs[0][0])
         if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
                 and self._pp.rti_rescue:
-            ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
+            ref = self._rescuer().solve(
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))
             w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
-            converged = ref.accepted(self.feasibility_tol)
+            converged = ref.accepted(self.feasibility_tol) or (
+                self._pp.rti_rescue_feasible and ref.status == IPOPT_ITERATION_LIMIT
+                and viol <= self.feasibility_tol)
             status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,

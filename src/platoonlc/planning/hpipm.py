@@ -41,6 +41,8 @@ LIB_QP = "libplc_ocp_qp.so"
 LIB_HPIPM = "libplc_hpipm.so"
 LIB_BLASFEO = "libplc_blasfeo.so"
 SOURCE = Path(__file__).with_name("native") / "ocp_qp.c"
+#: The licences of the two libraries, shipped beside them (BSD 2-Clause, both).
+LICENSES = Path(__file__).with_name("native") / "licenses"
 #: CPU flags the Haswell build of BLASFEO executes.
 CPU_FLAGS = ("avx2", "fma")
 #: HPIPM's modes, by the names CasADi's plugin uses.
@@ -224,6 +226,8 @@ def build(dest: Path | None = None, *, quiet: bool = False) -> Path:
             "-L", stage, "-l:" + LIB_HPIPM, "-l:" + LIB_BLASFEO,
             "-Wl,-rpath,$ORIGIN", "-lm", "-o", stage / LIB_QP)
         (stage / "NOTICE.md").write_text(NOTICE.format(package=PACKAGE))
+        for lic in LICENSES.glob("*.txt"):
+            shutil.copy(lic, stage / lic.name)
         dest.mkdir(parents=True, exist_ok=True)
         for f in stage.iterdir():
             shutil.copy(f, dest / f.name)
@@ -247,8 +251,8 @@ NOTICE = """# Third-party libraries in this folder
 and contributors; https://github.com/giaf/hpipm, https://github.com/giaf/blasfeo), taken
 unmodified from the registry package `{package}` except for their library names, which
 platoonlc's build step changes so that they cannot clash with the copies CasADi loads.
-They are used under their own licences, which are those of their repositories for the
-versions that package ships. `libplc_ocp_qp.so` is platoonlc's own
+They are used under their licence, the 2-Clause BSD License; its texts are beside them
+(`HPIPM-LICENSE.txt`, `BLASFEO-LICENSE.txt`). `libplc_ocp_qp.so` is platoonlc's own
 (src/platoonlc/planning/native/ocp_qp.c, under platoonlc's licence).
 """
 
