@@ -35,12 +35,7 @@ $(VENV)/.native: $(VENV)/.installed src/platoonlc/planning/native/ocp_qp.c \
 # the same problems; docs/solver.md). Not part of the demo or the tests.
 ACADOS_PY := $(VENV)/lib/acados-py
 $(ACADOS_PY)/.installed: $(VENV)/.installed
-	rm -rf $(ACADOS_PY) && mkdir -p $(ACADOS_PY)/tmp
-	$(BIN)/python -m pip download --quiet --no-deps --dest $(ACADOS_PY)/tmp \
-	  "$$($(BIN)/python -c 'from platoonlc.planning.hpipm import PACKAGE; print(PACKAGE)')"
-	$(BIN)/python -m zipfile -e $(ACADOS_PY)/tmp/*.whl $(ACADOS_PY)/tmp/x
-	mv $(ACADOS_PY)/tmp/x/*.data/purelib/acados $(ACADOS_PY)/ && rm -rf $(ACADOS_PY)/tmp
-	chmod +x $(ACADOS_PY)/acados/install/bin/t_renderer
+	$(BIN)/python -m platoonlc.planning.native acados $(ACADOS_PY)
 	touch $@
 
 acados: $(ACADOS_PY)/.installed $(VENV)/.native
