@@ -141,9 +141,11 @@ class VehicleParams:
         q = self.steer_accel_step(dt)
         rate = np.atleast_1d(rate)
         rate = np.maximum(rate, abs(float(ddelta_now)) - q * np.arange(1, rate.size + 1))
-        path = np.empty(rate.size)
+        path = np.zeros(rate.size)
         delta, change = float(delta_now), float(ddelta_now)
         for k, r in enumerate(rate):  # the steering back to 0 as fast as it may go
+            if delta == 0.0 and change == 0.0:
+                break  # straight and still: it stays so (steer_toward of (0, 0) to 0)
             delta, change = steer_toward(delta, change, 0.0, -r, r, q)
             path[k] = delta
         return np.maximum(d_max, np.abs(path)), rate
