@@ -153,12 +153,6 @@ class PlannerParams:
             right after an abort can be infeasible in the QP and feasible in the NLP, and
             the CAV then drove its old, accelerating plan (synthetic-0022 of the
             hard-braking row). On in the default preset, off in the others.
-        rti_rescue_max_iter: ``fast``: IPOPT's iteration limit in a rescue [-]; 0: IPOPT's
-            own (``max_iter``).
-        rti_rescue_feasible: ``fast``: a rescue that stops at its iteration limit is
-            accepted where its iterate meets every bound and row within ``rti_tol`` (the
-            fast backend's own acceptance: a plan that keeps the constraints, optimal or
-            not); False: only a converged rescue counts (docs/deviations.md#rescue-feasible).
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
@@ -206,8 +200,6 @@ class PlannerParams:
     rti_tol: float = 0.05
     rti_rescue: bool = True
     rti_rescue_qp: bool = False
-    rti_rescue_max_iter: int = 0
-    rti_rescue_feasible: bool = False
     heading_max: float = 0.1
     safe_stop_terminal: bool = True
     gap_on_distance_driven: bool = True
@@ -249,9 +241,6 @@ class PlannerParams:
         if self.qp_solver not in QP_SOLVERS:
             raise ConfigError(f"planner.qp_solver must be one of {', '.join(QP_SOLVERS)}, "
                               f"got {self.qp_solver!r}")
-        if self.rti_rescue_max_iter < 0:
-            raise ConfigError("planner.rti_rescue_max_iter must be >= 0, got "
-                              f"{self.rti_rescue_max_iter!r}")
         if self.max_iter < 1:
             raise ConfigError(f"planner.max_iter must be >= 1, got {self.max_iter!r}")
         if not self.tol > 0:

@@ -5,12 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from platoonlc.config import Config, preset_config
+from platoonlc.config import Config
 from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.backends import NLPData, RTIBackend, make_backend
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
-from platoonlc.scenarios.builtin import builtin_scene
-from platoonlc.simulation.simulator import simulate
 
 CFG = Config()
 N = CFG.planner.horizon
@@ -98,29 +96,3 @@ def test_one_iteration_from_a_converged_plan_is_enough():
     again = fast.solve(dataclasses.replace(data, w0=sol.w))
     assert again.converged and again.iterations == 1
     np.testing.assert_allclose(again.w, sol.w, atol=1e-3)
-
-
-def test_a_rescue_stopped_at_its_limit_counts_only_where_its_plan_is_feasible():
-    """planner.rti_rescue_feasible: IPOPT's iterate at rti_rescue_max_iter is taken where it
-    keeps every bound and row within rti_tol, and rejected where it does not (an SQP of
-    one step from an all-zero start misses rti_tol, so the solve goes to the rescue)."""
-    cfg = preset_config("default")
-    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=0.1))
-    problems = []
-    simulate(builtin_scene(), "facilitator", cfg,
-             recorder=lambda mode, data: problems.append(data))
-    cold = dataclasses.replace(problems[0], w0=np.zeros_like(problems[0].w0), retry_w0=None)
-    out = {}
-    for limit in (5, 10):
-        for feasible in (False, True):
-            pp = dataclasses.replace(cfg.planner, rti_max_iter=1, rti_rescue_max_iter=limit,
-                                     rti_rescue_feasible=feasible)
-            out[limit, feasible] = RTIBackend(pp, cfg.vehicle.steer_accel_limited).solve(cold)
-    tol = cfg.planner.rti_tol
-    # 10 IPOPT iterations reach a feasible, not yet optimal, plan: taken only if asked for
-    assert out[10, False].violation <= tol and out[10, False].status == "rescue_failed"
-    assert out[10, True].accepted(tol) and out[10, True].status == "rescued"
-    np.testing.assert_array_equal(out[10, True].w, out[10, False].w)
-    # 5 do not reach feasibility: rejected either way
-    for feasible in (False, True):
-        assert out[5, feasible].violation > tol and not out[5, feasible].accepted(tol)

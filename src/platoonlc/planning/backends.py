@@ -67,8 +67,6 @@ MAX_NATIVE_PATTERNS = 16
 #: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
 MERIT_MARGIN = 2.0
-#: IPOPT's return status at its iteration limit (CasADi's name for it).
-IPOPT_ITERATION_LIMIT = "Maximum_Iterations_Exceeded"
 LINE_SEARCH_STEPS = 3
 
 
@@ -364,13 +362,6 @@ class RTIBackend:
     def solve(self, data: NLPData) -> BackendResult:
         return solve_with_retry(self._solve, data, self.feasibility_tol)
 
-    def _rescuer(self) -> Backend:
-        """The IPOPT backend of the rescue, with planner.rti_rescue_max_iter."""
-        pp = self._pp
-        if pp.rti_rescue_max_iter:
-            pp = dataclasses.replace(pp, max_iter=pp.rti_rescue_max_iter)
-        return make_backend(pp, "ipopt", self._steer_accel)
-
     def _solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
         self._w[:] = data.w0
@@ -418,13 +409,11 @@ class RTIBackend:
         f = float(self._fg.outputs[0][0])
         if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
                 and self._pp.rti_rescue:
-            ref = self._rescuer().solve(
+            ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
                 NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
                         ubg=data.ubg))
             w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
-            converged = ref.accepted(self.feasibility_tol) or (
-                self._pp.rti_rescue_feasible and ref.status == IPOPT_ITERATION_LIMIT
-                and viol <= self.feasibility_tol)
+            converged = ref.accepted(self.feasibility_tol)
             status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
