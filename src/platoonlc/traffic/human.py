@@ -301,6 +301,7 @@ class HumanTraffic(TrafficModel):
         self.back_i = np.floor(back).astype(int)
         self.back_f = back - self.back_i
         self.history: deque = deque(maxlen=int(self.back_i.max(initial=0)) + 2)
+        self._stacks: dict[int, np.ndarray] = {}  # the history of a field as one array
         self.w = np.zeros((2, n))  # the gap's and the approach rate's error processes
         self.home = scene.home.astype(float).copy()  # the lane each driver keeps
         self.lc_from = np.full(n, np.nan)  # a lane change under way: from e_y [m] ...
@@ -346,8 +347,9 @@ class HumanTraffic(TrafficModel):
         """Field k (0: s, 1: v, 2: a) of vehicles j as drivers i saw them, one reaction
         time of i ago (linear between the stored steps; the oldest one before that)."""
         h = len(self.history)
-        # history[-1] is now, history[-1 - m] m steps ago.
-        stack = np.stack([self.history[-1 - m][k] for m in range(h)])
+        stack = self._stacks.get(k)
+        if stack is None:  # once a step and field: history[-1] is now, [-1 - m] m steps ago
+            stack = self._stacks[k] = np.stack([self.history[-1 - m][k] for m in range(h)])
         i0 = np.minimum(self.back_i[i], h - 1)
         i1 = np.minimum(self.back_i[i] + 1, h - 1)
         f = self.back_f[i]
@@ -386,6 +388,7 @@ class HumanTraffic(TrafficModel):
     def decide(self, t, z, u, kappa):
         p = self.p
         self.history.append((z[0].copy(), z[3].copy(), u[0].copy()))
+        self._stacks.clear()
         self._advance_errors()
         self._finish_lane_changes(t)
         e_app, w_app = self._apparent(z)
