@@ -146,10 +146,6 @@ class PlannerParams:
             problem infeasible. 0.1 rad costs at most 0.5 % of forward speed. (Since the
             gap term counts the distance driven, not s, the bound rarely binds: see
             docs/deviations.md#gap-on-distance-driven.)
-        funnel_margin: how far the LK/GR lateral funnel lies outside the rollout that
-            turns back as fast as the steering allows [m] (docs/deviations.md#funnel-margin);
-            0: on it, the paper's reading of deviation 5c. Capped by the previous step's
-            funnel, so that a plan cannot ride it out of the lane.
         rti_rescue: ``fast``: hand a solve that misses ``rti_tol`` after ``rti_max_iter``
             steps to IPOPT (started from the last iterate) instead of failing it.
         rti_rescue_qp: ``fast``: an LK or GR solve whose QP failed goes to the IPOPT rescue
@@ -200,7 +196,6 @@ class PlannerParams:
     codegen: bool = False
     max_iter: int = 100
     tol: float = 1e-6
-    funnel_margin: float = 0.0
     rti_max_iter: int = 10
     rti_tol: float = 0.05
     rti_rescue: bool = True
@@ -229,9 +224,6 @@ class PlannerParams:
         if self.safe_distance not in SAFE_DISTANCES:
             raise ConfigError(f"planner.safe_distance must be one of "
                               f"{', '.join(SAFE_DISTANCES)}, got {self.safe_distance!r}")
-        if not 0 <= self.funnel_margin <= 1.0:
-            raise ConfigError(f"planner.funnel_margin must be in [0, 1] m, "
-                              f"got {self.funnel_margin!r}")
         if not 0 <= self.rss_margin_s <= 5.0:
             raise ConfigError(f"planner.rss_margin_s must be in [0, 5] s, "
                               f"got {self.rss_margin_s!r}")

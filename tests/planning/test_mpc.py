@@ -248,27 +248,6 @@ def test_lk_right_after_an_abort_may_leave_the_lane_only_as_far_as_it_must(solve
     assert res.states[-1, 1] < res.states[:, 1].max()
 
 
-def test_a_funnel_margin_is_spent_once_not_at_every_step(solver):
-    # planner.funnel_margin puts the lateral funnel that far outside the turn-back rollout,
-    # capped by the previous step's funnel: pulled 2 m beyond its lane edge, the CAV gets
-    # the margin beyond the unavoidable excursion, once, and no further in 60 steps.
-    margin = 0.01
-    planner = make_planner(solver, funnel_margin=margin)
-    z, u = np.array([0.0, 0.9, 0.1, 10.0]), np.zeros(2)
-    x0 = np.concatenate([z, u, [0.0]])
-    unavoidable = make_planner(solver)._funnel(x0, ZK, -0.95, 0.95)[2].max()
-    lateral = []
-    for _ in range(60):
-        res = planner.solve(request(z, u, Mode.LK, 3.0, 10.0, ey_lb=-0.95, ey_ub=0.95))
-        assert res.success, res.status
-        u = res.inputs[0]
-        z = euler_step(z, u, 0.0, CFG.planner.dt, CFG.vehicle.l_f, CFG.vehicle.l_r)
-        lateral.append(z[1])
-    assert max(lateral) > unavoidable + 0.5 * margin  # the margin is there ...
-    assert max(lateral) <= unavoidable + margin + 1e-6  # ... once
-    assert lateral[-1] <= max(lateral)
-
-
 def test_lateral_funnel_cannot_be_ridden_out_of_the_lane(solver):
     # The cost pulls the CAV 2 m beyond its lane edge (as when it holds a position outside
     # its lane): it may not get there by re-widening the bound step after step.

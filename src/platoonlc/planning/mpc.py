@@ -169,9 +169,6 @@ class MPCPlanner:
         self._ui = self._lay.u_rows()
         self._backend = make_backend(planner, steer_accel=self._accel)
         self._w_prev: np.ndarray | None = None
-        #: the lateral funnel (e_y bounds of stages 1..N) of the last committed LK/GR
-        #: solve, which caps the next one's margin (planner.funnel_margin)
-        self._funnel_prev: tuple[np.ndarray, np.ndarray] | None = None
         #: called as ``recorder(mode, nlp_data)`` before every solve (``bench-solver``)
         self.recorder: Callable[[Mode, NLPData], None] | None = None
         self._lbx_base, self._ubx_base = self._base_bounds()
@@ -264,10 +261,7 @@ class MPCPlanner:
         slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax, lat, a_lo)
         fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED, lat, a_lo)
         ey = fast[1:, 1]
-        psi_max = np.maximum(np.abs(slow[1:, 2]), hmax)
-        if self.pp.funnel_margin > 0:
-            return (psi_max, *self._funnel_with_margin(ey, ey_lb, ey_ub))
-        return psi_max, np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
+        return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
 
     def _rollout(self, x0: np.ndarray, kappa: np.ndarray, t_return: float,
                  settled: float | None, lat=None,
@@ -335,24 +329,6 @@ class MPCPlanner:
     def reset(self) -> None:
         """Forget the warm start (e.g. at the start of a new scene)."""
         self._w_prev = None
-        self._funnel_prev = None
-
-    def _funnel_with_margin(self, ey: np.ndarray, ey_lb: float,
-                            ey_ub: float) -> tuple[np.ndarray, np.ndarray]:
-        """The e_y bounds of stages 1..N around the fast rollout's ``ey`` (the least
-        excursion there is, :meth:`_funnel`), planner.funnel_margin outside it, and the
-        lane's. Riding the rollout exactly is the only plan where it leaves the lane, an
-        interior-point method's worst case; a margin that moved with the CAV would let a
-        plan ride the bound out by that much at every step, so the margin is capped by the
-        previous committed funnel, one stage on: the funnel never widens from step to step
-        beyond where the rollout itself goes, and the margin is spent at most once."""
-        m = self.pp.funnel_margin
-        lo, hi = ey - m, ey + m
-        if self._funnel_prev is not None:
-            prev_lo, prev_hi = (np.append(b[1:], b[-1]) for b in self._funnel_prev)
-            lo = np.maximum(lo, np.minimum(prev_lo, ey))
-            hi = np.minimum(hi, np.maximum(prev_hi, ey))
-        return np.minimum(lo, ey_lb), np.maximum(hi, ey_ub)
 
     def _initial_guess(self, x0: np.ndarray, s0: float, req: PlanRequest) -> np.ndarray:
         w = self._shifted_guess(x0, s0)
@@ -482,8 +458,6 @@ class MPCPlanner:
         w[xi[:, SIGMA]] += s0
         if ok and commit:
             self._w_prev = w
-            self._funnel_prev = None if req.mode is Mode.LC else (
-                lbx[xi[1:, 1]].copy(), ubx[xi[1:, 1]].copy())
         return PlanResult(
             success=ok,
             states=w[xi[:, :4]],
@@ -554,7 +528,6 @@ class MPCPlanner:
         """Make a plan found by a trial solve (``commit=False``) the next warm start."""
         if res.success and res.w is not None:
             self._w_prev = res.w
-            self._funnel_prev = None
 
     def _failure(self, status: str) -> PlanResult:
         n = self.n
