@@ -36,6 +36,7 @@ def test_toml_overrides(tmp_path):
     ("[planner]\nc_s = nan\n", "planner.c_s"),
     ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
     ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
+    ("[planner]\nrti_rescue_margin = -0.01\n", "planner.rti_rescue_margin"),
     ("[planner]\ntol = -1\n", "planner.tol"),
 ])
 def test_bad_fields_are_named(tmp_path, text, needle):

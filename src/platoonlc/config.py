@@ -153,6 +153,11 @@ class PlannerParams:
             right after an abort can be infeasible in the QP and feasible in the NLP, and
             the CAV then drove its old, accelerating plan (synthetic-0022 of the
             hard-braking row). On in the default preset, off in the others.
+        rti_rescue_margin: ``fast``: the rescue solves its problem with the e_y bounds of
+            stages 1..N widened by this much [m] (0: as they are; opt-in,
+            docs/deviations.md#rescue-margin). Right after an aborted lane change the
+            lateral funnel touches the turn-back rollout, the one feasible plan where it
+            leaves the lane, and interior-point methods fail on such a set.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
@@ -200,6 +205,7 @@ class PlannerParams:
     rti_tol: float = 0.05
     rti_rescue: bool = True
     rti_rescue_qp: bool = False
+    rti_rescue_margin: float = 0.0
     heading_max: float = 0.1
     safe_stop_terminal: bool = True
     gap_on_distance_driven: bool = True
@@ -224,6 +230,9 @@ class PlannerParams:
         if self.safe_distance not in SAFE_DISTANCES:
             raise ConfigError(f"planner.safe_distance must be one of "
                               f"{', '.join(SAFE_DISTANCES)}, got {self.safe_distance!r}")
+        if not 0 <= self.rti_rescue_margin <= 0.5:
+            raise ConfigError(f"planner.rti_rescue_margin must be in [0, 0.5] m, "
+                              f"got {self.rti_rescue_margin!r}")
         if not 0 <= self.rss_margin_s <= 5.0:
             raise ConfigError(f"planner.rss_margin_s must be in [0, 5] s, "
                               f"got {self.rss_margin_s!r}")

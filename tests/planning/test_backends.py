@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from platoonlc.config import Config
+from platoonlc.config import Config, preset_config
 from platoonlc.models.vehicle import euler_step
 from platoonlc.planning.backends import NLPData, RTIBackend, make_backend
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
@@ -96,3 +96,22 @@ def test_one_iteration_from_a_converged_plan_is_enough():
     again = fast.solve(dataclasses.replace(data, w0=sol.w))
     assert again.converged and again.iterations == 1
     np.testing.assert_allclose(again.w, sol.w, atol=1e-3)
+
+
+def test_a_rescue_margin_gives_the_lateral_funnel_an_interior():
+    """planner.rti_rescue_margin: right after an aborted lane change (heading out of the
+    lane, 4.9 m/s) the LK funnel touches the turn-back rollout; the QP and IPOPT's rescue
+    both fail on it, and the rescue with e_y widened by 1 cm converges, to a plan back
+    into the lane that keeps the problem's own bounds within rti_tol."""
+    cfg = preset_config("default")
+    n = cfg.planner.horizon
+    req = PlanRequest(z0=np.array([0.0, -0.93, -0.17, 4.9]), u_prev=np.array([0.4, -0.02]),
+                      ddelta_prev=0.0, mode=Mode.LK, y_des=0.0, v_des=10.0,
+                      kappa=np.zeros(n), front_ub=np.full(n + 1, np.inf), ey_lb=-0.95,
+                      ey_ub=0.95)
+    out = {m: MPCPlanner(dataclasses.replace(cfg.planner, rti_rescue_margin=m),
+                         cfg.vehicle).solve(req) for m in (0.0, 0.01)}
+    assert out[0.0].status == "rescue_failed" and not out[0.0].success
+    assert out[0.01].status == "rescued" and out[0.01].success
+    e_y = out[0.01].states[:, 1]
+    assert e_y[-1] > -0.95 and e_y[-1] > e_y.min()  # back into the lane

@@ -225,6 +225,8 @@ class RTIBackend:
         n = pp.horizon
         q = _QPSymbols.of(pp, steer_accel)
         lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
+        #: indices into w of e_y at stages 1..N (the rescue's margin)
+        self._ey_rows = lay.x_rows()[1:, 1]
         #: the merit's violations: below and above each row, below and above each bound
         self._violations = np.zeros(2 * (lay.ng + lay.nw))
         cuts = np.cumsum([lay.ng, lay.ng, lay.nw])
@@ -362,6 +364,18 @@ class RTIBackend:
     def solve(self, data: NLPData) -> BackendResult:
         return solve_with_retry(self._solve, data, self.feasibility_tol)
 
+    def _rescue_bounds(self, data: NLPData) -> tuple[np.ndarray, np.ndarray]:
+        """The rescue's box bounds: the e_y bounds of stages 1..N that are not equalities
+        widened by planner.rti_rescue_margin (the lateral funnel given an interior)."""
+        margin = self._pp.rti_rescue_margin
+        if margin <= 0:
+            return data.lbx, data.ubx
+        lbx, ubx = data.lbx.copy(), data.ubx.copy()
+        ey = self._ey_rows[lbx[self._ey_rows] < ubx[self._ey_rows]]
+        lbx[ey] -= margin
+        ubx[ey] += margin
+        return lbx, ubx
+
     def _solve(self, data: NLPData) -> BackendResult:
         t0 = time.perf_counter()
         self._w[:] = data.w0
@@ -409,11 +423,13 @@ class RTIBackend:
         f = float(self._fg.outputs[0][0])
         if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
                 and self._pp.rti_rescue:
+            lbx, ubx = self._rescue_bounds(data)
             ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
-                NLPData(w0=w, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg,
-                        ubg=data.ubg))
-            w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
-            converged = ref.accepted(self.feasibility_tol)
+                NLPData(w0=w, p=data.p, lbx=lbx, ubx=ubx, lbg=data.lbg, ubg=data.ubg))
+            # Judged by the problem's own bounds, not the rescue's widened ones.
+            w, f, g = ref.w, ref.f, ref.g
+            viol = constraint_violation(w, g, data)
+            converged = ref.converged and viol <= self.feasibility_tol
             status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
