@@ -426,10 +426,11 @@ class RTIBackend:
             lbx, ubx = self._rescue_bounds(data)
             ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
                 NLPData(w0=w, p=data.p, lbx=lbx, ubx=ubx, lbg=data.lbg, ubg=data.ubg))
-            # Judged by the problem's own bounds, not the rescue's widened ones.
-            w, f, g = ref.w, ref.f, ref.g
-            viol = constraint_violation(w, g, data)
-            converged = ref.converged and viol <= self.feasibility_tol
+            if lbx is not data.lbx:  # judged by the problem's own bounds, not the widened
+                ref = dataclasses.replace(
+                    ref, violation=constraint_violation(ref.w, ref.g, data))
+            w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
+            converged = ref.accepted(self.feasibility_tol)
             status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
@@ -194,22 +195,11 @@ def build(dest: Path | None = None, *, quiet: bool = False) -> Path:
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         say(f"fetching {PACKAGE} from the package registry")
-        wheel = _fetch_wheel(tmp)
-        root = "acados/install/"
-        with zipfile.ZipFile(wheel) as z:
-            for info in z.infolist():
-                name = info.filename
-                i = name.find(root)
-                if i < 0:
-                    continue
-                rel = name[i + len(root):]
-                if rel in ("lib/libhpipm.so", "lib/libblasfeo.so") or (
-                        rel.startswith(("include/hpipm/include/", "include/blasfeo/include/"))
-                        and rel.endswith(".h")):
-                    out = tmp / "x" / rel
-                    out.parent.mkdir(parents=True, exist_ok=True)
-                    out.write_bytes(z.read(info))
         x = tmp / "x"
+        _unpack(_fetch_wheel(tmp), "acados/install/", x, lambda rel: rel in (
+            "lib/libhpipm.so", "lib/libblasfeo.so") or (
+            rel.startswith(("include/hpipm/include/", "include/blasfeo/include/"))
+            and rel.endswith(".h")))
         stage = tmp / "out"
         stage.mkdir()
         shutil.copy(x / "lib/libblasfeo.so", stage / LIB_BLASFEO)
@@ -242,23 +232,31 @@ def _fetch_wheel(dest: Path) -> Path:
     return next(dest.glob("*.whl"))
 
 
+def _unpack(wheel: Path, marker: str, dest: Path,
+            want: Callable[[str], bool] = lambda rel: True) -> None:
+    """Write the files of ``wheel`` whose path holds ``marker`` to ``dest``, each at its
+    path after the marker, those ``want(path after the marker)`` accepts."""
+    with zipfile.ZipFile(wheel) as z:
+        for info in z.infolist():
+            name = info.filename
+            i = name.find(marker)
+            if i < 0 or name.endswith("/"):
+                continue
+            rel = name[i + len(marker):]
+            if want(rel):
+                out = dest / rel
+                out.parent.mkdir(parents=True, exist_ok=True)
+                out.write_bytes(z.read(info))
+
+
 def install_acados(dest: Path) -> Path:
     """Unpack acados (its Python interface and libraries, without the package's vendored
     casadi) from the same registry package into ``dest``/acados, for
     scripts/acados_rti.py (``make acados``); returns that folder."""
-    dest = Path(dest)
-    target = dest / "acados"
+    target = Path(dest) / "acados"
     shutil.rmtree(target, ignore_errors=True)
     with tempfile.TemporaryDirectory() as tmpdir:
-        with zipfile.ZipFile(_fetch_wheel(Path(tmpdir))) as z:
-            for info in z.infolist():
-                name = info.filename
-                i = name.find("/purelib/acados/")
-                if i < 0 or name.endswith("/"):
-                    continue
-                out = dest / name[i + len("/purelib/"):]
-                out.parent.mkdir(parents=True, exist_ok=True)
-                out.write_bytes(z.read(info))
+        _unpack(_fetch_wheel(Path(tmpdir)), "/purelib/acados/", target)
     renderer = target / "install" / "bin" / "t_renderer"
     if renderer.is_file():
         renderer.chmod(0o755)
