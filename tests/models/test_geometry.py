@@ -49,3 +49,18 @@ def test_the_vehicles_ahead_are_nearest_first_with_the_net_gaps_of_the_chain():
     assert gap[:, 0] == pytest.approx([5.5, 16.0, 31.0])
     # Vehicle 2 has one vehicle ahead; the rows after it are empty.
     assert list(idx[:, 2]) == [3, -1, -1] and np.isinf(gap[1:, 2]).all()
+
+
+def test_leaders_of_some_rows_are_those_rows_of_everyone_s_leaders():
+    # Random traffic on two lanes, ties in s included (they are broken by index either way).
+    rng = np.random.default_rng(3)
+    n = 40
+    s = np.round(rng.uniform(0.0, 200.0, n), 0)
+    e_y = rng.choice([0.0, 3.7], n) + rng.normal(0.0, 0.4, n)
+    width, length = rng.uniform(1.7, 2.1, n), rng.uniform(4.0, 5.5, n)
+    lane = np.where(e_y > 1.85, 3.7, 0.0)
+    lo, hi = lane - 1.85, lane + 1.85
+    every = leaders(s, e_y, width, length, lo, hi)
+    for rows in (np.array([0, 7, 8, 39]), np.flatnonzero(rng.random(n) < 0.3), np.arange(n)):
+        idx, gap = leaders(s, e_y, width, length, lo, hi, rows=rows)
+        assert np.array_equal(idx, every[0][rows]) and np.array_equal(gap, every[1][rows])

@@ -16,37 +16,44 @@ def lateral_overlap(e_y, width, lo, hi):
     return (e_y + half > lo) & (e_y - half < hi)
 
 
-def _distances_ahead(s, e_y, width, band_lo, band_hi) -> np.ndarray:
+def _distances_ahead(s, e_y, width, band_lo, band_hi, rows=None) -> np.ndarray:
     """dist[i, j] = s_j - s_i where vehicle j is ahead of i (ties broken by index) and its
-    footprint overlaps i's band, else inf."""
+    footprint overlaps i's band, else inf; with ``rows``, only the rows i of ``rows``
+    (dist[k, j] for i = rows[k])."""
     n = s.size
-    ds = s[None, :] - s[:, None]  # ds[i, j] = s_j - s_i
+    i = np.arange(n) if rows is None else np.asarray(rows)
+    ds = s[None, :] - s[i, None]  # ds[k, j] = s_j - s_i
     half = 0.5 * np.asarray(width, float)
-    ov = ((e_y[None, :] + half[None, :]) > band_lo[:, None]) & (
-        (e_y[None, :] - half[None, :]) < band_hi[:, None])
-    ahead = (ds > 0) | ((ds == 0) & (np.arange(n)[None, :] > np.arange(n)[:, None]))
+    ov = ((e_y[None, :] + half[None, :]) > band_lo[i, None]) & (
+        (e_y[None, :] - half[None, :]) < band_hi[i, None])
+    ahead = (ds > 0) | ((ds == 0) & (np.arange(n)[None, :] > i[:, None]))
     cand = ov & ahead
-    np.fill_diagonal(cand, False)
+    cand[np.arange(i.size), i] = False
     return np.where(cand, ds, np.inf)
 
 
-def leaders(s, e_y, width, length, band_lo, band_hi):
+def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
     """For every vehicle, the nearest vehicle ahead whose footprint overlaps its band.
 
     Args:
         s, e_y, width, length: arrays over vehicles [m].
         band_lo, band_hi: per-vehicle lateral band (its lane) [m].
+        rows: only the vehicles of these rows (default: all); the others are candidate
+            leaders all the same.
 
     Returns:
-        (index of the leader or -1, bumper-to-bumper gap [m] or inf).
+        (index of the leader or -1, bumper-to-bumper gap [m] or inf), per vehicle of
+        ``rows``.
     """
     s = np.asarray(s, float)
-    n = s.size
-    dist = _distances_ahead(s, e_y, width, band_lo, band_hi)
+    length = np.asarray(length, float)
+    dist = _distances_ahead(s, e_y, width, band_lo, band_hi, rows)
+    m = dist.shape[0]
+    i = np.arange(m) if rows is None else np.asarray(rows)
     j = np.argmin(dist, axis=1)
-    has = np.isfinite(dist[np.arange(n), j])
+    has = np.isfinite(dist[np.arange(m), j])
     idx = np.where(has, j, -1)
-    gap = np.where(has, dist[np.arange(n), j] - 0.5 * (length + length[j]), np.inf)
+    gap = np.where(has, dist[np.arange(m), j] - 0.5 * (length[i] + length[j]), np.inf)
     return idx, gap
 
 

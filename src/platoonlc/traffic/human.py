@@ -484,10 +484,18 @@ def other_lane(centre: float, lanes: tuple[float, ...]) -> float:
 def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
                     p: TrafficParams, free: np.ndarray):
     """MOBIL towards the other lane for the drivers ``free``: (change, incentive [m/s^2],
-    new leader, new follower) per vehicle (-1: none). The accelerations are EIDM's on the current
-    state with each driver's own parameters (a CAV's: the nominal driver's)."""
+    new leader, new follower) per vehicle (-1: none; for a driver not free: no change, an
+    incentive of -inf, no leader nor follower). The accelerations are EIDM's on the
+    current state with each driver's own parameters (a CAV's: the nominal driver's); only
+    the free drivers' are computed."""
     n = z.shape[1]
+    me = np.flatnonzero(free)
+    go, gain = np.zeros(n, bool), np.full(n, -np.inf)
+    lead_out, fol_out = np.full(n, -1), np.full(n, -1)
+    if me.size == 0:
+        return go, gain, lead_out, fol_out
     half = 0.5 * sc.lane_width
+    home = np.asarray(home, float)
     target = np.array([other_lane(h, sc.lanes) for h in home])
     s, v, a = z[0], z[3], u[0]
     length = sc.length
@@ -495,10 +503,10 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     # leaders on the reversed road.
     own = (home - half, home + half)
     new = (target - half, target + half)
-    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own)
-    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own)
-    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new)
-    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new)
+    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own, rows=me)
+    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own, rows=me)
+    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new, rows=me)
+    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new, rows=me)
 
     def acc(who, lead_row, gap):
         """EIDM of vehicles ``who`` behind ``lead_row`` (-1: free road) at ``gap``."""
@@ -511,7 +519,6 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     def pair_gap(rear, front):
         return s[front] - s[rear] - 0.5 * (length[front] + length[rear])
 
-    me = np.arange(n)
     a_c = acc(me, lead_c, gap_c)
     a_c_new = acc(me, lead_n, gap_n)
     has_n, has_o = fol_n >= 0, fol_c >= 0
@@ -527,8 +534,10 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     # Safe: the new follower brakes no harder than b_safe, the driver neither, and both
     # gaps are ones a driver accepts (accept_time).
     lag_ok = gap_fn >= dr.s0[fn] + p.accept_time * v[fn]
-    lead_ok = gap_n >= dr.s0 + p.accept_time * v
+    lead_ok = gap_n >= dr.s0[me] + p.accept_time * v[me]
     safe = ((~has_n | (lag_ok & (a_n_new >= -p.b_safe)))
             & ((lead_n < 0) | lead_ok) & (a_c_new >= -p.b_safe))
-    gain = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness)
-    return free & safe & (gain > p.threshold), gain, lead_n, fol_n
+    gain[me] = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness[me])
+    go[me] = safe & (gain[me] > p.threshold)
+    lead_out[me], fol_out[me] = lead_n, fol_n
+    return go, gain, lead_out, fol_out
