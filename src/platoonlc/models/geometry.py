@@ -89,11 +89,20 @@ def turned_extent(psi, length, width):
     return c * length + si * width, si * length + c * width
 
 
-def turned_leaders(s, e_y, psi, width, length):
+def turned_leaders(s, e_y, psi, width, length, rows=None):
     """:func:`leaders` of the footprints turned by their headings: each vehicle's band is
-    its own turned lateral extent, and every gap is between the turned boxes."""
+    its own turned lateral extent, and every gap is between the turned boxes (``rows``:
+    only those vehicles' leaders, as in :func:`leaders`)."""
     along, across = turned_extent(psi, length, width)
-    return leaders(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across)
+    return leaders(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across, rows)
+
+
+def on_rows(n: int, rows, lead: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leaders and gaps of the vehicles ``rows`` (:func:`leaders` with ``rows``) as arrays
+    over all ``n`` vehicles: -1 and inf for the others."""
+    lead_all, gap_all = np.full(n, -1), np.full(n, np.inf)
+    lead_all[rows], gap_all[rows] = lead, gap
+    return lead_all, gap_all
 
 
 def time_to_collision(gap, closing):

@@ -14,7 +14,7 @@ import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
 from platoonlc.models import geometry
-from platoonlc.models.geometry import leaders, time_to_collision, turned_extent
+from platoonlc.models.geometry import leaders, on_rows, time_to_collision, turned_extent
 from platoonlc.models.vehicle import rss_stopping_distance
 
 
@@ -56,7 +56,7 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     concerned = np.zeros(s.size, bool)
     concerned[rows] = (reaches[rows] & ~leaving[rows]) | np.asarray(changing_into, bool)
     band_lo, band_hi = np.full(s.size, lo), np.full(s.size, hi)
-    lead, gap = leaders(s, e_y, width, length, band_lo, band_hi)
+    lead, gap = on_rows(s.size, rows, *leaders(s, e_y, width, length, band_lo, band_hi, rows))
     return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf), concerned[rows]
 
 
@@ -188,7 +188,8 @@ class EmergencyLayer:
         if not p.enabled:
             return self.on
         width, length = self.width, self.length
-        turned_lead, turned_gap = geometry.turned_leaders(z[0], z[1], z[2], width, length)
+        turned_lead, turned_gap = on_rows(z.shape[1], rows, *geometry.turned_leaders(
+            z[0], z[1], z[2], width, length, rows))
         sets: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = [
             (turned_lead, turned_gap, None)]
         sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
