@@ -315,32 +315,32 @@ class HumanTraffic(TrafficModel):
 
     # -- perception -------------------------------------------------------------------
 
-    def _perceived_leader(self, z, u, lead, between=None):
-        """(gap [m], speed [m/s], acceleration [m/s^2]) of each driver's leader ``lead``
-        as it perceives them: seen one reaction time ago, extrapolated at that speed, with
-        its estimation errors; inf gap where there is no leader. ``between``: the lengths
-        of the vehicles between a driver and ``lead`` [m] (a vehicle further ahead than
-        the nearest: the gap is the net one)."""
-        n = z.shape[1]
+    def _perceived_leader(self, z, row, lead, between):
+        """(gap [m], speed [m/s], acceleration [m/s^2]) of the leaders ``lead`` of the
+        drivers ``row`` (arrays of one length; -1: none) as those drivers perceive them:
+        seen one reaction time ago, extrapolated at that speed, with their estimation
+        errors; an inf gap (and the driver's own speed) where there is no leader.
+        ``between``: the lengths of the vehicles between a driver and its ``lead`` [m] (a
+        vehicle further ahead than the nearest: the gap is the net one)."""
+        m = row.size
         has = lead >= 0
-        gap = np.full(n, np.inf)
-        v_l = z[3].copy()
-        a_l = np.zeros(n)
-        i = np.nonzero(has)[0]
-        if i.size:
-            j = lead[i]
+        gap = np.full(m, np.inf)
+        v_l = z[3][row]
+        a_l = np.zeros(m)
+        k = np.nonzero(has)[0]
+        if k.size:
+            i, j = row[k], lead[k]
             # The leader's state one reaction time of driver i ago.
             s_j = self._delayed_other(i, j, 0)
             v_j = self._delayed_other(i, j, 1)
             a_j = self._delayed_other(i, j, 2)
             tau = self.dr.reaction[i]
             g = s_j + tau * v_j - z[0][i] - 0.5 * (self.sc.length[i] + self.sc.length[j])
-            if between is not None:
-                g = g - between[i]
+            g = g - between[k]
             g_est = g * np.exp(self.p.distance_error * self.w[0, i])
-            gap[i] = g_est
-            v_l[i] = v_j - self.p.speed_error * np.maximum(g_est, 0.0) * self.w[1, i]
-            a_l[i] = a_j
+            gap[k] = g_est
+            v_l[k] = v_j - self.p.speed_error * np.maximum(g_est, 0.0) * self.w[1, i]
+            a_l[k] = a_j
         return gap, v_l, a_l
 
     def _delayed_other(self, i: np.ndarray, j: np.ndarray, k: int) -> np.ndarray:
@@ -404,20 +404,22 @@ class HumanTraffic(TrafficModel):
     def _wanted(self, z, u, e_app, w_app):
         """The acceleration each driver wants [m/s^2]: EIDM on what it perceives of the
         ``anticipation`` nearest vehicles ahead in its band, the most critical of them
-        (module docstring)."""
+        (module docstring). Every (driver, j-th vehicle ahead) pair in one evaluation."""
         sc, dr = self.sc, self.dr
         band_lo, band_hi = self._bands()
         ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, band_lo, band_hi,
                                           self.p.anticipation)
-        between = np.zeros(z.shape[1])
-        want = None
-        for j, lead in enumerate(ahead, start=1):
-            gap, v_l, a_l = self._perceived_leader(z, u, lead, between)
-            dj = dr if j == 1 else dataclasses.replace(dr, s0=j * dr.s0, T=j * dr.T)
-            a_j = eidm_acceleration(z[3], v_l, gap, a_l, dj)
-            want = a_j if want is None else np.minimum(want, a_j)
-            between = between + np.where(lead >= 0, sc.length[np.maximum(lead, 0)], 0.0)
-        return want
+        k, n = ahead.shape
+        # The lengths of the vehicles between a driver and its j-th vehicle ahead.
+        passed = np.where(ahead >= 0, sc.length[np.maximum(ahead, 0)], 0.0)
+        between = np.zeros((k, n))
+        between[1:] = np.cumsum(passed, axis=0)[:-1]
+        row = np.tile(np.arange(n), k)
+        gap, v_l, a_l = self._perceived_leader(z, row, ahead.ravel(), between.ravel())
+        # The j-th vehicle ahead with j s0 and j T.
+        j = np.repeat(np.arange(1, k + 1), n)
+        dj = dataclasses.replace(dr.pick(row), s0=j * dr.s0[row], T=j * dr.T[row])
+        return np.min(eidm_acceleration(z[3][row], v_l, gap, a_l, dj).reshape(k, n), axis=0)
 
     def _steer(self, t, z, kappa):
         y_ref = self.home.copy()
@@ -496,7 +498,8 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
         return go, gain, lead_out, fol_out
     half = 0.5 * sc.lane_width
     home = np.asarray(home, float)
-    target = np.array([other_lane(h, sc.lanes) for h in home])
+    lane0, lane1 = sc.lanes
+    target = np.where(np.abs(home - lane0) < np.abs(home - lane1), lane1, lane0)  # other_lane
     s, v, a = z[0], z[3], u[0]
     length = sc.length
     # Leaders and followers in the own lane and in the other one; followers are the
@@ -516,21 +519,23 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
                                  np.where(has, gap, np.inf), np.where(has, a[lr], 0.0),
                                  dr.pick(who))
 
-    def pair_gap(rear, front):
-        return s[front] - s[rear] - 0.5 * (length[front] + length[rear])
+    def behind(rear, front):
+        """The bumper gap of ``rear`` behind ``front`` (-1: inf) [m]."""
+        f = np.where(front >= 0, front, rear)
+        return np.where(front >= 0, s[f] - s[rear] - 0.5 * (length[f] + length[rear]), np.inf)
 
-    a_c = acc(me, lead_c, gap_c)
-    a_c_new = acc(me, lead_n, gap_n)
     has_n, has_o = fol_n >= 0, fol_c >= 0
     fn, fo = np.where(has_n, fol_n, me), np.where(has_o, fol_c, me)
-    # The new follower now follows the driver's new leader; after, the driver.
-    a_n = np.where(has_n, acc(fn, lead_n, np.where(lead_n >= 0, pair_gap(fn, np.where(
-        lead_n >= 0, lead_n, fn)), np.inf)), 0.0)
-    a_n_new = np.where(has_n, acc(fn, me, gap_fn), 0.0)
-    # The old follower now follows the driver; after, the driver's old leader.
-    a_o = np.where(has_o, acc(fo, me, gap_fc), 0.0)
-    a_o_new = np.where(has_o, acc(fo, lead_c, np.where(lead_c >= 0, pair_gap(fo, np.where(
-        lead_c >= 0, lead_c, fo)), np.inf)), 0.0)
+    # The driver now and after; the new follower now (behind the driver's new leader) and
+    # after (behind the driver); the old follower now (behind the driver) and after
+    # (behind the driver's old leader): one evaluation of all six.
+    a_c, a_c_new, a_n, a_n_new, a_o, a_o_new = acc(
+        np.concatenate([me, me, fn, fn, fo, fo]),
+        np.concatenate([lead_c, lead_n, lead_n, me, me, lead_c]),
+        np.concatenate([gap_c, gap_n, behind(fn, lead_n), gap_fn, gap_fc, behind(fo, lead_c)]),
+    ).reshape(6, me.size)
+    a_n, a_n_new = np.where(has_n, a_n, 0.0), np.where(has_n, a_n_new, 0.0)
+    a_o, a_o_new = np.where(has_o, a_o, 0.0), np.where(has_o, a_o_new, 0.0)
     # Safe: the new follower brakes no harder than b_safe, the driver neither, and both
     # gaps are ones a driver accepts (accept_time).
     lag_ok = gap_fn >= dr.s0[fn] + p.accept_time * v[fn]
