@@ -131,16 +131,17 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     bound = pred.s[ahead] - ds[:, None]
     if pred.s_margin is not None:
         bound = bound - pred.s_margin[ahead]
-    out = np.min(bound, axis=0)
-    if brake is not None:
-        b = np.asarray(brake, float)
-        b = b[ahead] if b.ndim else b
-        if every_stage:
-            b_col = b[:, None] if b.ndim else b
-            out = np.min(bound + pred.v[ahead] ** 2 / (2.0 * b_col), axis=0)
-        else:
-            out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
-        out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * b) - ds)
+    if brake is None:
+        return np.min(bound, axis=0)
+    b = np.asarray(brake, float)
+    b = b[ahead] if b.ndim else b
+    if every_stage:
+        b_col = b[:, None] if b.ndim else b
+        out = np.min(bound + pred.v[ahead] ** 2 / (2.0 * b_col), axis=0)
+    else:
+        out = np.min(bound, axis=0)
+        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
+    out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * b) - ds)
     return out
 
 
