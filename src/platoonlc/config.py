@@ -154,8 +154,8 @@ class PlannerParams:
             the CAV then drove its old, accelerating plan (synthetic-0022 of the
             hard-braking row). On in the default preset, off in the others.
         rti_rescue_margin: ``fast``: the rescue solves its problem with the e_y bounds of
-            stages 1..N widened by this much [m] (0: as they are; opt-in,
-            docs/deviations.md#rescue-margin). Right after an aborted lane change the
+            stages 1..N widened by this much [m] (0: as they are; 0.01 in the default
+            preset, 0 in the others; docs/deviations.md#rescue-margin). Right after an aborted lane change the
             lateral funnel touches the turn-back rollout, the one feasible plan where it
             leaves the lane, and interior-point methods fail on such a set.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
