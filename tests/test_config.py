@@ -37,6 +37,7 @@ def test_toml_overrides(tmp_path):
     ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
     ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
     ("[planner]\nrti_rescue_margin = -0.01\n", "planner.rti_rescue_margin"),
+    ("[coordination]\nrear_accept_time = nan\n", "coordination.rear_accept_time"),
     ("[planner]\ntol = -1\n", "planner.tol"),
 ])
 def test_bad_fields_are_named(tmp_path, text, needle):

@@ -155,9 +155,10 @@ class PlannerParams:
             hard-braking row). On in the default preset, off in the others.
         rti_rescue_margin: ``fast``: the rescue solves its problem with the e_y bounds of
             stages 1..N widened by this much [m] (0: as they are; 0.01 in the default
-            preset, 0 in the others; docs/deviations.md#rescue-margin). Right after an aborted lane change the
-            lateral funnel touches the turn-back rollout, the one feasible plan where it
-            leaves the lane, and interior-point methods fail on such a set.
+            preset, 0 in the others; docs/deviations.md#rescue-margin). Right after an
+            aborted lane change the lateral funnel touches the turn-back rollout, the one
+            feasible plan where it leaves the lane, and interior-point methods fail on
+            such a set.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
@@ -338,6 +339,11 @@ class CoordinationParams:
             would have to brake harder than this to stay d_safe behind the trial plan's
             last state, the safety criterion of MOBIL (Kesting, Treiber and Helbing 2007,
             b_safe = 4 m/s^2) [m/s^2]; 0 turns the check off (the paper: none).
+        rear_accept_time: a lane change may start only if, wherever its trial plan's body
+            is in the TL, every NPC behind it there keeps a bumper gap of at least
+            eidm.s0 plus this many seconds of its predicted speed, the gap a human driver
+            accepts behind itself (traffic.accept_time) [s]; 0 turns the check off (every
+            preset; docs/deviations.md#rear-accept).
         lc_start_stop_safe: a lane change starts only if its trial plan keeps the brake-now
             row without slack: the CAV can still stop behind the car ahead in the lane it
             leaves (meant for a jerk-limited car, which cannot undo a lane change that
@@ -388,6 +394,7 @@ class CoordinationParams:
     keep_tl_after_crossing: bool = True
     front_over_plan: bool = True
     rear_safe_decel: float = 4.0
+    rear_accept_time: float = 0.0
     restart_after_s: float = 0.25
     lc_start_stop_safe: bool = False
     lc_duration_s: float = 0.0
@@ -416,6 +423,9 @@ class CoordinationParams:
         if not 0 <= self.lc_duration_s <= MAX_DURATION_S:
             raise ConfigError(f"coordination.lc_duration_s must be in [0, "
                               f"{MAX_DURATION_S:g}] s, got {self.lc_duration_s!r}")
+        if not 0 <= self.rear_accept_time <= 5.0:
+            raise ConfigError(f"coordination.rear_accept_time must be in [0, 5] s, "
+                              f"got {self.rear_accept_time!r}")
         if not self.rear_safe_decel >= 0:
             raise ConfigError(
                 f"coordination.rear_safe_decel must be >= 0, got {self.rear_safe_decel!r}"

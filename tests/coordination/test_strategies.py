@@ -208,6 +208,29 @@ def test_rear_required_decel_known_answer():
     assert rear_required_decel(0, rows, snap, pred, CFG.perception.d_gap, 117.0, 10.0) == np.inf
 
 
+def test_rear_gap_accepted_known_answer():
+    """The gap left behind a plan, where its body is in the TL, against s0 + h v_j."""
+    from platoonlc.coordination.perception import Predictions, rear_gap_accepted
+
+    # Me at row 0 at 10 m/s; an NPC behind at 10 m/s (row 1), its bumper 6 m behind mine
+    # at every stage; one ahead (row 2, ignored).
+    length = float(L_CAR + L_NPC) / 2
+    snap = snapshot([(100.0, TL, 10.0)], [(94.0 - length, TL, 10.0), (130.0, TL, 10.0)])
+    k = np.arange(3)
+    pred = Predictions(s=np.array([100.0 + k, 94.0 - length + k, 130.0 + k], float),
+                       e_y=np.full((3, 3), TL), v=np.full((3, 3), 10.0))
+    states = np.column_stack([100.0 + k, np.full(3, TL)])
+    rows, s0 = np.array([1, 2]), 2.0
+    in_tl = np.array([False, True, True])
+    assert rear_gap_accepted(0, rows, snap, pred, states, in_tl, s0, 0.4)  # 6 >= 2 + 4
+    assert not rear_gap_accepted(0, rows, snap, pred, states, in_tl, s0, 0.5)  # 6 < 2 + 5
+    # Only the stages where the body is in the TL count; none there: accepted.
+    assert rear_gap_accepted(0, rows, snap, pred, states, np.zeros(3, bool), s0, 0.5)
+    late = states.copy()
+    late[0, 0] = 90.0  # a stage with the plan further back, but outside the TL
+    assert rear_gap_accepted(0, rows, snap, pred, late, in_tl, s0, 0.4)
+
+
 def facilitator_after_one_step(npcs, **coordination):
     """The facilitator of PLATOON among ``npcs`` after the first step, with the
     coordination fields ``coordination`` changed."""
@@ -217,6 +240,22 @@ def facilitator_after_one_step(npcs, **coordination):
     coord = Coordinator("facilitator", cfg, [0, 1, 2], 10.0)
     coord.step(snapshot(PLATOON, npcs), 0, 0.0)
     return coord.agents[0]
+
+
+@pytest.mark.parametrize("accept", [0.0, 0.5])
+def test_a_lane_change_into_a_gap_no_human_would_take_does_not_start(accept):
+    """A TL car 2.5 m behind the facilitator's rear bumper at its speed, 10 m/s: no braking
+    is needed behind the trial plan (MOBIL's criterion passes), but a human driver would
+    not accept a gap of s0 + 0.5 s of that car's speed (7 m) behind itself. With
+    coordination.rear_accept_time = 0.5 the facilitator keeps its lane; off, it starts."""
+    s_npc = PLATOON[0][0] - 2.5 - float(L_CAR + L_NPC) / 2
+    f = facilitator_after_one_step([(s_npc, TL, 10.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)],
+                                   rear_accept_time=accept)
+    assert f.stats.lc_trials_feasible >= 1
+    if accept > 0:
+        assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
+    else:
+        assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
 
 
 @pytest.mark.parametrize("b_safe", [4.0, 0.0])

@@ -23,11 +23,13 @@ from platoonlc.coordination.perception import (
     Snapshot,
     d_safe,
     predict_all,
+    rear_gap_accepted,
     rear_required_decel,
 )
 from platoonlc.coordination.requests import RequestBuilder
 from platoonlc.coordination.strategies import Strategy, make_strategy
 from platoonlc.coordination.v2v import V2VBus
+from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanResult, release_step
 
@@ -258,12 +260,22 @@ class Coordinator:
     def _rear_safe(self, a: CAVAgent, res: PlanResult, snap, pred, lc_group) -> bool:
         """MOBIL's safety criterion for starting a lane change: no NPC behind ``a`` in the
         TL has to brake harder than coordination.rear_safe_decel to stay d_safe behind the
-        trial plan's last state (CAVs behind are coordinated, not cut off)."""
-        b_safe = self.cfg.coordination.rear_safe_decel
-        if b_safe <= 0:
+        trial plan's last state, and (coordination.rear_accept_time) none is left a gap
+        behind the plan smaller than a human driver accepts for itself (CAVs behind are
+        coordinated, not cut off)."""
+        co = self.cfg.coordination
+        b_safe, accept = co.rear_safe_decel, co.rear_accept_time
+        if b_safe <= 0 and accept <= 0:
             return True
         rows = self.requests.tl_occupants(a, snap, pred, lc_group)
         rows = rows[~snap.is_cav[rows]]
+        if accept > 0:
+            in_tl = lateral_overlap(res.states[:, 1], snap.width[a.row], *self.requests.tl_band)
+            if not rear_gap_accepted(a.row, rows, snap, pred, res.states, in_tl,
+                                     self.cfg.eidm.s0, accept):
+                return False
+        if b_safe <= 0:
+            return True
         s_end, v_end = res.states[-1, 0], res.states[-1, 3]
         need = rear_required_decel(a.row, rows, snap, pred, self.cfg.perception.d_gap,
                                    float(s_end), float(v_end))

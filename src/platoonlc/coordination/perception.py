@@ -177,6 +177,24 @@ def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predict
     return float(need.max())
 
 
+def rear_gap_accepted(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
+                      states: np.ndarray, in_lane: np.ndarray, s0: float,
+                      accept_time: float) -> bool:
+    """Whether a plan of ``me`` leaves each vehicle of ``rows`` behind it the gap a human
+    driver accepts behind itself when it changes lanes: at every stage where ``in_lane``
+    (the plan's body in the lane of ``rows``), the bumper gap from each of them, on their
+    predicted states, to the plan's ``states`` [s at column 0] is at least
+    ``s0 + accept_time v_j`` [m, s, m/s] (:class:`platoonlc.traffic.human.TrafficParams`
+    ``accept_time``)."""
+    behind = _behind(me, rows, snap)
+    if behind.size == 0 or not np.any(in_lane):
+        return True
+    k = np.flatnonzero(in_lane)
+    gap = (states[k, 0][None, :] - pred.s[behind][:, k]
+           - 0.5 * (snap.length[me] + snap.length[behind])[:, None])
+    return bool(np.all(gap >= s0 + accept_time * pred.v[behind][:, k]))
+
+
 def nearest_ahead(me: int, rows: np.ndarray, snap: Snapshot) -> int:
     """Row of the nearest vehicle of ``rows`` ahead of ``me``, or -1."""
     ahead = _ahead(me, rows, snap)
