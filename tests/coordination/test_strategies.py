@@ -242,32 +242,27 @@ def facilitator_after_one_step(npcs, **coordination):
     return coord.agents[0]
 
 
-@pytest.mark.parametrize("accept", [0.0, 0.5])
-def test_a_lane_change_into_a_gap_no_human_would_take_does_not_start(accept):
-    """A TL car 2.5 m behind the facilitator's rear bumper at its speed, 10 m/s: no braking
-    is needed behind the trial plan (MOBIL's criterion passes), but a human driver would
-    not accept a gap of s0 + 0.5 s of that car's speed (7 m) behind itself. With
-    coordination.rear_accept_time = 0.5 the facilitator keeps its lane; off, it starts."""
-    s_npc = PLATOON[0][0] - 2.5 - float(L_CAR + L_NPC) / 2
-    f = facilitator_after_one_step([(s_npc, TL, 10.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)],
-                                   rear_accept_time=accept)
-    assert f.stats.lc_trials_feasible >= 1
-    if accept > 0:
-        assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
-    else:
-        assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
+#: A TL car 2.5 m behind the facilitator's rear bumper, at its speed (10 m/s).
+CLOSE_BEHIND = (PLATOON[0][0] - 2.5 - (L_CAR + L_NPC) / 2, TL, 10.0)
 
 
-@pytest.mark.parametrize("b_safe", [4.0, 0.0])
-def test_a_lane_change_that_would_cut_off_a_faster_tl_car_does_not_start(b_safe):
-    """A TL car 30 m behind the facilitator closes in at 9 m/s: the LC corridor stays open
-    over the horizon, so the trial is feasible, but the car would have to brake at about
-    7 m/s^2 behind the plan's end. With the rear-safety criterion (4 m/s^2) the facilitator
-    keeps its lane; with it off (the paper) it starts."""
-    f = facilitator_after_one_step([(70.0, TL, 19.0), (200.0, TL, 10.0), (140.0, 0.0, 10.0)],
-                                   rear_safe_decel=b_safe)
+@pytest.mark.parametrize("behind, field, value", [
+    ((70.0, TL, 19.0), "rear_safe_decel", 4.0), ((70.0, TL, 19.0), "rear_safe_decel", 0.0),
+    (CLOSE_BEHIND, "rear_accept_time", 0.5), (CLOSE_BEHIND, "rear_accept_time", 0.0)])
+def test_a_lane_change_that_cuts_off_the_tl_car_behind_does_not_start(behind, field, value):
+    """The LC corridor stays open over the horizon, so the trial is feasible, but
+
+    * a TL car 30 m behind the facilitator closes in at 9 m/s and would have to brake at
+      about 7 m/s^2 behind the plan's end: with the rear-safety criterion (4 m/s^2) the
+      facilitator keeps its lane, with it off (the paper) it starts;
+    * a TL car 2.5 m behind it at its speed need not brake (MOBIL's criterion passes),
+      but a human driver would not accept a gap of s0 + 0.5 s of that car's speed (7 m)
+      behind itself: with coordination.rear_accept_time = 0.5 the facilitator keeps its
+      lane, with it off it starts."""
+    f = facilitator_after_one_step([behind, (200.0, TL, 10.0), (140.0, 0.0, 10.0)],
+                                   **{field: value})
     assert f.stats.lc_trials_feasible >= 1
-    if b_safe > 0:
+    if value > 0:
         assert f.mode is Mode.LK and f.stats.rear_unsafe >= 1
     else:
         assert f.mode is Mode.LC and f.stats.rear_unsafe == 0
