@@ -47,9 +47,9 @@ def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
     """
     s = np.asarray(s, float)
     length = np.asarray(length, float)
-    dist = _distances_ahead(s, e_y, width, band_lo, band_hi, rows)
-    m = dist.shape[0]
-    i = np.arange(m) if rows is None else np.asarray(rows)
+    i = np.arange(s.size) if rows is None else np.asarray(rows)
+    dist = _distances_ahead(s, e_y, width, band_lo, band_hi, i)
+    m = i.size
     j = np.argmin(dist, axis=1)
     has = np.isfinite(dist[np.arange(m), j])
     idx = np.where(has, j, -1)

@@ -392,7 +392,7 @@ class HumanTraffic(TrafficModel):
         self._advance_errors()
         self._finish_lane_changes(t)
         e_app, w_app = self._apparent(z)
-        want = self._wanted(z, u, e_app, w_app)
+        want = self._wanted(z, e_app, w_app)
         emergency = want < -p.emergency_decel
         jerk = np.where(emergency, p.emergency_jerk, p.jerk) * self.dt
         a = np.clip(want, u[0] - jerk, u[0] + jerk)
@@ -401,7 +401,7 @@ class HumanTraffic(TrafficModel):
             self._start_lane_changes(t, z, u, e_app, w_app)
         return a, self._steer(t, z, kappa)
 
-    def _wanted(self, z, u, e_app, w_app):
+    def _wanted(self, z, e_app, w_app):
         """The acceleration each driver wants [m/s^2]: EIDM on what it perceives of the
         ``anticipation`` nearest vehicles ahead in its band, the most critical of them
         (module docstring). Every (driver, j-th vehicle ahead) pair in one evaluation."""
@@ -478,9 +478,12 @@ class HumanTraffic(TrafficModel):
         return lane_change_report(self.changes, ids, self.sc.is_cav)
 
 
-def other_lane(centre: float, lanes: tuple[float, ...]) -> float:
-    """The centre of the lane next to the one at ``centre`` [m] (a scene has two)."""
-    return lanes[1] if abs(centre - lanes[0]) < abs(centre - lanes[1]) else lanes[0]
+def other_lane(centre, lanes: tuple[float, ...]):
+    """The centre of the lane next to the one at ``centre`` [m] (a scene has two); a
+    float for a float, an array for an array of centres."""
+    c = np.asarray(centre, float)
+    out = np.where(np.abs(c - lanes[0]) < np.abs(c - lanes[1]), lanes[1], lanes[0])
+    return float(out) if out.ndim == 0 else out
 
 
 def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
@@ -498,8 +501,7 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
         return go, gain, lead_out, fol_out
     half = 0.5 * sc.lane_width
     home = np.asarray(home, float)
-    lane0, lane1 = sc.lanes
-    target = np.where(np.abs(home - lane0) < np.abs(home - lane1), lane1, lane0)  # other_lane
+    target = other_lane(home, sc.lanes)
     s, v, a = z[0], z[3], u[0]
     length = sc.length
     # Leaders and followers in the own lane and in the other one; followers are the
