@@ -297,13 +297,12 @@ class Coordinator:
         trial. With ``all_or_nothing`` no solve runs unless every pre-check passes.
         Trials do not touch the warm start. Returns (results, indices that were solved)."""
         idx = {a.index for a in group}
-        reqs, ok = {}, {}
+        ok = {}
         for a in group:
             if self._holding_off(a):
                 ok[a.index] = False  # waiting after an abort: not tried, not pre-checked
                 continue
-            reqs[a.index] = self.requests.request(a, Mode.LC, snap, pred, idx)
-            ok[a.index] = self.requests.corridor_open(reqs[a.index])
+            ok[a.index] = self.requests.corridor_open(a, snap, pred, idx)
             if not ok[a.index]:
                 a.stats.prechecks_rejected += 1
         if all_or_nothing and not all(ok.values()):
@@ -316,7 +315,8 @@ class Coordinator:
                 continue
             a.stats.lc_trials += 1
             solved.add(a.index)
-            res = a.planner.solve(reqs[a.index], commit=False)
+            res = a.planner.solve(self.requests.request(a, Mode.LC, snap, pred, idx),
+                                  commit=False)
             a.record(res)
             out[a.index] = res if res.success else None
             if res.success:

@@ -158,6 +158,7 @@ class RequestBuilder:
                                    pred, d_gap, self._lead_brake(snap), self._rss)
             front = np.where(in_ol, ol_front, np.inf)
             occupants = self.tl_occupants(a, snap, pred, lc_group or set())
+            tl_lb, tl_ub = self._tl_corridor(r, occupants, snap, pred)
             # The TL front also enters the slacked row, for its terminal safe-stopping term.
             tl_front = front_bound(r, occupants, snap, pred, d_gap, self._lead_brake(snap),
                                    self._rss)
@@ -196,8 +197,7 @@ class RequestBuilder:
                                y_des=self.tl,
                                y_ref=y_ref, psi_ref=psi_ref, s_ref=s_ref, d_des=d_des,
                                v_des=v_des, kappa=kappa, front_ub=front,
-                               tl_lb=rear_bound(r, occupants, snap, pred, d_gap),
-                               tl_ub=front_bound(r, occupants, snap, pred, d_gap),
+                               tl_lb=tl_lb, tl_ub=tl_ub,
                                ey_lb=lo + half, ey_ub=hi - half)
         lane = self.tl if a.in_tl else 0.0
         ey_lo = ey_hi = snap.e_y[r]
@@ -299,17 +299,29 @@ class RequestBuilder:
         in_tl[a.row] = False
         return rows[in_tl]
 
-    def corridor_open(self, req: PlanRequest) -> bool:
-        """Cheap necessary condition for LC feasibility: the TL corridor is open at every
+    def _tl_corridor(self, r: int, occupants: np.ndarray, snap: Snapshot,
+                     pred: Predictions) -> tuple[np.ndarray, np.ndarray]:
+        """(tl_lb, tl_ub) of an LC request of row ``r``: the rear and front bounds on s_k
+        [m] from the TL ``occupants``."""
+        d_gap = self.cfg.perception.d_gap
+        return (rear_bound(r, occupants, snap, pred, d_gap),
+                front_bound(r, occupants, snap, pred, d_gap))
+
+    def corridor_open(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
+                      lc_group: set[int] | None = None) -> bool:
+        """Cheap necessary condition for LC feasibility of ``a`` changing lanes with
+        ``lc_group``: the TL corridor of its LC request (the same bounds, computed without
+        the rest of the request, which a closed corridor never needs) is open at every
         stage and reachable with the acceleration limits."""
-        if req.tl_lb is None or req.tl_ub is None:
-            raise ValueError("the corridor pre-check needs an LC request (its TL bounds)")
-        lb, ub = req.tl_lb[1:], req.tl_ub[1:]
+        r = a.row
+        occupants = self.tl_occupants(a, snap, pred, lc_group or set())
+        tl_lb, tl_ub = self._tl_corridor(r, occupants, snap, pred)
+        lb, ub = tl_lb[1:], tl_ub[1:]
         if np.any(lb > ub):
             return False
-        z0 = req.z0
+        s0, v0 = snap.s[r], snap.v[r]
         veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
         t = self.cfg.planner.dt * np.arange(1, self.n + 1)
-        s_hi = z0[0] + z0[3] * t + 0.5 * veh.a_max * t**2
-        s_lo = z0[0] + np.maximum(z0[3] * t + 0.5 * veh.a_min * t**2, 0.0)
+        s_hi = s0 + v0 * t + 0.5 * veh.a_max * t**2
+        s_lo = s0 + np.maximum(v0 * t + 0.5 * veh.a_min * t**2, 0.0)
         return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
