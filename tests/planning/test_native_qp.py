@@ -52,17 +52,50 @@ def test_native_and_plugin_give_the_same_plans_within_the_solver_tolerance():
 
 
 @NATIVE
+def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations():
+    cfg, records = _captured(7.0)
+    accel = cfg.vehicle.steer_accel_limited
+    native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
+    lay = Layout(cfg.planner.horizon, accel)
+    xs, u0 = lay.x_rows(), lay.u_idx(0)
+    buffers: dict[int, dict] = {}  # one set of buffers per CAV, as each planner keeps
+    iterations = {"cold": 0, "warm": 0}
+    committed = [data for _, data in records if data.qp_warm is not None]
+    for data in committed:
+        cold = native.solve(dataclasses.replace(data, qp_warm=None))
+        iterations["cold"] += native._native_qp.info[1]
+        warm = native.solve(dataclasses.replace(
+            data, qp_warm=buffers.setdefault(id(data.qp_warm), {})))
+        iterations["warm"] += native._native_qp.info[1]
+        assert warm.accepted(native.feasibility_tol) == cold.accepted(native.feasibility_tol)
+        assert np.max(np.abs(warm.w[u0][:2] - cold.w[u0][:2])) < 1e-3
+        assert np.max(np.abs(warm.w[xs[:, :2]] - cold.w[xs[:, :2]])) < 0.05
+    assert len(committed) > 100 and len(buffers) == 3
+    # 14 % fewer on these first seconds of the built-in scene (about 40 % on cruising
+    # synthetic scenes, docs/solver.md)
+    assert iterations["warm"] < 0.9 * iterations["cold"]
+
+
+@NATIVE
 def test_the_native_qp_reports_an_infeasible_qp():
     cfg, records = _captured(0.5)
     accel = cfg.vehicle.steer_accel_limited
     native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
     mode, data = records[0]
-    # A speed bound above every speed the CAV can reach in the first step: no plan exists.
+    buffers: dict = {}
+    assert native.solve(dataclasses.replace(data, qp_warm=buffers)).accepted(
+        native.feasibility_tol)
+    (warm,) = buffers.values()
+    assert warm[0] == 1.0  # a converged QP left its multipliers there
+    # A speed bound above every speed the CAV can reach in the first step: no plan exists,
+    # warm-started or not.
     lay = Layout(cfg.planner.horizon, accel)
     lbx = data.lbx.copy()
     lbx[lay.x_rows()[1, 3]] = data.w0[lay.x_rows()[0, 3]] + 5.0
-    res = native.solve(dataclasses.replace(data, lbx=lbx, rescue_qp=False, retry_w0=None))
+    res = native.solve(dataclasses.replace(data, lbx=lbx, rescue_qp=False, retry_w0=None,
+                                           qp_warm=buffers))
     assert not res.accepted(native.feasibility_tol) and res.status == "qp_failed"
+    assert warm[0] == 0.0  # and the next solve starts cold
 
 
 def test_auto_falls_back_to_the_plugin_where_the_native_path_is_off(monkeypatch):

@@ -87,6 +87,9 @@ class NLPData:
     #: hand a solve whose QP failed to IPOPT too (the ``fast`` backend's rescue, which
     #: otherwise takes only solves that ran out of SQP steps; planner.rti_rescue_qp)
     rescue_qp: bool = False
+    #: the caller's warm-start buffers of the native QP path, one per HPIPM instance (the
+    #: backend fills it; planner.qp_warm_start); None: every QP starts cold
+    qp_warm: dict[bytes, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -239,6 +242,8 @@ class RTIBackend:
         #: native path
         self._native: dict[bytes, hpipm.OcpQP] | None = None
         self._native_qp: hpipm.OcpQP | None = None
+        #: the solve's warm-start buffer for that instance, or None (a cold start)
+        self._native_warm: np.ndarray | None = None
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
@@ -295,7 +300,7 @@ class RTIBackend:
             qp = self._native_qp
             if qp is None:
                 raise RuntimeError("no HPIPM instance bound for this solve")
-            ok = qp.solve() == 0
+            ok = qp.solve(warm=self._native_warm) == 0
             self._dx[self._step_to_w] = self._step
             if not ok:
                 # An interior-point method needs a feasible set with an interior, and the
@@ -315,8 +320,9 @@ class RTIBackend:
                   float(np.max(np.abs(lam_x), initial=0.0)))
         return ok, self._qp_x, lam, self._data.outputs[-2:]
 
-    def _native_for(self, data: NLPData) -> hpipm.OcpQP:
-        """The HPIPM instance for the pattern of finite box bounds of ``data``."""
+    def _native_for(self, data: NLPData) -> tuple[hpipm.OcpQP, np.ndarray | None]:
+        """The HPIPM instance for the pattern of finite box bounds of ``data``, and the
+        caller's warm-start buffer for it (None without ``data.qp_warm``)."""
         if self._native is None:
             raise RuntimeError("the native QP path is off")
         idx = self._step_to_w
@@ -329,7 +335,12 @@ class RTIBackend:
             qp = hpipm.OcpQP(self._lay.n, self._lay.nx, NU, self._lay.n_path,
                              self._records, self._step, boxed, **NATIVE_QP_OPTIONS)
             self._native[key] = qp
-        return qp
+        if data.qp_warm is None:
+            return qp, None
+        warm = data.qp_warm.get(key)
+        if warm is None:
+            warm = data.qp_warm[key] = qp.new_warm()
+        return qp, warm
 
     def _solve_qp(self) -> bool:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
@@ -385,7 +396,7 @@ class RTIBackend:
         self._lbg[:] = data.lbg
         self._ubg[:] = data.ubg
         if self._native is not None:
-            self._native_qp = self._native_for(data)
+            self._native_qp, self._native_warm = self._native_for(data)
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
         while iterations < self.max_iter:
             iterations += 1

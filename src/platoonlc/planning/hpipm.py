@@ -104,6 +104,8 @@ def _library() -> ctypes.CDLL:
     for name in (LIB_BLASFEO, LIB_HPIPM):
         ctypes.CDLL(str(d / name), mode=os.RTLD_LOCAL)
     lib = ctypes.CDLL(str(d / LIB_QP), mode=os.RTLD_LOCAL)
+    if not hasattr(lib, "plc_qp_warm_size"):
+        raise OSError(f"{d / LIB_QP} was built from an older ocp_qp.c; `make` rebuilds it")
     dptr = ctypes.POINTER(ctypes.c_double)
     lib.plc_qp_stage_size.argtypes = [ctypes.c_int] * 3
     lib.plc_qp_stage_size.restype = ctypes.c_int
@@ -111,7 +113,9 @@ def _library() -> ctypes.CDLL:
     lib.plc_qp_create.restype = ctypes.c_void_p
     lib.plc_qp_free.argtypes = [ctypes.c_void_p]
     lib.plc_qp_free.restype = None
-    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr]
+    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr, dptr]
+    lib.plc_qp_warm_size.argtypes = [ctypes.c_void_p]
+    lib.plc_qp_warm_size.restype = ctypes.c_int
     lib.plc_qp_solve.restype = ctypes.c_int
     return lib
 
@@ -163,10 +167,18 @@ class OcpQP:
         self._args = (self._h, _ptr(self.blocks))
         self._out = (_ptr(self.step), _ptr(self.info))
 
-    def solve(self, widen: float = 0.0) -> int:
+    def solve(self, widen: float = 0.0, warm: np.ndarray | None = None) -> int:
         """Solve, with every box bound that is not an equality widened by ``widen``;
-        returns HPIPM's status (0: converged)."""
-        return self._lib.plc_qp_solve(*self._args, widen, *self._out)
+        returns HPIPM's status (0: converged). ``warm`` (from :meth:`new_warm`) warm-starts
+        the interior-point method from the multipliers and slacks that the last converged
+        solve with it left there, if any, and keeps this solve's (native/ocp_qp.c): one
+        buffer per stream of related QPs, such as one CAV's successive solves."""
+        return self._lib.plc_qp_solve(*self._args, widen, *self._out,
+                                      None if warm is None else _ptr(warm))
+
+    def new_warm(self) -> np.ndarray:
+        """An empty warm-start buffer for this instance (:meth:`solve`)."""
+        return np.zeros(self._lib.plc_qp_warm_size(self._h))
 
     def __del__(self):
         h = getattr(self, "_h", None)

@@ -169,6 +169,8 @@ class MPCPlanner:
         self._ui = self._lay.u_rows()
         self._backend = make_backend(planner, steer_accel=self._accel)
         self._w_prev: np.ndarray | None = None
+        #: this CAV's warm-start buffers of the native QP path (planner.qp_warm_start)
+        self._qp_warm: dict[bytes, np.ndarray] = {}
         #: called as ``recorder(mode, nlp_data)`` before every solve (``bench-solver``)
         self.recorder: Callable[[Mode, NLPData], None] | None = None
         self._lbx_base, self._ubx_base = self._base_bounds()
@@ -448,7 +450,8 @@ class MPCPlanner:
                 w0, retry = turn_back(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
-                       retry_w0=retry)
+                       retry_w0=retry,
+                       qp_warm=self._qp_warm if commit and self.pp.qp_warm_start else None)
         if self.recorder is not None:
             self.recorder(req.mode, data)
         out = self._backend.solve(data)

@@ -11,6 +11,12 @@
  * bound that is infinite on one side is masked out there (its value clamped).
  * Stage k < N has ng general rows D_k u_k + C_k x_k in [lg_k, ug_k], likewise masked.
  * With n2 > 0 the QP is partially condensed to n2 stages before the IPM solves it.
+ *
+ * A solve may be warm-started: the caller keeps a buffer of plc_qp_warm_size doubles per
+ * handle and stream of QPs (a CAV's own solves), in which a converged solve leaves its
+ * multipliers and slacks; the next solve of that stream starts from them, its primal and
+ * equality multipliers at 0 (the QP is in the step, which is 0 at a converged iterate),
+ * and is solved again from HPIPM's cold start if it does not converge so.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -20,6 +26,7 @@
 #include "hpipm_d_ocp_qp_ipm.h"
 #include "hpipm_d_ocp_qp_sol.h"
 #include "hpipm_d_part_cond.h"
+#include "blasfeo_d_aux.h"
 
 /* Bounds beyond this are treated as absent (masked out). */
 #define PLC_BIG 1e9
@@ -195,14 +202,63 @@ static void bounds(int n, const int *idx, const double *lo, const double *hi, do
     }
 }
 
+/* The dimensions the IPM solves (the condensed ones with n2 > 0) and its solution. */
+static struct d_ocp_qp_dim *ipm_dim(plc_qp *h) { return h->n2 ? &h->dim2 : &h->dim; }
+static struct d_ocp_qp_sol *ipm_sol(plc_qp *h) { return h->n2 ? &h->sol2 : &h->sol; }
+
+/* Inequality multipliers (or slacks) of stage k of the IPM's QP: both sides of every box,
+ * row and soft constraint. */
+static int n_ineq(const struct d_ocp_qp_dim *d, int k)
+{
+    return 2 * (d->nb[k] + d->ng[k] + d->ns[k]);
+}
+
+/* Doubles of a warm-start buffer: a flag (1: it holds a solution), then the multipliers
+ * and the slacks of every inequality of the IPM's QP. */
+int plc_qp_warm_size(plc_qp *h)
+{
+    const struct d_ocp_qp_dim *d = ipm_dim(h);
+    int n = 0;
+    for (int k = 0; k <= d->N; k++)
+        n += n_ineq(d, k);
+    return 1 + 2 * n;
+}
+
+/* Copy the IPM's multipliers and slacks into `warm` (to_sol 0), or from it into the
+ * IPM's solution with its primal and equality multipliers set to 0 (to_sol 1). */
+static void warm_copy(plc_qp *h, double *warm, int to_sol)
+{
+    const struct d_ocp_qp_dim *d = ipm_dim(h);
+    struct d_ocp_qp_sol *sol = ipm_sol(h);
+    double *pos = warm + 1;
+    for (int k = 0; k <= d->N; k++) {
+        int nc = n_ineq(d, k);
+        if (to_sol) {
+            blasfeo_pack_dvec(nc, pos, 1, sol->lam + k, 0);
+            blasfeo_pack_dvec(nc, pos + nc, 1, sol->t + k, 0);
+            blasfeo_dvecse(d->nu[k] + d->nx[k] + 2 * d->ns[k], 0.0, sol->ux + k, 0);
+            if (k < d->N)
+                blasfeo_dvecse(d->nx[k + 1], 0.0, sol->pi + k, 0);
+        } else {
+            blasfeo_unpack_dvec(nc, sol->lam + k, 0, pos, 1);
+            blasfeo_unpack_dvec(nc, sol->t + k, 0, pos + nc, 1);
+        }
+        pos += 2 * nc;
+    }
+}
+
 /* Solve the QP whose stage records are in `blocks` ((N + 1) records, plc_qp_stage_size
  * doubles each). Writes the step of every variable, stage after stage ([u_k; x_k], x_0
  * left out: sum over k of nu_k + nx_k doubles) to `step`, and to `out`: [largest
  * |multiplier| of a box or general row, IPM iterations, max stationarity residual, max
  * equality residual, max inequality residual, max complementarity residual]. Every finite
  * box bound that is not an equality (lo < hi) is widened by `widen` (0: the QP as given).
- * Returns HPIPM's status (0: converged; 1: iteration limit; 2: minimum step length; 3: NaN). */
-int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, double *out)
+ * `warm` (NULL: a cold start) is a warm-start buffer of plc_qp_warm_size doubles: used if
+ * its flag is set, and left holding this solve's multipliers and slacks if it converges
+ * (its flag cleared if not). Returns HPIPM's status (0: converged; 1: iteration limit;
+ * 2: minimum step length; 3: NaN). */
+int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, double *out,
+                 double *warm)
 {
     int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
     int rec = plc_qp_stage_size(nx, nu, ng);
@@ -259,13 +315,31 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
         sqp = &h->qp2;
         ssol = &h->sol2;
     }
+    int warm_start = warm != NULL && warm[0] > 0.0, cold = 0, status, iter, iter_warm = 0;
+    if (warm_start) {
+        warm_copy(h, warm, 1);
+        d_ocp_qp_ipm_arg_set_warm_start(&(int){2}, &h->arg);
+    }
     d_ocp_qp_ipm_solve(sqp, ssol, &h->arg, &h->ws);
+    d_ocp_qp_ipm_get_status(&h->ws, &status);
+    if (warm_start) {
+        d_ocp_qp_ipm_arg_set_warm_start(&cold, &h->arg);
+        if (status != 0) { /* not from there: from the cold start, as without a buffer */
+            d_ocp_qp_ipm_get_iter(&h->ws, &iter_warm);
+            d_ocp_qp_ipm_solve(sqp, ssol, &h->arg, &h->ws);
+            d_ocp_qp_ipm_get_status(&h->ws, &status);
+        }
+    }
+    if (warm != NULL) {
+        warm[0] = status == 0;
+        if (status == 0)
+            warm_copy(h, warm, 0);
+    }
     if (h->n2)
         d_part_cond_qp_expand_sol(&h->qp, &h->qp2, &h->sol2, &h->sol, &h->cond_arg,
                                   &h->cond_ws);
-    int status, iter;
-    d_ocp_qp_ipm_get_status(&h->ws, &status);
     d_ocp_qp_ipm_get_iter(&h->ws, &iter);
+    iter += iter_warm;
     double lam_max = 0.0;
     double *pos = step;
     for (int k = 0; k <= N; k++) {
