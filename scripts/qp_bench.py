@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""QP-only and whole-solve times of the fast backend, the native QP path against CasADi's
-HPIPM plugin, on the problems recorded from the built-in scene (facilitator), alternated
-problem by problem in one process; thread CPU time.
+"""QP-only and whole-solve times of the fast backend, the native QP path (started cold, and
+warm-started as each CAV's planner does, planner.qp_warm_start) against CasADi's HPIPM
+plugin, on the problems recorded from the built-in scene (facilitator), the three
+alternated problem by problem in one process; thread CPU time.
 
     python scripts/qp_bench.py PRESET SECONDS     # e.g. default 12, per-step 12
 """
@@ -24,13 +25,14 @@ def _load(be: RTIBackend, d) -> None:
 
 
 def _qp_alone_ms(be: RTIBackend, d) -> float:
-    """One QP at the problem's initial guess, its data already evaluated."""
+    """One QP at the problem's initial guess, its data already evaluated (warm-started from
+    ``d.qp_warm`` as it stands, which the caller passes as a copy)."""
     _load(be, d)
     if be.qp_solver == "native":
-        qp = be._native_for(d)
+        qp, warm = be._native_for(d)
         be._blocks()
         c = time.thread_time()
-        qp.solve()
+        qp.solve(warm=warm)
     else:
         be._data()
         c = time.thread_time()
@@ -45,19 +47,26 @@ def main(preset: str, seconds: float) -> None:
     simulate(builtin_scene(), "facilitator", cfg,
              recorder=lambda mode, data: records.append((mode.value, data)))
     acc = cfg.vehicle.steer_accel_limited
-    bes = {q: RTIBackend(dataclasses.replace(cfg.planner, qp_solver=q), acc)
-           for q in ("casadi", "native")}
+    paths = {"casadi": "casadi", "native": "native", "native, warm-started": "native"}
+    bes = {k: RTIBackend(dataclasses.replace(cfg.planner, qp_solver=q), acc)
+           for k, q in paths.items()}
+    buffers: dict[int, dict] = {}  # the warm-started path's buffers, one set per CAV
     solve = {k: [] for k in bes}
     qp = {k: [] for k in bes}
     modes = {k: {} for k in bes}
     for i, (mode, d) in enumerate(records):
-        for k in (("casadi", "native") if i % 2 else ("native", "casadi")):
+        order = list(bes)
+        for k in order[i % 3:] + order[:i % 3]:
+            warm = None
+            if k.endswith("warm-started") and d.qp_warm is not None:
+                warm = buffers.setdefault(id(d.qp_warm), {})
+            qp[k].append(_qp_alone_ms(bes[k], dataclasses.replace(
+                d, qp_warm=None if warm is None else {b: v.copy() for b, v in warm.items()})))
             c = time.thread_time()
-            bes[k].solve(d)
+            bes[k].solve(dataclasses.replace(d, qp_warm=warm))
             t = 1e3 * (time.thread_time() - c)
             solve[k].append(t)
             modes[k].setdefault(mode, []).append(t)
-            qp[k].append(_qp_alone_ms(bes[k], d))
     names = sorted(modes["native"])
     print(f"{preset}: N = {cfg.planner.horizon}, {len(records)} problems of the built-in "
           f"scene ({seconds:g} s, facilitator)")
