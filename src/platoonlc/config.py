@@ -133,10 +133,11 @@ class PlannerParams:
             (:mod:`platoonlc.planning.codegen`; cached per machine, a few seconds the first
             time); False: interpreted. The same numbers either way.
         qp_warm_start: the native QP path starts each CAV's QP from the multipliers and
-            slacks of its last converged QP (its committed solves; trials start cold), about
-            40 % fewer interior-point iterations; a warm start that does not converge is
-            solved again cold. Plans agree with the cold start's within the QP tolerance
-            (docs/solver.md). On in the default preset.
+            slacks of its last converged QP (its committed solves; trials start cold): 16 %
+            fewer interior-point iterations on the built-in scene, 30-40 % on cruising
+            synthetic scenes; a warm start that does not converge is solved again cold.
+            Plans agree with the cold start's within the QP tolerance (docs/solver.md). On
+            in the default preset.
         max_iter: iteration limit of IPOPT [-].
         tol: convergence tolerance of IPOPT [-].
         rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
