@@ -86,6 +86,36 @@ def test_virtual_vehicles_of_a_group_enter_each_others_tl_constraints():
     assert req.tl_lb[0] == pytest.approx(86.0 + ds)  # CAV 3 behind
 
 
+def test_the_lc_pre_check_reads_the_corridor_of_the_lc_request(monkeypatch):
+    coord = Coordinator("passive", CFG, [0, 1, 2], 15.0)
+    veh = CFG.vehicle
+    t = DT * np.arange(1, N + 1)
+    # TL traffic at 60 m (open for every CAV), and from 70 m to 125 m (closed for some).
+    for npcs in ([(60.0, TL, 10.0)], [(70.0, TL, 10.0), (125.0, TL, 9.0), (97.0, TL, 10.0)]):
+        snap = snapshot(PLATOON, npcs)
+        pred = prediction(coord, snap)
+        coord.requests.begin(0)  # a new snapshot: its occupancy cache starts empty
+        for a in coord.agents:
+            for group in (set(), {1, 2, 3}):
+                req = coord.requests.request(a, Mode.LC, snap, pred, group)
+                lb, ub, (s0, v0) = req.tl_lb[1:], req.tl_ub[1:], req.z0[[0, 3]]
+                expect = bool(np.all(lb <= ub)
+                              and np.all(s0 + v0 * t + 0.5 * veh.a_max * t**2 >= lb)
+                              and np.all(s0 + np.maximum(v0 * t + 0.5 * veh.a_min * t**2, 0)
+                                         <= ub))
+                assert coord.requests.corridor_open(a, snap, pred, group) is expect
+    # A closed corridor is answered without building the trial's request.
+    built = []
+    request = coord.requests.request
+    monkeypatch.setattr(coord.requests, "request",
+                        lambda *args, **kw: built.append(args[1]) or request(*args, **kw))
+    snap = snapshot(PLATOON, [(97.0, TL, 10.0)])  # beside CAV 1 and 2: closed for them
+    coord.requests.begin(0)
+    out, solved = coord.group_trial(coord.agents, snap, prediction(coord, snap), True)
+    assert out == {1: None, 2: None, 3: None} and solved == set() and built == []
+    assert [a.stats.prechecks_rejected for a in coord.agents][:2] == [1, 1]
+
+
 def test_v2v_prediction_is_the_shifted_plan_anchored_at_the_measured_position():
     bus = V2VBus()
     n = 10
