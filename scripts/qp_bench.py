@@ -42,7 +42,10 @@ def _qp_alone_ms(be: RTIBackend, d) -> float:
 
 def main(preset: str, seconds: float) -> None:
     cfg = preset_config(preset)
-    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=seconds))
+    # Recorded with the warm start on, so that the committed solves carry their CAV's
+    # buffers (the warm-started variant replays them; the others start cold).
+    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=seconds),
+                      planner=dataclasses.replace(cfg.planner, qp_warm_start=True))
     records = []
     simulate(builtin_scene(), "facilitator", cfg,
              recorder=lambda mode, data: records.append((mode.value, data)))
