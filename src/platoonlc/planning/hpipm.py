@@ -114,9 +114,9 @@ def _library() -> ctypes.CDLL:
     lib.plc_qp_free.argtypes = [ctypes.c_void_p]
     lib.plc_qp_free.restype = None
     lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr, dptr]
+    lib.plc_qp_solve.restype = ctypes.c_int
     lib.plc_qp_warm_size.argtypes = [ctypes.c_void_p]
     lib.plc_qp_warm_size.restype = ctypes.c_int
-    lib.plc_qp_solve.restype = ctypes.c_int
     return lib
 
 
