@@ -71,7 +71,7 @@ def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations():
         assert np.max(np.abs(warm.w[u0][:2] - cold.w[u0][:2])) < 1e-3
         assert np.max(np.abs(warm.w[xs[:, :2]] - cold.w[xs[:, :2]])) < 0.05
     assert len(committed) > 100 and len(buffers) == 3
-    # 14 % fewer on these first seconds of the built-in scene (about 40 % on cruising
+    # 14 % fewer on these first seconds of the built-in scene (30-40 % on cruising
     # synthetic scenes, docs/solver.md)
     assert iterations["warm"] < 0.9 * iterations["cold"]
 
