@@ -165,6 +165,17 @@ class PlannerParams:
             aborted lane change the lateral funnel touches the turn-back rollout, the one
             feasible plan where it leaves the lane, and interior-point methods fail on
             such a set.
+        rti_rescue_sqp: ``fast``: before IPOPT, the rescue runs this backend's SQP on its
+            problem (the rescue margin's) to convergence, at most this many steps (0: IPOPT
+            alone; 15 in the default preset). Where that converges within rti_tol of the
+            problem's own bounds its plan is taken: on the rescues of three synthetic
+            scenes (123) it finds IPOPT's plan (within 1.4e-2, median 8e-5) in 76 of the
+            92 that IPOPT solves and none that IPOPT does not, its 123 attempts taking
+            1.0 s of CPU against IPOPT's 16 s (docs/solver.md).
+        rti_rescue_ipopt_iter: ``fast``: IPOPT's iteration limit in the rescue [-] (0:
+            max_iter; 60 in the default preset). Of the rescues of three synthetic scenes
+            that IPOPT solves, none takes more than 52 iterations; those it does not solve
+            ran to max_iter at about 3 ms an iteration.
         safe_stop_terminal: the last ACC row counts the CAV's own braking distance at
             terminal_brake (and each leader's), so the plan ends in a state from which it can
             still stop (not in the paper; False gives the paper's row on s_N).
@@ -214,6 +225,8 @@ class PlannerParams:
     rti_rescue: bool = True
     rti_rescue_qp: bool = False
     rti_rescue_margin: float = 0.0
+    rti_rescue_sqp: int = 0
+    rti_rescue_ipopt_iter: int = 0
     heading_max: float = 0.1
     safe_stop_terminal: bool = True
     gap_on_distance_driven: bool = True
@@ -241,6 +254,12 @@ class PlannerParams:
         if not 0 <= self.rti_rescue_margin <= 0.5:
             raise ConfigError(f"planner.rti_rescue_margin must be in [0, 0.5] m, "
                               f"got {self.rti_rescue_margin!r}")
+        if not 0 <= self.rti_rescue_sqp <= 100:
+            raise ConfigError(f"planner.rti_rescue_sqp must be in 0..100 steps, "
+                              f"got {self.rti_rescue_sqp!r}")
+        if not 0 <= self.rti_rescue_ipopt_iter <= 10000:
+            raise ConfigError(f"planner.rti_rescue_ipopt_iter must be in 0..10000, "
+                              f"got {self.rti_rescue_ipopt_iter!r}")
         if not 0 <= self.rss_margin_s <= 5.0:
             raise ConfigError(f"planner.rss_margin_s must be in [0, 5] s, "
                               f"got {self.rss_margin_s!r}")

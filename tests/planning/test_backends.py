@@ -98,6 +98,48 @@ def test_one_iteration_from_a_converged_plan_is_enough():
     np.testing.assert_allclose(again.w, sol.w, atol=1e-3)
 
 
+def test_the_rescues_sqp_finds_ipopts_plan():
+    """planner.rti_rescue_sqp: an LK solve right after an aborted lane change (heading
+    out of the lane at 12 m/s) whose QP fails goes to the rescue; the fast backend's own
+    SQP on the rescue's problem converges to the plan IPOPT's rescue finds, and the plan
+    is taken without calling IPOPT."""
+    cfg = preset_config("default")
+    n = cfg.planner.horizon
+    req = PlanRequest(z0=np.array([0.0, -0.85, -0.12, 12.0]), u_prev=np.array([0.4, 0.0]),
+                      ddelta_prev=0.0, mode=Mode.LK, y_des=0.0, v_des=10.0,
+                      kappa=np.zeros(n), front_ub=np.full(n + 1, np.inf), ey_lb=-0.95,
+                      ey_ub=0.95)
+    out = {k: MPCPlanner(dataclasses.replace(cfg.planner, rti_rescue_sqp=k),
+                         cfg.vehicle).solve(req) for k in (0, 15)}
+    assert out[0].status == "rescued" and out[0].success
+    assert out[15].status == "rescued_sqp" and out[15].success
+    np.testing.assert_allclose(out[15].states, out[0].states, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(out[15].inputs, out[0].inputs, rtol=0, atol=1e-3)
+
+
+def test_a_rescue_does_not_depend_on_the_rescues_before_it():
+    """The rescue's SQP solves in an HPIPM instance of its own each time: one that has run
+    into rescues whose QPs blow up (the problems below, heading out of the lane at 8 m/s)
+    failed the next rescue that a fresh one solves (IPOPT then took it)."""
+    cfg = preset_config("default")
+    n = cfg.planner.horizon
+
+    def lk(e_y, e_psi, v):
+        return PlanRequest(z0=np.array([0.0, e_y, e_psi, v]), u_prev=np.array([0.4, 0.0]),
+                           ddelta_prev=0.0, mode=Mode.LK, y_des=0.0, v_des=10.0,
+                           kappa=np.zeros(n), front_ub=np.full(n + 1, np.inf), ey_lb=-0.95,
+                           ey_ub=0.95)
+
+    good = lk(-0.85, -0.12, 12.0)
+    first = MPCPlanner(cfg.planner, cfg.vehicle).solve(good)
+    for e_psi in (-0.17, -0.12, -0.08):
+        MPCPlanner(cfg.planner, cfg.vehicle).solve(lk(-0.93, e_psi, 8.0))
+    MPCPlanner(cfg.planner, cfg.vehicle).solve(lk(-0.9, -0.17, 8.0))
+    again = MPCPlanner(cfg.planner, cfg.vehicle).solve(good)
+    assert first.status == again.status == "rescued_sqp"
+    np.testing.assert_array_equal(again.states, first.states)
+
+
 def test_a_rescue_margin_gives_the_lateral_funnel_an_interior():
     """planner.rti_rescue_margin: right after an aborted lane change (heading out of the
     lane, 4.9 m/s) the LK funnel touches the turn-back rollout; the QP and IPOPT's rescue

@@ -64,6 +64,14 @@ NATIVE_QP_WIDEN = 1e-8
 #: Most HPIPM instances (patterns of finite box bounds) one backend keeps.
 MAX_NATIVE_PATTERNS = 16
 
+#: The rescue's SQP (planner.rti_rescue_sqp): interior-point iterations its QPs may take
+#: (the rescued problems are the hard ones: 30 leave a fifth of those IPOPT solves
+#: unsolved), and the largest move of any variable in the full step that ends it [m, rad,
+#: m/s, m/s^2]: the step that stops a real-time iteration may be large, so a converged
+#: rescue is one whose next step changes the plan by less than this.
+RESCUE_QP_ITER_MAX = 100
+RESCUE_STEP_TOL = 1e-3
+
 #: Line search of the fast backend: merit weight = MERIT_MARGIN x the largest QP
 #: multiplier, at most LINE_SEARCH_STEPS halvings of the step.
 MERIT_MARGIN = 2.0
@@ -286,6 +294,14 @@ class RTIBackend:
         qp_names = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
         for name, arr in zip(qp_names, self._data.outputs[:len(qp_names)], strict=True):
             qp_inputs[name] = arr
+        #: the conic of the solve now: the rescue's SQP has its own (RESCUE_QP_ITER_MAX)
+        self._qp_active = self._qp
+        self._qp_rescue = self._qp
+        if pp.rti_rescue_sqp > 0:
+            self._qp_rescue = ca.conic(
+                "rti_qp_rescue", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
+                {**structure, "error_on_fail": False,
+                 "hpipm": {**HPIPM_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX}})
         self._qp_inputs = [qp_inputs[name] for name in self._qp.name_in()]
         self._qp_outputs = [np.zeros(self._qp.sparsity_out(i).nnz())
                             for i in range(self._qp.n_out())]
@@ -320,13 +336,17 @@ class RTIBackend:
                   float(np.max(np.abs(lam_x), initial=0.0)))
         return ok, self._qp_x, lam, self._data.outputs[-2:]
 
+    def _boxed(self, data: NLPData) -> np.ndarray:
+        """Which of HPIPM's variables have a finite box bound on either side in ``data``."""
+        idx = self._step_to_w
+        return np.isfinite(data.lbx[idx]) | np.isfinite(data.ubx[idx])
+
     def _native_for(self, data: NLPData) -> tuple[hpipm.OcpQP, np.ndarray | None]:
         """The HPIPM instance for the pattern of finite box bounds of ``data``, and the
         caller's warm-start buffer for it (None without ``data.qp_warm``)."""
         if self._native is None:
             raise RuntimeError("the native QP path is off")
-        idx = self._step_to_w
-        boxed = np.isfinite(data.lbx[idx]) | np.isfinite(data.ubx[idx])
+        boxed = self._boxed(data)
         key = boxed.tobytes()
         qp = self._native.get(key)
         if qp is None:
@@ -345,7 +365,7 @@ class RTIBackend:
     def _solve_qp(self) -> bool:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
         # relies on zeroed work memory, which only a newly made buffer guarantees.
-        buf, ev = self._qp.buffer()
+        buf, ev = self._qp_active.buffer()
         # (CasADi's stubs want a size and a Buffer; set_arg takes both from the array.)
         for i, a in enumerate(self._qp_inputs):
             buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]
@@ -387,18 +407,14 @@ class RTIBackend:
         ubx[ey] += margin
         return lbx, ubx
 
-    def _solve(self, data: NLPData) -> BackendResult:
-        t0 = time.perf_counter()
-        self._w[:] = data.w0
-        self._p[:] = data.p
-        self._lbx[:] = data.lbx
-        self._ubx[:] = data.ubx
-        self._lbg[:] = data.lbg
-        self._ubg[:] = data.ubg
-        if self._native is not None:
-            self._native_qp, self._native_warm = self._native_for(data)
+    def _sqp(self, data: NLPData, max_iter: int,
+             step_tol: float = np.inf) -> tuple[bool, str, int, float]:
+        """SQP steps from the current iterate (``self._w``) on the bounds of ``data``, at
+        most ``max_iter``: (converged, status, steps, violation). Converged: a full step
+        that leaves every row and bound within ``rti_tol`` and moves no variable by more
+        than ``step_tol``."""
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
-        while iterations < self.max_iter:
+        while iterations < max_iter:
             iterations += 1
             ok, step, lam, fg = self._qp_step()
             if not ok:
@@ -423,9 +439,61 @@ class RTIBackend:
             # Converged only after a full step: a damped step stops short of the QP's
             # minimiser, so its iterate is feasible but not optimal (accepting it made
             # the closed loop chatter: the next solve starts from a different point).
-            if viol <= self.feasibility_tol and alpha == 1.0:
+            if viol <= self.feasibility_tol and alpha == 1.0 \
+                    and (step_tol == np.inf or float(np.max(np.abs(dx))) <= step_tol):
                 converged, status = True, "ok"
                 break
+        return converged, status, iterations, viol
+
+    def _rescue_sqp(self, rescue: NLPData, data: NLPData
+                    ) -> tuple[np.ndarray, float, np.ndarray, float, int] | None:
+        """The rescue's problem ``rescue`` (``data`` with the rescue's bounds) solved by
+        this backend's SQP to convergence from ``rescue.w0`` before IPOPT is called: at
+        most planner.rti_rescue_sqp steps, each QP cold with up to RESCUE_QP_ITER_MAX
+        interior-point iterations, converged when a full step moves no variable by more
+        than RESCUE_STEP_TOL. (w, f, g, violation of ``data``'s own bounds, steps) of a
+        plan within rti_tol of them, or None (then IPOPT takes the problem)."""
+        self._w[:] = rescue.w0
+        self._lbx[:] = rescue.lbx
+        self._ubx[:] = rescue.ubx
+        if self._native is not None:
+            # A new HPIPM instance for each rescue (0.2 ms against a rescue's 10-30):
+            # one that has run into a QP whose multipliers blew up (they reach 1e250
+            # within these iterations) fails on the QPs after it, so a kept one would
+            # make a rescue depend on the rescues before it.
+            self._native_qp = hpipm.OcpQP(
+                self._lay.n, self._lay.nx, NU, self._lay.n_path, self._records, self._step,
+                self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX})
+            self._native_warm = None
+            converged, _status, steps, _viol = self._sqp(rescue, self._pp.rti_rescue_sqp,
+                                                         RESCUE_STEP_TOL)
+        else:
+            self._qp_active = self._qp_rescue
+            try:
+                converged, _status, steps, _viol = self._sqp(
+                    rescue, self._pp.rti_rescue_sqp, RESCUE_STEP_TOL)
+            finally:
+                self._qp_active = self._qp
+        if not converged:
+            return None
+        self._fg()
+        g = self._fg.outputs[1].copy()
+        viol = constraint_violation(self._w, g, data)
+        if viol > self.feasibility_tol:
+            return None
+        return self._w.copy(), float(self._fg.outputs[0][0]), g, viol, steps
+
+    def _solve(self, data: NLPData) -> BackendResult:
+        t0 = time.perf_counter()
+        self._w[:] = data.w0
+        self._p[:] = data.p
+        self._lbx[:] = data.lbx
+        self._ubx[:] = data.ubx
+        self._lbg[:] = data.lbg
+        self._ubg[:] = data.ubg
+        if self._native is not None:
+            self._native_qp, self._native_warm = self._native_for(data)
+        converged, status, iterations, viol = self._sqp(data, self.max_iter)
         if status == "qp_failed":
             self._fg()
             viol = constraint_violation(self._w, self._fg.outputs[1], data)
@@ -435,14 +503,22 @@ class RTIBackend:
         if (status == "max_iter" or (status == "qp_failed" and data.rescue_qp)) \
                 and self._pp.rti_rescue:
             lbx, ubx = self._rescue_bounds(data)
-            ref = make_backend(self._pp, "ipopt", self._steer_accel).solve(
-                NLPData(w0=w, p=data.p, lbx=lbx, ubx=ubx, lbg=data.lbg, ubg=data.ubg))
-            if lbx is not data.lbx:  # judged by the problem's own bounds, not the widened
-                ref = dataclasses.replace(
-                    ref, violation=constraint_violation(ref.w, ref.g, data))
-            w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
-            converged = ref.accepted(self.feasibility_tol)
-            status = "rescued" if converged else "rescue_failed"
+            rescue = NLPData(w0=w, p=data.p, lbx=lbx, ubx=ubx, lbg=data.lbg, ubg=data.ubg)
+            sqp = self._rescue_sqp(rescue, data) if self._pp.rti_rescue_sqp > 0 else None
+            if sqp is not None:
+                w, f, g, viol, steps = sqp
+                iterations += steps
+                converged, status = True, "rescued_sqp"
+            else:
+                ipopt_pp = self._pp if self._pp.rti_rescue_ipopt_iter == 0 else \
+                    dataclasses.replace(self._pp, max_iter=self._pp.rti_rescue_ipopt_iter)
+                ref = make_backend(ipopt_pp, "ipopt", self._steer_accel).solve(rescue)
+                if lbx is not data.lbx:  # judged by the problem's own bounds
+                    ref = dataclasses.replace(
+                        ref, violation=constraint_violation(ref.w, ref.g, data))
+                w, f, g, viol = ref.w, ref.f, ref.g, ref.violation
+                converged = ref.accepted(self.feasibility_tol)
+                status = "rescued" if converged else "rescue_failed"
         solve_ms = 1e3 * (time.perf_counter() - t0)
         return BackendResult(w=w, f=f, g=g, converged=converged, violation=viol,
                              status=status, iterations=iterations, solve_ms=solve_ms)
