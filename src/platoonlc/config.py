@@ -168,10 +168,10 @@ class PlannerParams:
         rti_rescue_sqp: ``fast``: before IPOPT, the rescue runs this backend's SQP on its
             problem (the rescue margin's) to convergence, at most this many steps (0: IPOPT
             alone; 15 in the default preset). Where that converges within rti_tol of the
-            problem's own bounds its plan is taken: on the rescues of three synthetic
-            scenes (123) it finds IPOPT's plan (within 1.4e-2, median 8e-5) in 76 of the
-            92 that IPOPT solves and none that IPOPT does not, its 123 attempts taking
-            1.0 s of CPU against IPOPT's 16 s (docs/solver.md).
+            problem's own bounds its plan is taken: on the 123 rescues of three synthetic
+            scenes it finds IPOPT's plan (every variable within 0.036, median 9e-5) in 87
+            of the 92 that IPOPT solves and none that IPOPT does not; its 123 attempts
+            take 1.3 s of CPU, IPOPT 6.9 s on the 87 (docs/solver.md).
         rti_rescue_ipopt_iter: ``fast``: IPOPT's iteration limit in the rescue [-] (0:
             max_iter; 60 in the default preset). Of the rescues of three synthetic scenes
             that IPOPT solves, none takes more than 52 iterations; those it does not solve
