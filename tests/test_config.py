@@ -37,6 +37,9 @@ def test_toml_overrides(tmp_path):
     ("[simulation]\nnpc_lateral_gain = nan\n", "simulation.npc_lateral_gain"),
     ("[planner]\nmax_iter = 0\n", "planner.max_iter"),
     ("[planner]\nrti_rescue_margin = -0.01\n", "planner.rti_rescue_margin"),
+    ("[planner]\nrti_rescue_sqp = -1\n", "planner.rti_rescue_sqp"),
+    ("[planner]\nrti_rescue_ipopt_iter = 20000\n", "planner.rti_rescue_ipopt_iter"),
+    ("[planner]\nresponse_time = 6\n", "planner.response_time"),
     ("[coordination]\nrear_accept_time = nan\n", "coordination.rear_accept_time"),
     ("[planner]\ntol = -1\n", "planner.tol"),
 ])

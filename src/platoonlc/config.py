@@ -251,21 +251,12 @@ class PlannerParams:
         if self.safe_distance not in SAFE_DISTANCES:
             raise ConfigError(f"planner.safe_distance must be one of "
                               f"{', '.join(SAFE_DISTANCES)}, got {self.safe_distance!r}")
-        if not 0 <= self.rti_rescue_margin <= 0.5:
-            raise ConfigError(f"planner.rti_rescue_margin must be in [0, 0.5] m, "
-                              f"got {self.rti_rescue_margin!r}")
-        if not 0 <= self.rti_rescue_sqp <= 100:
-            raise ConfigError(f"planner.rti_rescue_sqp must be in 0..100 steps, "
-                              f"got {self.rti_rescue_sqp!r}")
-        if not 0 <= self.rti_rescue_ipopt_iter <= 10000:
-            raise ConfigError(f"planner.rti_rescue_ipopt_iter must be in 0..10000, "
-                              f"got {self.rti_rescue_ipopt_iter!r}")
-        if not 0 <= self.rss_margin_s <= 5.0:
-            raise ConfigError(f"planner.rss_margin_s must be in [0, 5] s, "
-                              f"got {self.rss_margin_s!r}")
-        if not 0 <= self.response_time <= 5.0:
-            raise ConfigError(f"planner.response_time must be in [0, 5] s, "
-                              f"got {self.response_time!r}")
+        for f, hi, unit in (("rti_rescue_margin", 0.5, " m"), ("rti_rescue_sqp", 100, " steps"),
+                            ("rti_rescue_ipopt_iter", 10000, " iterations"),
+                            ("rss_margin_s", 5, " s"), ("response_time", 5, " s")):
+            if not 0 <= getattr(self, f) <= hi:
+                raise ConfigError(f"planner.{f} must be in [0, {hi}]{unit}, "
+                                  f"got {getattr(self, f)!r}")
         if not self.rss_brake > 0:
             raise ConfigError(f"planner.rss_brake must be > 0, got {self.rss_brake!r}")
         if self.lane_set not in LANE_SETS:
