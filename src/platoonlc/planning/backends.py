@@ -65,10 +65,11 @@ NATIVE_QP_WIDEN = 1e-8
 MAX_NATIVE_PATTERNS = 16
 
 #: The rescue's SQP (planner.rti_rescue_sqp): interior-point iterations its QPs may take
-#: (the rescued problems are the hard ones: 30 leave a fifth of those IPOPT solves
-#: unsolved), and the largest move of any variable in the full step that ends it [m, rad,
-#: m/s, m/s^2]: the step that stops a real-time iteration may be large, so a converged
-#: rescue is one whose next step changes the plan by less than this.
+#: (the rescued problems are the hard ones: with 30 it solves 61 of the 92 captured
+#: rescues that IPOPT solves, with 100 87), and the largest move of any variable in the
+#: full step that ends it [m, rad, m/s, m/s^2]: the step that stops a real-time iteration
+#: may be large, so a converged rescue is one whose next step changes the plan by less
+#: than this.
 RESCUE_QP_ITER_MAX = 100
 RESCUE_STEP_TOL = 1e-3
 
@@ -457,7 +458,7 @@ class RTIBackend:
         self._lbx[:] = rescue.lbx
         self._ubx[:] = rescue.ubx
         if self._native is not None:
-            # A new HPIPM instance for each rescue (0.2 ms against a rescue's 10-30):
+            # A new HPIPM instance for each rescue (0.22 ms; a rescue takes 2-30 ms):
             # one that has run into a QP whose multipliers blew up (they reach 1e250
             # within these iterations) fails on the QPs after it, so a kept one would
             # make a rescue depend on the rescues before it.
