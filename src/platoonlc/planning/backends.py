@@ -458,7 +458,7 @@ class RTIBackend:
         self._lbx[:] = rescue.lbx
         self._ubx[:] = rescue.ubx
         if self._native is not None:
-            # A new HPIPM instance for each rescue (0.22 ms; a rescue takes 2-30 ms):
+            # A new HPIPM instance for each rescue (0.22 ms; a rescue takes 3-26 ms):
             # one that has run into a QP whose multipliers blew up (they reach 1e250
             # within these iterations) fails on the QPs after it, so a kept one would
             # make a rescue depend on the rescues before it.
