@@ -234,6 +234,9 @@ class RTIBackend:
         self.max_iter = pp.rti_max_iter
         self._pp = pp
         self._steer_accel = steer_accel
+        #: the planner parameters of the IPOPT rescue (its iteration limit)
+        self._rescue_ipopt_pp = pp if pp.rti_rescue_ipopt_iter == 0 else \
+            dataclasses.replace(pp, max_iter=pp.rti_rescue_ipopt_iter)
         n = pp.horizon
         q = _QPSymbols.of(pp, steer_accel)
         lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
@@ -466,18 +469,18 @@ class RTIBackend:
                 self._lay.n, self._lay.nx, NU, self._lay.n_path, self._records, self._step,
                 self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX})
             self._native_warm = None
-            converged, _status, steps, _viol = self._sqp(rescue, self._pp.rti_rescue_sqp,
-                                                         RESCUE_STEP_TOL)
         else:
             self._qp_active = self._qp_rescue
-            try:
-                converged, _status, steps, _viol = self._sqp(
-                    rescue, self._pp.rti_rescue_sqp, RESCUE_STEP_TOL)
-            finally:
+        try:
+            converged, _status, steps, _viol = self._sqp(rescue, self._pp.rti_rescue_sqp,
+                                                         RESCUE_STEP_TOL)
+        finally:
+            if self._native is None:
                 self._qp_active = self._qp
         if not converged:
             return None
-        self._fg()
+        # (f, g) at the iterate: a converged SQP ends on a full step, after which the
+        # merit evaluated them there.
         g = self._fg.outputs[1].copy()
         viol = constraint_violation(self._w, g, data)
         if viol > self.feasibility_tol:
@@ -511,9 +514,8 @@ class RTIBackend:
                 iterations += steps
                 converged, status = True, "rescued_sqp"
             else:
-                ipopt_pp = self._pp if self._pp.rti_rescue_ipopt_iter == 0 else \
-                    dataclasses.replace(self._pp, max_iter=self._pp.rti_rescue_ipopt_iter)
-                ref = make_backend(ipopt_pp, "ipopt", self._steer_accel).solve(rescue)
+                ref = make_backend(self._rescue_ipopt_pp, "ipopt",
+                                   self._steer_accel).solve(rescue)
                 if lbx is not data.lbx:  # judged by the problem's own bounds
                     ref = dataclasses.replace(
                         ref, violation=constraint_violation(ref.w, ref.g, data))

@@ -309,11 +309,10 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
         }
     }
     struct d_ocp_qp *sqp = &h->qp;
-    struct d_ocp_qp_sol *ssol = &h->sol;
+    struct d_ocp_qp_sol *ssol = ipm_sol(h);
     if (h->n2) {
         d_part_cond_qp_cond(&h->qp, &h->qp2, &h->cond_arg, &h->cond_ws);
         sqp = &h->qp2;
-        ssol = &h->sol2;
     }
     int warm_start = warm != NULL && warm[0] > 0.0, cold = 0, status, iter, iter_warm = 0;
     if (warm_start) {
