@@ -52,7 +52,7 @@ for _lib in ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1", "libacados.s
     ctypes.CDLL(str(INSTALL / "lib" / _lib), mode=ctypes.RTLD_GLOBAL)
 
 from platoonlc.config import preset_config  # noqa: E402
-from platoonlc.planning.backends import NATIVE_QP_OPTIONS, RTIBackend, cond_stages  # noqa: E402
+from platoonlc.planning.backends import NATIVE_QP_OPTIONS, RTIBackend  # noqa: E402
 from platoonlc.planning.problem import NP_FIXED, NU, Layout, symbolic_problem  # noqa: E402
 from platoonlc.scenarios.builtin import builtin_scene  # noqa: E402
 from platoonlc.simulation.simulator import simulate  # noqa: E402
@@ -158,7 +158,7 @@ def build_solver(pp, steer_accel, rti: bool, idxbx, idxbu, workdir: Path):
     so.tf = float(n)
     so.integrator_type = "DISCRETE"
     so.qp_solver = "PARTIAL_CONDENSING_HPIPM"
-    so.qp_solver_cond_N = min(cond_stages(n), n)
+    so.qp_solver_cond_N = min(int(NATIVE_QP_OPTIONS["cond_stages"]), n)
     so.hpipm_mode = "SPEED_ABS"
     so.hessian_approx = "EXACT"
     so.exact_hess_dyn = 0

@@ -52,19 +52,10 @@ HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max
 
 
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
-#: iteration limit and tolerance as the plugin's and a larger initial barrier parameter
-#: (tuned on the QPs of the built-in scene, docs/solver.md).
-NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0}
-
-#: Stages per block of the native path's partial condensing: the fastest QP at N = 40
-#: (10 blocks; with 2 stages a block the median QP takes 15 % longer, with 8 8 %) and at
-#: N = 80 (20 blocks; 17 % and 12 %), docs/solver.md.
-COND_BLOCK = 4
-
-
-def cond_stages(horizon: int) -> int:
-    """The stages of the partially condensed QP of a horizon of ``horizon`` steps."""
-    return -(-horizon // COND_BLOCK)
+#: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
+#: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
+                     "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
 #: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
@@ -374,8 +365,7 @@ class RTIBackend:
             if len(self._native) >= MAX_NATIVE_PATTERNS:
                 self._native.pop(next(iter(self._native)))
             qp = hpipm.OcpQP(self._lay.n, self._lay.nx, NU, self._lay.n_path,
-                             self._records, self._step, boxed, **NATIVE_QP_OPTIONS,
-                             cond_stages=cond_stages(self._lay.n))
+                             self._records, self._step, boxed, **NATIVE_QP_OPTIONS)
             self._native[key] = qp
         if data.qp_warm is None:
             return qp, None
@@ -486,8 +476,7 @@ class RTIBackend:
             # make a rescue depend on the rescues before it.
             self._native_qp = hpipm.OcpQP(
                 self._lay.n, self._lay.nx, NU, self._lay.n_path, self._records, self._step,
-                self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX},
-                cond_stages=cond_stages(self._lay.n))
+                self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX})
             self._native_warm = None
         else:
             self._qp_active = self._qp_rescue
