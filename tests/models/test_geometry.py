@@ -64,3 +64,47 @@ def test_leaders_of_some_rows_are_those_rows_of_everyone_s_leaders():
     for rows in (np.array([0, 7, 8, 39]), np.flatnonzero(rng.random(n) < 0.3), np.arange(n)):
         idx, gap = leaders(s, e_y, width, length, lo, hi, rows=rows)
         assert np.array_equal(idx, every[0][rows]) and np.array_equal(gap, every[1][rows])
+
+
+def _leaders_ahead_matrix(s, e_y, width, length, band_lo, band_hi, k):
+    """The vehicles ahead as numpy matrix expressions (the form the compiled kernels of
+    platoonlc.models.geometry replaced): dist[i, j] = s_j - s_i where j is ahead of i (ties
+    by index) and overlaps i's band."""
+    n = s.size
+    i = np.arange(n)
+    ds = s[None, :] - s[:, None]
+    half = 0.5 * width
+    ov = ((e_y + half)[None, :] > band_lo[:, None]) & ((e_y - half)[None, :] < band_hi[:, None])
+    ahead = (ds > 0) | ((ds == 0) & (i[None, :] > i[:, None]))
+    dist = np.where(ov & ahead & (i[None, :] != i[:, None]), ds, np.inf)
+    k = min(k, max(n - 1, 1))
+    order = np.argsort(dist, axis=1, kind="stable")[:, :k].T
+    d = np.take_along_axis(dist.T, order, axis=0)
+    has = np.isfinite(d)
+    ln = length[order]
+    between = np.cumsum(ln, axis=0) - ln
+    return (np.where(has, order, -1),
+            np.where(has, d - 0.5 * (length[None, :] + ln) - between, np.inf))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_compiled_leader_searches_give_the_matrix_forms_numbers_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 120))
+    s = np.round(rng.uniform(0.0, 300.0, n) / 5.0) * 5.0  # many ties in s
+    e_y = rng.choice([0.0, 3.7, 7.4], n) + rng.normal(0.0, 0.6, n)
+    width, length = rng.uniform(1.6, 2.6, n), rng.uniform(3.5, 16.0, n)
+    lane = np.round(e_y / 3.7) * 3.7
+    lo, hi = lane - 1.85, lane + 1.85
+    for k in (1, 3, 5):
+        idx, gap = geometry.leaders_ahead(s, e_y, width, length, lo, hi, k)
+        ref_idx, ref_gap = _leaders_ahead_matrix(s, e_y, width, length, lo, hi, k)
+        assert np.array_equal(idx, ref_idx) and np.array_equal(gap, ref_gap)
+    idx, gap = leaders(s, e_y, width, length, lo, hi)
+    ref_idx, ref_gap = _leaders_ahead_matrix(s, e_y, width, length, lo, hi, 1)
+    assert np.array_equal(idx, ref_idx[0]) and np.array_equal(gap, ref_gap[0])
+    # rows as indices or as a mask; one or two rows (searched without sorting)
+    mask = rng.random(n) < 0.5
+    for rows in (np.flatnonzero(mask), mask, rng.integers(0, n, 1), rng.integers(0, n, 2)):
+        r_idx, r_gap = leaders(s, e_y, width, length, lo, hi, rows=rows)
+        assert np.array_equal(r_idx, idx[rows]) and np.array_equal(r_gap, gap[rows])

@@ -6,6 +6,9 @@ rotated by e_psi. Collision checks use the separating-axis test on those rectang
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import numba
 import numpy as np
 
 
@@ -16,24 +19,85 @@ def lateral_overlap(e_y, width, lo, hi):
     return (e_y + half > lo) & (e_y - half < hi)
 
 
-def _distances_ahead(s, e_y, width, band_lo, band_hi, rows=None) -> np.ndarray:
-    """dist[i, j] = s_j - s_i where vehicle j is ahead of i (ties broken by index) and its
-    footprint overlaps i's band, else inf; with ``rows``, only the rows i of ``rows``
-    (dist[k, j] for i = rows[k])."""
-    n = s.size
-    i = np.arange(n) if rows is None else np.asarray(rows)
-    ds = s[None, :] - s[i, None]  # ds[k, j] = s_j - s_i
-    half = 0.5 * np.asarray(width, float)
-    ov = ((e_y[None, :] + half[None, :]) > band_lo[i, None]) & (
-        (e_y[None, :] - half[None, :]) < band_hi[i, None])
-    ahead = (ds > 0) | ((ds == 0) & (np.arange(n)[None, :] > i[:, None]))
-    cand = ov & ahead
-    cand[np.arange(i.size), i] = False
-    return np.where(cand, ds, np.inf)
+# The leader searches run several times a step for every vehicle (the human drivers, the
+# emergency layer, the log). As numpy expressions over (vehicles x vehicles) matrices they
+# cost 90-270 us a call among 90 vehicles. Compiled (numba, cached on disk: a process loads
+# them, an installation compiles them once) and walking the vehicles in order of s instead,
+# a few us, with the same subtractions and the same ties, so the same numbers to the bit
+# (tests/models/test_geometry.py holds the matrix form and checks the two agree).
+
+
+def _ahead(s, e_y, width, length, band_lo, band_hi, rows, k):
+    """(k x m index or -1, k x m net gap or inf) of the vehicles ``rows``."""
+    n, m = s.size, rows.size
+    scan = k == 1 and m < n // 8
+    # By s, ties by index: the vehicles ahead of one are those after it in this order.
+    order = np.argsort(s, kind="mergesort") if not scan else np.arange(n)
+    pos = np.empty(n, np.int64)
+    pos[order] = np.arange(n)
+    idx = np.full((k, m), -1, np.int64)
+    gap = np.full((k, m), np.inf)
+    cand_d, cand_j = np.empty(n), np.empty(n, np.int64)
+    for r in range(m):
+        i = rows[r]
+        if scan:
+            # A few rows, one leader each: a pass over all vehicles is cheaper than the sort.
+            best, lead = np.inf, -1
+            for j in range(n):
+                ds = s[j] - s[i]
+                if j == i or not (ds > 0 or (ds == 0 and j > i)):
+                    continue
+                half = 0.5 * width[j]
+                if e_y[j] + half > band_lo[i] and e_y[j] - half < band_hi[i] and ds < best:
+                    best, lead = ds, j
+            if lead >= 0:
+                idx[0, r] = lead
+                gap[0, r] = best - 0.5 * (length[i] + length[lead])
+            continue
+        c = 0
+        for q in range(pos[i] + 1, n):
+            j = order[q]
+            ds = s[j] - s[i]  # non-decreasing along the walk
+            if c >= k and ds > cand_d[c - 1]:
+                break  # no later vehicle is nearer than the k-th, nor as near
+            half = 0.5 * width[j]
+            if e_y[j] + half > band_lo[i] and e_y[j] - half < band_hi[i]:
+                cand_d[c], cand_j[c] = ds, j
+                c += 1
+        # Equal distances in index order, as a stable sort by distance puts them.
+        for a in range(1, c):
+            d, j = cand_d[a], cand_j[a]
+            b = a
+            while b > 0 and cand_d[b - 1] == d and cand_j[b - 1] > j:
+                cand_d[b], cand_j[b] = cand_d[b - 1], cand_j[b - 1]
+                b -= 1
+            cand_d[b], cand_j[b] = d, j
+        total = 0.0  # the lengths up to the t-th vehicle ahead, summed in order
+        for t in range(min(c, k)):
+            j = cand_j[t]
+            total += length[j]
+            idx[t, r] = j
+            gap[t, r] = cand_d[t] - 0.5 * (length[i] + length[j]) - (total - length[j])
+    return idx, gap
+
+
+_ahead_kernel: Callable[..., tuple[np.ndarray, np.ndarray]] = numba.njit(cache=True)(_ahead)
+
+
+def _arrays(n: int, *xs):
+    """Each of ``xs`` as a contiguous float array of ``n`` entries (the kernels' types)."""
+    out = []
+    for x in xs:
+        if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape == (n,)
+                and x.flags.c_contiguous):
+            x = np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), (n,)))
+        out.append(x)
+    return out
 
 
 def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
-    """For every vehicle, the nearest vehicle ahead whose footprint overlaps its band.
+    """For every vehicle, the nearest vehicle ahead whose footprint overlaps its band (ahead:
+    a larger s, or the same s and a larger index).
 
     Args:
         s, e_y, width, length: arrays over vehicles [m].
@@ -45,16 +109,14 @@ def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
         (index of the leader or -1, bumper-to-bumper gap [m] or inf), per vehicle of
         ``rows``.
     """
-    s = np.asarray(s, float)
-    length = np.asarray(length, float)
-    i = np.arange(s.size) if rows is None else np.asarray(rows)
-    dist = _distances_ahead(s, e_y, width, band_lo, band_hi, i)
-    m = i.size
-    j = np.argmin(dist, axis=1)
-    has = np.isfinite(dist[np.arange(m), j])
-    idx = np.where(has, j, -1)
-    gap = np.where(has, dist[np.arange(m), j] - 0.5 * (length[i] + length[j]), np.inf)
-    return idx, gap
+    n = np.size(s)
+    if rows is None:
+        i = np.arange(n)
+    else:
+        rows = np.asarray(rows)
+        i = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.int64).reshape(-1)
+    idx, gap = _ahead_kernel(*_arrays(n, s, e_y, width, length, band_lo, band_hi), i, 1)
+    return idx[0], gap[0]
 
 
 def leaders_ahead(s, e_y, width, length, band_lo, band_hi, k):
@@ -67,19 +129,10 @@ def leaders_ahead(s, e_y, width, length, band_lo, band_hi, k):
         sum of the j gaps of the chain (Treiber, Kesting and Helbing's 2006 multi-
         anticipation reads the vehicles ahead so).
     """
-    s = np.asarray(s, float)
-    length = np.asarray(length, float)
-    n = s.size
-    dist = _distances_ahead(s, e_y, width, band_lo, band_hi)
+    n = np.size(s)
     k = min(k, max(n - 1, 1))
-    order = np.argsort(dist, axis=1, kind="stable")[:, :k].T  # k x n
-    d = np.take_along_axis(dist.T, order, axis=0)
-    has = np.isfinite(d)
-    idx = np.where(has, order, -1)
-    ln = length[order]
-    between = np.cumsum(ln, axis=0) - ln  # lengths of the vehicles before the j-th
-    gap = np.where(has, d - 0.5 * (length[None, :] + ln) - between, np.inf)
-    return idx, gap
+    return _ahead_kernel(*_arrays(n, s, e_y, width, length, band_lo, band_hi), np.arange(n),
+                         k)
 
 
 def turned_extent(psi, length, width):
