@@ -153,3 +153,40 @@ def test_the_drive_controller_makes_up_for_the_cornering_resistance():
         return v0 - v
     assert abs(speed_after_turn(True)) < 0.01
     assert speed_after_turn(False) > 0.05
+
+
+#: A manoeuvre through the plant: three CAVs (two parameter sets' worth of axles), a curved
+#: road, braking to a stop, steering and a lane change's worth of steering rate, emergency
+#: braking for one; the states after every step printed as hex.
+_MANOEUVRE = """
+import numpy as np
+from platoonlc.models.plant import Plant, PlantParams
+for ff in (True, False):
+    plant = Plant(PlantParams(model="single_track", accel_feedforward=ff, steer_feedforward=ff),
+                  [(1.2, 1.5), (2.235, 2.235), (1.4, 1.6)],
+                  np.array([[0.0, 20.0, 40.0], [0.1, -0.2, 3.7], [0.01, 0.0, -0.02],
+                            [12.0, 2.0, 25.0]]), np.array([0.0, -1.0, 0.5]))
+    for k in range(120):
+        u = np.array([[-3.0 if k < 60 else 1.0, -8.0, 0.5 * np.sin(0.1 * k)],
+                      [0.02 * np.sin(0.2 * k), 0.05, -0.03 * np.cos(0.15 * k)]])
+        z = plant.step(u, lambda s: np.full_like(s, 2e-3), 0.1,
+                       direct=np.array([False, True, False]))
+        print(z.tobytes().hex(), plant.x.tobytes().hex())
+"""
+
+
+def test_the_compiled_plant_steps_as_its_python_does_to_the_bit():
+    """The plant runs compiled (numba), commonroad's tyre and limit functions with it; run
+    as the Python it is compiled from (NUMBA_DISABLE_JIT), every state of a manoeuvre has
+    the same bits."""
+    import os
+    import subprocess
+    import sys
+
+    def run(**env):
+        return subprocess.run([sys.executable, "-c", _MANOEUVRE], capture_output=True,
+                              text=True, check=True, env={**os.environ, **env}).stdout
+
+    compiled, interpreted = run(), run(NUMBA_DISABLE_JIT="1")
+    assert len(compiled.splitlines()) == 240
+    assert compiled == interpreted

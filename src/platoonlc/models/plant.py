@@ -36,10 +36,14 @@ from __future__ import annotations
 import copy
 import functools
 import math
+import types
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
+import numba
 import numpy as np
+from vehiclemodels.utils import tire_model as _cr_tire
 from vehiclemodels.utils.acceleration_constraints import acceleration_constraints
 from vehiclemodels.utils.steering_constraints import steering_constraints
 from vehiclemodels.utils.tire_model import formula_lateral
@@ -129,9 +133,62 @@ def vehicle_set(parameter_set: int):
     return setup_vehicle_parameters(vehicle_id=parameter_set)
 
 
-@dataclass(frozen=True)
-class _Car:
-    """What the right-hand side needs of one car, SI units."""
+# The plant runs in compiled code (numba, cached on disk), commonroad's own tyre and
+# actuator-limit functions compiled with it: a CAV's step is about 200 Python-level calls
+# of the right-hand side otherwise, 8 % of a closed-loop run. The arithmetic is written as
+# the Python it replaced, operation for operation, so the numbers are the same to the bit
+# (tests/models/test_plant.py checks the compiled step against the Python of the same
+# functions, commonroad's included).
+def _compiled(f: Callable, **bindings: Any) -> Any:
+    """numba's compiled form of the function ``f``, its global names ``bindings`` bound to
+    compiled functions (commonroad's helpers call each other by global name)."""
+    if bindings:
+        f = types.FunctionType(f.__code__, {**f.__globals__, **bindings}, f.__name__,
+                               f.__defaults__, f.__closure__)
+    return numba.njit(f)
+
+
+_sign = _compiled(_cr_tire.sign)
+_formula_lateral = _compiled(formula_lateral, sign=_sign)
+_steering_constraints = _compiled(steering_constraints)
+_acceleration_constraints = _compiled(acceleration_constraints)
+
+
+class _Tire(NamedTuple):
+    """The Magic Formula coefficients of the lateral force that ``formula_lateral`` reads."""
+
+    p_hy1: float
+    p_hy3: float
+    p_vy1: float
+    p_vy3: float
+    p_dy1: float
+    p_dy3: float
+    p_cy1: float
+    p_ey1: float
+    p_ky1: float
+
+
+class _Steering(NamedTuple):
+    """The steering limits ``steering_constraints`` reads [rad, rad/s]."""
+
+    min: float
+    max: float
+    v_min: float
+    v_max: float
+
+
+class _Longitudinal(NamedTuple):
+    """The longitudinal limits ``acceleration_constraints`` reads [m/s, m/s^2]."""
+
+    v_switch: float
+    a_max: float
+    v_min: float
+    v_max: float
+
+
+class _Car(NamedTuple):
+    """What the right-hand side needs of one car, SI units (an immutable tuple of floats,
+    the form compiled code takes)."""
 
     l_f: float
     l_r: float
@@ -143,9 +200,13 @@ class _Car:
     drive_front: float  #: share of the driving force on the front axle [-]
     tau_accel: float
     tau_steer: float
-    tire: Any  #: vehiclemodels tyre parameters, peak friction scaled to mu
-    steering: Any  #: vehiclemodels steering limits
-    longitudinal: Any  #: vehiclemodels longitudinal limits
+    tire: _Tire  #: vehiclemodels tyre coefficients, peak friction scaled to mu
+    steering: _Steering  #: vehiclemodels steering limits
+    longitudinal: _Longitudinal  #: vehiclemodels longitudinal limits
+
+
+def _fields(cls, obj):
+    return cls(*(float(getattr(obj, f)) for f in cls._fields))
 
 
 def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
@@ -154,40 +215,50 @@ def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
     tire = copy.copy(p.tire)
     scale = params.mu / p.tire.p_dy1
     tire.p_dy1 = p.tire.p_dy1 * scale
-    tire.p_dx1 = p.tire.p_dx1 * scale
     dyn_index = p.I_z / (p.m * p.a * p.b)
     return _Car(l_f=float(l_f), l_r=float(l_r), m=float(p.m),
                 i_z=float(dyn_index * p.m * l_f * l_r), h_s=float(p.h_s), mu=params.mu,
                 brake_front=float(p.T_sb), drive_front=float(p.T_se),
-                tau_accel=params.tau_accel, tau_steer=params.tau_steer, tire=tire,
-                steering=p.steering, longitudinal=p.longitudinal)
+                tau_accel=params.tau_accel, tau_steer=params.tau_steer,
+                tire=_fields(_Tire, tire), steering=_fields(_Steering, p.steering),
+                longitudinal=_fields(_Longitudinal, p.longitudinal))
 
 
-def _axle_forces(car: _Car, alpha: float, f_z: float, f_x: float) -> tuple[float, float]:
+@numba.njit(cache=True)
+def _axle_forces(car, alpha, f_z, f_x):  # pragma: no cover (compiled)
     """(F_x, F_y) of one axle [N]: the longitudinal force bounded by mu F_z, the Magic
     Formula lateral force reduced to what the friction circle leaves."""
     cap = car.mu * max(f_z, 0.0)
     f_x = min(max(f_x, -cap), cap)
-    f_y0 = formula_lateral(alpha, 0.0, f_z, car.tire)[0] if f_z > 0 else 0.0
+    f_y0 = _formula_lateral(alpha, 0.0, f_z, car.tire)[0] if f_z > 0 else 0.0
     share = math.sqrt(max(1.0 - (f_x / cap) ** 2, 0.0)) if cap > 0 else 0.0
     return f_x, f_y0 * share
 
 
-def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
-    """Time derivative of one car's plant state ``x`` (see the module docstring) under the
-    commands ``a_cmd`` [m/s^2] and ``delta_cmd`` [rad]; ``kappa(s)`` is the road's
-    curvature [1/m]."""
+@numba.njit(cache=True)
+def front_slip_angle(x, car):  # pragma: no cover (compiled)
+    """Front tyre slip angle [rad] of the plant state ``x`` (0 below V_BLEND_LO)."""
+    v, beta, r, steer = x[V], x[BETA], x[R], x[STEER]
+    if v <= V_BLEND_LO:
+        return 0.0
+    return math.atan((v * math.sin(beta) + r * car.l_f) / (v * math.cos(beta))) - steer
+
+
+@numba.njit(cache=True)
+def rhs(x, a_cmd, delta_cmd, car, k):  # pragma: no cover (compiled)
+    """Time derivative (an array of NXP) of one car's plant state ``x`` (see the module
+    docstring) under the commands ``a_cmd`` [m/s^2] and ``delta_cmd`` [rad] on a road of
+    curvature ``k`` [1/m]."""
     v, beta, r, acc, steer = x[V], x[BETA], x[R], x[ACC], x[STEER]
-    d_steer = steering_constraints(steer, (delta_cmd - steer) / car.tau_steer, car.steering)
+    d_steer = _steering_constraints(steer, (delta_cmd - steer) / car.tau_steer, car.steering)
     d_acc = (a_cmd - acc) / car.tau_accel
-    a = acceleration_constraints(v, acc, car.longitudinal) if v > 0 or acc > 0 else 0.0
+    a = _acceleration_constraints(v, acc, car.longitudinal) if v > 0 or acc > 0 else 0.0
     l_f, l_r, m = car.l_f, car.l_r, car.m
     wb = l_f + l_r
     f_zf = m * (-a * car.h_s + G * l_r) / wb
     f_zr = m * (a * car.h_s + G * l_f) / wb
     front = car.brake_front if a < 0 else car.drive_front
     f_xf_dem, f_xr_dem = front * m * a, (1.0 - front) * m * a
-    k = kappa(x[S])
     den = 1.0 - k * x[EY]
     if v > V_BLEND_LO:
         alpha_f = front_slip_angle(x, car)
@@ -202,64 +273,88 @@ def rhs(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa) -> list:
     else:
         d_v, d_r, d_beta = a, 0.0, 0.0  # beta and r are set kinematically (blend_low_speed)
     ds = v * math.cos(x[EPSI] + beta) / den
-    return [ds, v * math.sin(x[EPSI] + beta), r - k * ds, d_v, d_beta, d_r, d_acc, d_steer]
+    out = np.empty(NXP)
+    out[S], out[EY], out[EPSI], out[V] = ds, v * math.sin(x[EPSI] + beta), r - k * ds, d_v
+    out[BETA], out[R], out[ACC], out[STEER] = d_beta, d_r, d_acc, d_steer
+    return out
 
 
-def front_slip_angle(x: list, car: _Car) -> float:
-    """Front tyre slip angle [rad] of the plant state ``x`` (0 below V_BLEND_LO)."""
-    v, beta, r, steer = x[V], x[BETA], x[R], x[STEER]
-    if v <= V_BLEND_LO:
-        return 0.0
-    return math.atan((v * math.sin(beta) + r * car.l_f) / (v * math.cos(beta))) - steer
-
-
-def kinematic_slip(v: float, steer: float, car: _Car) -> tuple[float, float]:
+@numba.njit(cache=True)
+def kinematic_slip(v, steer, car):  # pragma: no cover (compiled)
     """(beta, r) of the kinematic single-track model at the centre of gravity."""
     beta = math.atan(car.l_r * math.tan(steer) / (car.l_f + car.l_r))
     return beta, v * math.cos(beta) * math.tan(steer) / (car.l_f + car.l_r)
 
 
-def blend_low_speed(x: list, car: _Car) -> list:
-    """Blend beta and r into their kinematic values at low speed (module docstring)."""
+@numba.njit(cache=True)
+def blend_low_speed(x, car):  # pragma: no cover (compiled)
+    """Blend beta and r of ``x`` into their kinematic values at low speed (module
+    docstring), in place."""
     v = x[V]
     if v >= V_BLEND_HI:
-        return x
+        return
     w = min(max((v - V_BLEND_LO) / (V_BLEND_HI - V_BLEND_LO), 0.0), 1.0)
     beta_k, r_k = kinematic_slip(v, x[STEER], car)
-    x = list(x)
     x[BETA] = w * x[BETA] + (1.0 - w) * beta_k
     x[R] = w * x[R] + (1.0 - w) * r_k
-    return x
 
 
-def step(x: list, a_cmd: float, delta_cmd: float, car: _Car, kappa, dt: float,
-         substeps: int) -> list:
-    """One control step ``dt`` [s] of one car: ``substeps`` Runge-Kutta-4 steps. The speed
-    does not go below 0 (the car stops, it does not reverse)."""
+@numba.njit(cache=True)
+def step(x, a_cmd, delta_cmd, car, k, dt, substeps):  # pragma: no cover (compiled)
+    """One control step ``dt`` [s] of one car from ``x`` on a road of curvature ``k``:
+    ``substeps`` Runge-Kutta-4 steps; a new state. The speed does not go below 0 (the car
+    stops, it does not reverse)."""
     h = dt / substeps
+    x = x.copy()
+    y = np.empty(NXP)
     for _ in range(substeps):
-        k1 = rhs(x, a_cmd, delta_cmd, car, kappa)
-        k2 = rhs([xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=True)], a_cmd,
-                 delta_cmd, car, kappa)
-        k3 = rhs([xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=True)], a_cmd,
-                 delta_cmd, car, kappa)
-        k4 = rhs([xi + h * ki for xi, ki in zip(x, k3, strict=True)], a_cmd, delta_cmd,
-                 car, kappa)
-        x = [xi + h / 6.0 * (a + 2 * b + 2 * c + d)
-             for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=True)]
+        k1 = rhs(x, a_cmd, delta_cmd, car, k)
+        for i in range(NXP):
+            y[i] = x[i] + 0.5 * h * k1[i]
+        k2 = rhs(y, a_cmd, delta_cmd, car, k)
+        for i in range(NXP):
+            y[i] = x[i] + 0.5 * h * k2[i]
+        k3 = rhs(y, a_cmd, delta_cmd, car, k)
+        for i in range(NXP):
+            y[i] = x[i] + h * k3[i]
+        k4 = rhs(y, a_cmd, delta_cmd, car, k)
+        for i in range(NXP):
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
         if x[V] < 0:
             x[V] = 0.0
-        x = blend_low_speed(x, car)
+        blend_low_speed(x, car)
     return x
 
 
-def lag_feedforward(a_cmd: float, a_now: float, tau: float, dt: float, cap: float) -> float:
+@numba.njit(cache=True)
+def lag_feedforward(a_cmd, a_now, tau, dt, cap):  # pragma: no cover (compiled)
     """The actuator input [m/s^2], held for ``dt`` [s], that takes a first-order lag of time
     constant ``tau`` [s] from ``a_now`` to ``a_cmd`` at the end of the step, within
     [-cap, cap]."""
     decay = math.exp(-dt / tau)
     u = (a_cmd - a_now * decay) / (1.0 - decay)
     return min(max(u, -cap), cap)
+
+
+@numba.njit(cache=True)
+def _step_cars(xs, u, direct, cars, kappa, dt, substeps, accel_ff, steer_ff):  # pragma: no cover
+    """:meth:`Plant.step` of every car: ``xs`` (cars, NXP) in place."""
+    for i in range(xs.shape[0]):
+        car, x = cars[i], xs[i]
+        a_cmd = u[0, i]
+        if accel_ff and not direct[i]:
+            # What the road and the air take of the actuator's acceleration; none for a
+            # car standing on its brakes (it is held, and its missing deceleration is not
+            # a resistance to make up for: that kept the brakes on after a stop).
+            held = x[V] <= 0.0 and x[ACC] <= 0.0
+            resistance = 0.0 if held else (
+                rhs(x, a_cmd, u[1, i], car, kappa[i])[V] - x[ACC])
+            a_cmd = lag_feedforward(a_cmd - resistance, x[ACC], car.tau_accel, dt,
+                                    car.mu * G)
+        d_cmd = u[1, i]
+        if steer_ff:
+            d_cmd = lag_feedforward(d_cmd, x[STEER], car.tau_steer, dt, car.steering.max)
+        xs[i] = step(x, a_cmd, d_cmd, car, kappa[i], dt, substeps)
 
 
 class Plant:
@@ -275,47 +370,38 @@ class Plant:
 
     def __init__(self, params: PlantParams, axles, z0: np.ndarray, a0: np.ndarray):
         self.params = params
-        self.cars = [make_car(params, lf, lr) for lf, lr in axles]
-        self.x = []
+        self.cars = tuple(make_car(params, lf, lr) for lf, lr in axles)
+        #: the plant state of each CAV, (n_cav, NXP)
+        self.x = np.zeros((len(self.cars), NXP))
         for i, car in enumerate(self.cars):
-            x = [float(z0[0, i]), float(z0[1, i]), float(z0[2, i]), float(z0[3, i]),
-                 0.0, 0.0, float(a0[i]), 0.0]
-            self.x.append(blend_low_speed(x, car) if x[V] < V_BLEND_HI else x)
+            self.x[i, :4] = z0[:4, i]
+            self.x[i, ACC] = a0[i]
+            blend_low_speed(self.x[i], car)
 
     def step(self, u: np.ndarray, kappa, dt: float,
              direct: np.ndarray | None = None) -> np.ndarray:
         """Move every CAV one step under the commands ``u`` (2, n_cav) [m/s^2, rad];
-        returns the new Frenet states (4, n_cav). ``direct`` marks the CAVs whose
+        returns the new Frenet states (4, n_cav). ``kappa(s)`` is the road's curvature
+        [1/m], taken at each CAV's position at the step's start (the road's curvature is
+        constant, :class:`~platoonlc.models.road.Road`). ``direct`` marks the CAVs whose
         acceleration command goes to the actuator without the feedforward (emergency
         braking)."""
-        for i, car in enumerate(self.cars):
-            a_cmd = float(u[0, i])
-            if self.params.accel_feedforward and not (direct is not None and direct[i]):
-                # What the road and the air take of the actuator's acceleration; none for a
-                # car standing on its brakes (it is held, and its missing deceleration is
-                # not a resistance to make up for: that kept the brakes on after a stop).
-                held = self.x[i][V] <= 0.0 and self.x[i][ACC] <= 0.0
-                resistance = 0.0 if held else (
-                    rhs(self.x[i], a_cmd, float(u[1, i]), car, kappa)[V] - self.x[i][ACC])
-                a_cmd = lag_feedforward(a_cmd - resistance, self.x[i][ACC], car.tau_accel,
-                                        dt, car.mu * G)
-            d_cmd = float(u[1, i])
-            if self.params.steer_feedforward:
-                d_cmd = lag_feedforward(d_cmd, self.x[i][STEER], car.tau_steer, dt,
-                                        float(car.steering.max))
-            self.x[i] = step(self.x[i], a_cmd, d_cmd, car, kappa, dt,
-                             self.params.substeps)
-        return np.array([[x[k] for x in self.x] for k in (S, EY, EPSI, V)])
+        n = len(self.cars)
+        k = np.ascontiguousarray(np.broadcast_to(np.asarray(kappa(self.x[:, S]), float), (n,)))
+        _step_cars(self.x, np.ascontiguousarray(u, float),
+                   np.zeros(n, bool) if direct is None else np.asarray(direct, bool),
+                   self.cars, k, float(dt), self.params.substeps,
+                   self.params.accel_feedforward, self.params.steer_feedforward)
+        return self.x[:, :4].T.copy()
 
     def actual(self) -> np.ndarray:
         """What the actuators deliver now, (2, n_cav): acceleration [m/s^2] and steering
         angle [rad]."""
-        return np.array([[x[ACC] for x in self.x], [x[STEER] for x in self.x]])
+        return np.array([self.x[:, ACC], self.x[:, STEER]])
 
     def slip(self) -> np.ndarray:
         """Side slip beta [rad] and yaw rate r [rad/s] of each CAV, (2, n_cav)."""
-        return np.array([[x[BETA] for x in self.x], [x[R] for x in self.x]])
-
+        return np.array([self.x[:, BETA], self.x[:, R]])
 
 
 class VehicleMotion:
