@@ -336,11 +336,27 @@ def lag_feedforward(a_cmd, a_now, tau, dt, cap):  # pragma: no cover (compiled)
     return min(max(u, -cap), cap)
 
 
+def _flat(car: _Car) -> list[float]:
+    """``car`` as one row of floats (:func:`_car` reads it back)."""
+    return [*car[:10], *car.tire, *car.steering, *car.longitudinal]
+
+
+@numba.njit(cache=True)
+def _car(r):  # pragma: no cover (compiled)
+    """The :class:`_Car` of a row of :func:`_flat` (compiled code takes a float array
+    faster than a tuple of named tuples)."""
+    return _Car(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9],
+                _Tire(r[10], r[11], r[12], r[13], r[14], r[15], r[16], r[17], r[18]),
+                _Steering(r[19], r[20], r[21], r[22]),
+                _Longitudinal(r[23], r[24], r[25], r[26]))
+
+
 @numba.njit(cache=True)
 def _step_cars(xs, u, direct, cars, kappa, dt, substeps, accel_ff, steer_ff):  # pragma: no cover
-    """:meth:`Plant.step` of every car: ``xs`` (cars, NXP) in place."""
+    """:meth:`Plant.step` of every car: ``xs`` (cars, NXP) in place; ``cars``: their
+    :func:`_flat` rows."""
     for i in range(xs.shape[0]):
-        car, x = cars[i], xs[i]
+        car, x = _car(cars[i]), xs[i]
         a_cmd = u[0, i]
         if accel_ff and not direct[i]:
             # What the road and the air take of the actuator's acceleration; none for a
@@ -371,6 +387,7 @@ class Plant:
     def __init__(self, params: PlantParams, axles, z0: np.ndarray, a0: np.ndarray):
         self.params = params
         self.cars = tuple(make_car(params, lf, lr) for lf, lr in axles)
+        self._rows = np.array([_flat(car) for car in self.cars]).reshape(len(self.cars), -1)
         #: the plant state of each CAV, (n_cav, NXP)
         self.x = np.zeros((len(self.cars), NXP))
         for i, car in enumerate(self.cars):
@@ -390,7 +407,7 @@ class Plant:
         k = np.ascontiguousarray(np.broadcast_to(np.asarray(kappa(self.x[:, S]), float), (n,)))
         _step_cars(self.x, np.ascontiguousarray(u, float),
                    np.zeros(n, bool) if direct is None else np.asarray(direct, bool),
-                   self.cars, k, float(dt), self.params.substeps,
+                   self._rows, k, float(dt), self.params.substeps,
                    self.params.accel_feedforward, self.params.steer_feedforward)
         return self.x[:, :4].T.copy()
 
