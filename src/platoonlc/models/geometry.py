@@ -21,10 +21,11 @@ def lateral_overlap(e_y, width, lo, hi):
 
 # The leader searches run several times a step for every vehicle (the human drivers, the
 # emergency layer, the log). As numpy expressions over (vehicles x vehicles) matrices they
-# cost 90-270 us a call among 90 vehicles. Compiled (numba, cached on disk: a process loads
+# cost 86-270 us a call among 93 vehicles. Compiled (numba, cached on disk: a process loads
 # them, an installation compiles them once) and walking the vehicles in order of s instead,
-# a few us, with the same subtractions and the same ties, so the same numbers to the bit
-# (tests/models/test_geometry.py holds the matrix form and checks the two agree).
+# 14-22 us, most of it the call itself, with the same subtractions and the same ties, so
+# the same numbers to the bit (tests/models/test_geometry.py holds the matrix form and
+# checks the two agree).
 
 
 def _ahead(s, e_y, width, length, band_lo, band_hi, rows, k):

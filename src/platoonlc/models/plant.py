@@ -206,6 +206,7 @@ class _Car(NamedTuple):
 
 
 def _fields(cls, obj):
+    """The named tuple ``cls`` of the same-named attributes of ``obj``, as floats."""
     return cls(*(float(getattr(obj, f)) for f in cls._fields))
 
 
@@ -225,7 +226,7 @@ def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
 
 
 @numba.njit(cache=True)
-def _axle_forces(car, alpha, f_z, f_x):  # pragma: no cover (compiled)
+def _axle_forces(car, alpha, f_z, f_x):
     """(F_x, F_y) of one axle [N]: the longitudinal force bounded by mu F_z, the Magic
     Formula lateral force reduced to what the friction circle leaves."""
     cap = car.mu * max(f_z, 0.0)
@@ -236,7 +237,7 @@ def _axle_forces(car, alpha, f_z, f_x):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def front_slip_angle(x, car):  # pragma: no cover (compiled)
+def front_slip_angle(x, car):
     """Front tyre slip angle [rad] of the plant state ``x`` (0 below V_BLEND_LO)."""
     v, beta, r, steer = x[V], x[BETA], x[R], x[STEER]
     if v <= V_BLEND_LO:
@@ -245,7 +246,7 @@ def front_slip_angle(x, car):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def rhs(x, a_cmd, delta_cmd, car, k):  # pragma: no cover (compiled)
+def rhs(x, a_cmd, delta_cmd, car, k):
     """Time derivative (an array of NXP) of one car's plant state ``x`` (see the module
     docstring) under the commands ``a_cmd`` [m/s^2] and ``delta_cmd`` [rad] on a road of
     curvature ``k`` [1/m]."""
@@ -280,14 +281,14 @@ def rhs(x, a_cmd, delta_cmd, car, k):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def kinematic_slip(v, steer, car):  # pragma: no cover (compiled)
+def kinematic_slip(v, steer, car):
     """(beta, r) of the kinematic single-track model at the centre of gravity."""
     beta = math.atan(car.l_r * math.tan(steer) / (car.l_f + car.l_r))
     return beta, v * math.cos(beta) * math.tan(steer) / (car.l_f + car.l_r)
 
 
 @numba.njit(cache=True)
-def blend_low_speed(x, car):  # pragma: no cover (compiled)
+def blend_low_speed(x, car):
     """Blend beta and r of ``x`` into their kinematic values at low speed (module
     docstring), in place."""
     v = x[V]
@@ -300,7 +301,7 @@ def blend_low_speed(x, car):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def step(x, a_cmd, delta_cmd, car, k, dt, substeps):  # pragma: no cover (compiled)
+def step(x, a_cmd, delta_cmd, car, k, dt, substeps):
     """One control step ``dt`` [s] of one car from ``x`` on a road of curvature ``k``:
     ``substeps`` Runge-Kutta-4 steps; a new state. The speed does not go below 0 (the car
     stops, it does not reverse)."""
@@ -327,7 +328,7 @@ def step(x, a_cmd, delta_cmd, car, k, dt, substeps):  # pragma: no cover (compil
 
 
 @numba.njit(cache=True)
-def lag_feedforward(a_cmd, a_now, tau, dt, cap):  # pragma: no cover (compiled)
+def lag_feedforward(a_cmd, a_now, tau, dt, cap):
     """The actuator input [m/s^2], held for ``dt`` [s], that takes a first-order lag of time
     constant ``tau`` [s] from ``a_now`` to ``a_cmd`` at the end of the step, within
     [-cap, cap]."""
@@ -342,7 +343,7 @@ def _flat(car: _Car) -> list[float]:
 
 
 @numba.njit(cache=True)
-def _car(r):  # pragma: no cover (compiled)
+def _car(r):
     """The :class:`_Car` of a row of :func:`_flat` (compiled code takes a float array
     faster than a tuple of named tuples)."""
     return _Car(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9],
@@ -352,7 +353,7 @@ def _car(r):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True)
-def _step_cars(xs, u, direct, cars, kappa, dt, substeps, accel_ff, steer_ff):  # pragma: no cover
+def _step_cars(xs, u, direct, cars, kappa, dt, substeps, accel_ff, steer_ff):
     """:meth:`Plant.step` of every car: ``xs`` (cars, NXP) in place; ``cars``: their
     :func:`_flat` rows."""
     for i in range(xs.shape[0]):
