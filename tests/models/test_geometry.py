@@ -108,3 +108,26 @@ def test_the_compiled_leader_searches_give_the_matrix_forms_numbers_to_the_bit(s
     for rows in (np.flatnonzero(mask), mask, rng.integers(0, n, 1), rng.integers(0, n, 2)):
         r_idx, r_gap = leaders(s, e_y, width, length, lo, hi, rows=rows)
         assert np.array_equal(r_idx, idx[rows]) and np.array_equal(r_gap, gap[rows])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_broad_phase_finds_the_pairs_of_the_matrix_form(seed):
+    """geometry.collisions' broad phase (compiled) against the (vehicles x vehicles)
+    matrix form it replaced: the same candidate pairs in the same order, and so the same
+    collisions, on crowded scenes with rotated bodies."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 90))
+    s = rng.uniform(0.0, 150.0, n)
+    e_y = rng.choice([0.0, 3.7], n) + rng.normal(0.0, 1.0, n)
+    psi, length = rng.normal(0.0, 0.3, n), rng.uniform(4.0, 12.0, n)
+    width = rng.uniform(1.7, 2.6, n)
+    along, across = geometry.turned_extent(psi, length, width)
+    hx, hy = 0.5 * along, 0.5 * across
+    near = ((np.abs(s[:, None] - s[None, :]) < hx[:, None] + hx[None, :])
+            & (np.abs(e_y[:, None] - e_y[None, :]) < hy[:, None] + hy[None, :]))
+    ii, jj = np.nonzero(np.triu(near, k=1))
+    assert geometry._near_kernel(s, e_y, hx, hy) == (ii.tolist(), jj.tolist())
+    ref = [(i, j) for i, j in zip(ii.tolist(), jj.tolist(), strict=True)
+           if rectangles_overlap((s[i], e_y[i], psi[i], length[i], width[i]),
+                                 (s[j], e_y[j], psi[j], length[j], width[j]))]
+    assert collisions(s, e_y, psi, length, width) == ref and len(ii) > len(ref) > 0

@@ -187,18 +187,33 @@ def rectangles_overlap(a, b) -> bool:
     return True
 
 
+def _near(s, e_y, hx, hy):
+    """(i, j) with i < j, in row-major order, of the pairs whose axis-aligned boxes of half
+    sides ``hx``, ``hy`` overlap (the broad phase of :func:`collisions`)."""
+    n = s.size
+    ii, jj = [], []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(s[i] - s[j]) < hx[i] + hx[j] and abs(e_y[i] - e_y[j]) < hy[i] + hy[j]:
+                ii.append(i)
+                jj.append(j)
+    return ii, jj
+
+
+_near_kernel: Callable[..., tuple[list[int], list[int]]] = numba.njit(cache=True)(_near)
+
+
 def collisions(s, e_y, psi, length, width) -> list[tuple[int, int]]:
     """Index pairs (i < j) of vehicles whose footprints overlap."""
-    s = np.asarray(s, float)
-    ds = np.abs(s[:, None] - s[None, :])
-    dy = np.abs(e_y[:, None] - e_y[None, :])
-    # Broad phase: the axis-aligned boxes around the rotated footprints must overlap.
+    n = np.size(s)
+    # Broad phase (compiled): the axis-aligned boxes around the rotated footprints must
+    # overlap.
     along, across = turned_extent(psi, length, width)
-    hx, hy = 0.5 * along, 0.5 * across
-    near = (ds < hx[:, None] + hx[None, :]) & (dy < hy[:, None] + hy[None, :])
-    ii, jj = np.nonzero(np.triu(near, k=1))
+    s_, e_, hx, hy = _arrays(n, s, e_y, 0.5 * along, 0.5 * across)
+    if n < 2:
+        return []
     out = []
-    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+    for i, j in zip(*_near_kernel(s_, e_, hx, hy), strict=True):
         if rectangles_overlap((s[i], e_y[i], psi[i], length[i], width[i]),
                               (s[j], e_y[j], psi[j], length[j], width[j])):
             out.append((i, j))
