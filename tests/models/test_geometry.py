@@ -126,7 +126,7 @@ def test_the_compiled_broad_phase_finds_the_pairs_of_the_matrix_form(seed):
     near = ((np.abs(s[:, None] - s[None, :]) < hx[:, None] + hx[None, :])
             & (np.abs(e_y[:, None] - e_y[None, :]) < hy[:, None] + hy[None, :]))
     ii, jj = np.nonzero(np.triu(near, k=1))
-    assert geometry._near_kernel(s, e_y, hx, hy) == (ii.tolist(), jj.tolist())
+    assert geometry.near_pairs(s, e_y, hx, hy) == list(zip(ii.tolist(), jj.tolist(), strict=True))
     ref = [(i, j) for i, j in zip(ii.tolist(), jj.tolist(), strict=True)
            if rectangles_overlap((s[i], e_y[i], psi[i], length[i], width[i]),
                                  (s[j], e_y[j], psi[j], length[j], width[j]))]

@@ -28,16 +28,16 @@ def lateral_overlap(e_y, width, lo, hi):
 # checks the two agree).
 
 
-def _ahead(s, e_y, width, length, band_lo, band_hi, rows, k):
-    """(k x m index or -1, k x m net gap or inf) of the vehicles ``rows``."""
+def _ahead(s, e_y, width, length, band_lo, band_hi, rows, k, idx, gap):
+    """The k x m index (or -1) and net gap (or inf) of the vehicles ahead of the vehicles
+    ``rows`` into ``idx`` and ``gap`` (filled with -1 and inf by the caller: compiled code
+    that returns arrays pays about 5 us each to hand them back)."""
     n, m = s.size, rows.size
     scan = k == 1 and m < n // 8
     # By s, ties by index: the vehicles ahead of one are those after it in this order.
     order = np.argsort(s, kind="mergesort") if not scan else np.arange(n)
     pos = np.empty(n, np.int64)
     pos[order] = np.arange(n)
-    idx = np.full((k, m), -1, np.int64)
-    gap = np.full((k, m), np.inf)
     cand_d, cand_j = np.empty(n), np.empty(n, np.int64)
     for r in range(m):
         i = rows[r]
@@ -79,10 +79,15 @@ def _ahead(s, e_y, width, length, band_lo, band_hi, rows, k):
             total += length[j]
             idx[t, r] = j
             gap[t, r] = cand_d[t] - 0.5 * (length[i] + length[j]) - (total - length[j])
+
+
+_ahead_kernel: Callable[..., None] = numba.njit(cache=True)(_ahead)
+
+
+def _ahead_of(arrays, rows: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    idx, gap = np.full((k, rows.size), -1, np.int64), np.full((k, rows.size), np.inf)
+    _ahead_kernel(*arrays, rows, k, idx, gap)
     return idx, gap
-
-
-_ahead_kernel: Callable[..., tuple[np.ndarray, np.ndarray]] = numba.njit(cache=True)(_ahead)
 
 
 def _arrays(n: int, *xs):
@@ -116,7 +121,7 @@ def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
     else:
         rows = np.asarray(rows)
         i = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.int64).reshape(-1)
-    idx, gap = _ahead_kernel(*_arrays(n, s, e_y, width, length, band_lo, band_hi), i, 1)
+    idx, gap = _ahead_of(_arrays(n, s, e_y, width, length, band_lo, band_hi), i, 1)
     return idx[0], gap[0]
 
 
@@ -132,8 +137,7 @@ def leaders_ahead(s, e_y, width, length, band_lo, band_hi, k):
     """
     n = np.size(s)
     k = min(k, max(n - 1, 1))
-    return _ahead_kernel(*_arrays(n, s, e_y, width, length, band_lo, band_hi), np.arange(n),
-                         k)
+    return _ahead_of(_arrays(n, s, e_y, width, length, band_lo, band_hi), np.arange(n), k)
 
 
 def turned_extent(psi, length, width):
@@ -187,33 +191,40 @@ def rectangles_overlap(a, b) -> bool:
     return True
 
 
-def _near(s, e_y, hx, hy):
-    """(i, j) with i < j, in row-major order, of the pairs whose axis-aligned boxes of half
-    sides ``hx``, ``hy`` overlap (the broad phase of :func:`collisions`)."""
-    n = s.size
-    ii, jj = [], []
+def _near(s, e_y, hx, hy, pairs):
+    """The pairs (i, j), i < j, in row-major order, whose axis-aligned boxes of half sides
+    ``hx``, ``hy`` overlap (the broad phase of :func:`collisions`) into the rows of
+    ``pairs``; returns how many."""
+    n, c = s.size, 0
     for i in range(n):
         for j in range(i + 1, n):
             if abs(s[i] - s[j]) < hx[i] + hx[j] and abs(e_y[i] - e_y[j]) < hy[i] + hy[j]:
-                ii.append(i)
-                jj.append(j)
-    return ii, jj
+                pairs[c, 0], pairs[c, 1] = i, j
+                c += 1
+    return c
 
 
-_near_kernel: Callable[..., tuple[list[int], list[int]]] = numba.njit(cache=True)(_near)
+_near_kernel: Callable[..., int] = numba.njit(cache=True)(_near)
+
+
+def near_pairs(s, e_y, hx, hy) -> list[tuple[int, int]]:
+    """The pairs (i, j), i < j, in row-major order, whose axis-aligned boxes of half sides
+    ``hx``, ``hy`` [m] around (s, e_y) overlap."""
+    n = np.size(s)
+    if n < 2:
+        return []
+    pairs = np.empty((n * (n - 1) // 2, 2), np.int64)
+    c = _near_kernel(*_arrays(n, s, e_y, hx, hy), pairs)
+    return [(int(i), int(j)) for i, j in pairs[:c]]
 
 
 def collisions(s, e_y, psi, length, width) -> list[tuple[int, int]]:
     """Index pairs (i < j) of vehicles whose footprints overlap."""
-    n = np.size(s)
     # Broad phase (compiled): the axis-aligned boxes around the rotated footprints must
     # overlap.
     along, across = turned_extent(psi, length, width)
-    s_, e_, hx, hy = _arrays(n, s, e_y, 0.5 * along, 0.5 * across)
-    if n < 2:
-        return []
     out = []
-    for i, j in zip(*_near_kernel(s_, e_, hx, hy), strict=True):
+    for i, j in near_pairs(s, e_y, 0.5 * along, 0.5 * across):
         if rectangles_overlap((s[i], e_y[i], psi[i], length[i], width[i]),
                               (s[j], e_y[j], psi[j], length[j], width[j])):
             out.append((i, j))
