@@ -8,8 +8,7 @@ import pytest
 
 from platoonlc.config import ConfigError, PlannerParams, preset_config
 from platoonlc.planning import hpipm
-from platoonlc.planning.backends import NATIVE_QP_WIDEN, RTIBackend, resolve_qp_solver
-from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
+from platoonlc.planning.backends import RTIBackend, resolve_qp_solver
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.simulation.simulator import simulate
@@ -147,44 +146,3 @@ def test_the_bundled_libraries_licences_are_shipped_beside_them():
         text = (d / f"{name}-LICENSE.txt").read_text()
         assert text.startswith(f"{name} -- ") and "2-Clause BSD License" in text
         assert f"{name}-LICENSE.txt" in notice
-
-
-@NATIVE
-def test_only_a_failed_qp_of_a_funnel_is_tried_again_widened(monkeypatch):
-    """A QP that fails is solved once more with its box bounds widened where the problem
-    has the lateral funnel (LK, GR: NLPData.qp_widen), not in an LC problem, which has
-    none."""
-    cfg, records = _captured(0.5)
-    accel = cfg.vehicle.steer_accel_limited
-    native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
-    mode, data = records[0]
-    lay = Layout(cfg.planner.horizon, accel)
-    lbx = data.lbx.copy()
-    lbx[lay.x_rows()[1, 3]] = data.w0[lay.x_rows()[0, 3]] + 5.0  # no plan exists
-    widened: list[float] = []
-    solve = hpipm.OcpQP.solve
-
-    def counted(self, widen=0.0, warm=None):
-        widened.append(widen)
-        return solve(self, widen, warm)
-
-    monkeypatch.setattr(hpipm.OcpQP, "solve", counted)
-    for qp_widen in (True, False):
-        widened.clear()
-        res = native.solve(dataclasses.replace(data, lbx=lbx, rescue_qp=False, retry_w0=None,
-                                               qp_widen=qp_widen))
-        assert res.status == "qp_failed"
-        assert widened == ([0.0, NATIVE_QP_WIDEN] if qp_widen else [0.0])
-    # The planner asks for it in LK and GR only.
-    planner = MPCPlanner(cfg.planner, cfg.vehicle)
-    out: list = []
-    planner.recorder = lambda mode, data: out.append((mode, data.qp_widen))
-    n = cfg.planner.horizon
-    for m in (Mode.LK, Mode.LC, Mode.GR):
-        planner.solve(PlanRequest(z0=np.array([0.0, 0.0, 0.0, 15.0]), u_prev=np.zeros(2),
-                                  mode=m, y_des=3.8 if m is Mode.LC else 0.0, v_des=16.0,
-                                  kappa=np.zeros(n), front_ub=np.full(n + 1, np.inf),
-                                  ey_lb=-0.9, ey_ub=4.7, d_des=10.0,
-                                  s_ref=np.full(n + 1, 50.0) if m is Mode.GR else None),
-                      commit=False)
-    assert out == [(Mode.LK, True), (Mode.LC, False), (Mode.GR, True)]

@@ -99,12 +99,6 @@ class NLPData:
     #: the caller's warm-start buffers of the native QP path, one per HPIPM instance (the
     #: backend fills it; planner.qp_warm_start); None: every QP starts cold
     qp_warm: dict[bytes, np.ndarray] | None = None
-    #: try a QP that fails once more with its box bounds widened by NATIVE_QP_WIDEN (the
-    #: native path; for the lateral funnel of LK and GR, which the turn-back rollout meets
-    #: exactly). The planner passes False for LC problems: they have no funnel, and in 20
-    #: facilitator runs (10 synthetic, 10 I-80 scenes) none of their 888 widened QPs
-    #: converged where the first had not (docs/solver.md, session 22).
-    qp_widen: bool = True
 
 
 @dataclass(frozen=True)
@@ -262,8 +256,6 @@ class RTIBackend:
         self._native_qp: hpipm.OcpQP | None = None
         #: the solve's warm-start buffer for that instance, or None (a cold start)
         self._native_warm: np.ndarray | None = None
-        #: whether the solve now widens a failed QP's bounds for a second try (NLPData.qp_widen)
-        self._qp_widen = True
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
@@ -330,7 +322,7 @@ class RTIBackend:
                 raise RuntimeError("no HPIPM instance bound for this solve")
             ok = qp.solve(warm=self._native_warm) == 0
             self._dx[self._step_to_w] = self._step
-            if not ok and self._qp_widen:
+            if not ok:
                 # An interior-point method needs a feasible set with an interior, and the
                 # lateral funnel builds bounds that the turn-back rollout meets exactly (a
                 # QP linearised along it is feasible, but only just): once more with the
@@ -426,7 +418,6 @@ class RTIBackend:
         that leaves every row and bound within ``rti_tol`` and moves no variable by more
         than ``step_tol``."""
         converged, status, iterations, viol = False, "max_iter", 0, np.inf
-        self._qp_widen = data.qp_widen
         while iterations < max_iter:
             iterations += 1
             ok, step, lam, fg = self._qp_step()
