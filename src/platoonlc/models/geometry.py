@@ -23,7 +23,7 @@ def lateral_overlap(e_y, width, lo, hi):
 # emergency layer, the log). As numpy expressions over (vehicles x vehicles) matrices they
 # cost 86-270 us a call among 93 vehicles. Compiled (numba, cached on disk: a process loads
 # them, an installation compiles them once) and walking the vehicles in order of s instead,
-# 14-22 us, most of it the call itself, with the same subtractions and the same ties, so
+# 11-28 us, most of it the call itself, with the same subtractions and the same ties, so
 # the same numbers to the bit (tests/models/test_geometry.py holds the matrix form and
 # checks the two agree).
 
