@@ -85,6 +85,7 @@ _ahead_kernel: Callable[..., None] = numba.njit(cache=True)(_ahead)
 
 
 def _ahead_of(arrays, rows: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_ahead` of the :func:`_arrays` ``arrays``, into new arrays."""
     idx, gap = np.full((k, rows.size), -1, np.int64), np.full((k, rows.size), np.inf)
     _ahead_kernel(*arrays, rows, k, idx, gap)
     return idx, gap
