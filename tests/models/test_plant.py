@@ -155,8 +155,8 @@ def test_the_drive_controller_makes_up_for_the_cornering_resistance():
     assert speed_after_turn(False) > 0.05
 
 
-#: A manoeuvre through the plant: three CAVs (two parameter sets' worth of axles), a curved
-#: road, braking to a stop, steering and a lane change's worth of steering rate, emergency
+#: A manoeuvre through the plant: three CAVs of three axle geometries, a curved road,
+#: braking to a stop, steering and a lane change's worth of steering rate, emergency
 #: braking for one; the states after every step printed as hex.
 _MANOEUVRE = """
 import numpy as np

@@ -33,7 +33,6 @@ dynamic index I_z / (m l_f l_r). Integration: classic Runge-Kutta of order 4 wit
 
 from __future__ import annotations
 
-import copy
 import functools
 import math
 import types
@@ -213,15 +212,14 @@ def _fields(cls, obj):
 def make_car(params: PlantParams, l_f: float, l_r: float) -> _Car:
     """The plant of a CAV with axle distances ``l_f``, ``l_r`` [m] (its planner's)."""
     p = vehicle_set(params.parameter_set)
-    tire = copy.copy(p.tire)
-    scale = params.mu / p.tire.p_dy1
-    tire.p_dy1 = p.tire.p_dy1 * scale
+    scale = params.mu / p.tire.p_dy1  # the peak friction scaled to mu
+    tire = _fields(_Tire, p.tire)._replace(p_dy1=float(p.tire.p_dy1 * scale))
     dyn_index = p.I_z / (p.m * p.a * p.b)
     return _Car(l_f=float(l_f), l_r=float(l_r), m=float(p.m),
                 i_z=float(dyn_index * p.m * l_f * l_r), h_s=float(p.h_s), mu=params.mu,
                 brake_front=float(p.T_sb), drive_front=float(p.T_se),
                 tau_accel=params.tau_accel, tau_steer=params.tau_steer,
-                tire=_fields(_Tire, tire), steering=_fields(_Steering, p.steering),
+                tire=tire, steering=_fields(_Steering, p.steering),
                 longitudinal=_fields(_Longitudinal, p.longitudinal))
 
 
