@@ -64,3 +64,24 @@ def test_vectorised():
 def test_bad_params(field, value):
     with pytest.raises(ValueError, match=field):
         EIDMParams(**{field: value})
+
+
+def test_the_compiled_eidm_gives_the_numpy_forms_numbers_to_the_bit():
+    # Per-driver parameters, free roads, gaps below the 1e-6 floor and overlaps, stopped
+    # leaders, leaders accelerating harder than a: every branch of IDM, CAH and the blend.
+    from platoonlc.traffic.human import TrafficParams, draw_drivers
+    from tests.traffic import numpy_forms
+
+    rng = np.random.default_rng(7)
+    n = 20_000
+    dr = draw_drivers(EIDMParams(), 25.0, TrafficParams(), np.zeros(n, bool), rng)
+    v = rng.uniform(0.0, 35.0, n)
+    v_lead = np.where(rng.random(n) < 0.1, 0.0, rng.uniform(0.0, 35.0, n))
+    gap = rng.choice([np.inf, 1e-7, -0.5, 0.0, 3.0, 40.0], n) * rng.uniform(0.5, 1.5, n)
+    gap = np.where(rng.random(n) < 0.5, rng.uniform(-1.0, 80.0, n), gap)
+    a_lead = rng.normal(0.0, 2.0, n)
+    for p in (dr, P, EIDMParams(v0=20.0, c=0.3)):
+        assert eidm_acceleration(v, v_lead, gap, a_lead, p).tobytes() == \
+            numpy_forms.eidm(v, v_lead, gap, a_lead, p).tobytes()
+        assert idm_acceleration(v, v_lead, gap, p).tobytes() == \
+            numpy_forms.idm(v, v_lead, gap, p).tobytes()

@@ -122,10 +122,7 @@ def test_a_driver_watching_several_vehicles_ahead_brakes_for_the_second_before_i
         traffic, z = _traffic([0.0, 24.5, 49.0], [0.0] * 3, [15.0] * 3,
                               cav=[False, False, True], reaction_min=0.3,
                               reaction_max=0.3, anticipation=k, lane_changes=False)
-        traffic.dr = dataclasses.replace(traffic.dr, reaction=np.array([0.3, 1.2, 0.0]))
-        traffic.back_i = np.floor(traffic.dr.reaction / DT).astype(int)
-        traffic.back_f = traffic.dr.reaction / DT - traffic.back_i
-        traffic.history = type(traffic.history)(maxlen=int(traffic.back_i.max()) + 2)
+        traffic.set_reactions(np.array([0.3, 1.2, 0.0]))
         return _drive(traffic, z, 80, lambda t: -6.0 if brake and t >= 1.0 else 0.0)[0]
 
     def first_departure(quiet, braking):
@@ -273,3 +270,37 @@ def test_the_i80_file_has_76_lane_changes_in_5_vehicle_hours():
 
     r = ngsim_lane_change_rate(read_ngsim(DATA))
     assert r["lane_changes"] == 76 and r["vehicle_hours"] == pytest.approx(5.0, abs=0.05)
+
+
+def test_the_compiled_perception_drives_as_the_numpy_form_to_the_bit():
+    # Forty drivers on two lanes with every source of spread on (reaction times, errors,
+    # drivers of their own, lane changes), once with the compiled perception and EIDM and
+    # once with their numpy forms: every acceleration and steering angle the same.
+    from tests.traffic.numpy_forms import NumpyPerception
+
+    rng = np.random.default_rng(3)
+    n = 40
+    s = np.sort(rng.uniform(0.0, 500.0, n)) + np.arange(n) * 6.0
+    e_y = np.where(rng.random(n) < 0.5, 0.0, -3.8) + rng.normal(0.0, 0.1, n)
+    v = rng.uniform(8.0, 20.0, n)
+    cav = np.zeros(n, bool)
+    cav[[5, 20]] = True
+
+    def run(cls):
+        params = TrafficParams(model="human")
+        home = np.where(e_y < -1.9, -3.8, 0.0)
+        sc = TrafficScene(length=rng_len, width=np.full(n, 1.9), wheelbase=np.full(n, L),
+                          is_cav=cav, home=home, lanes=(0.0, -3.8), lane_width=3.8,
+                          v_des=20.0)
+        drivers = draw_drivers(EIDMParams(), 20.0, params, cav, np.random.default_rng(0))
+        traffic = cls(sc, drivers, params, 9.0, 0.05, 0.5, DT, np.random.default_rng(1))
+        z = np.zeros((4, n))
+        z[0], z[1], z[3] = s, e_y, v
+        acc, ey = _drive(traffic, z, 300, lambda t: -3.0 if 2.0 <= t < 4.0 else 0.5)
+        return acc, ey, traffic.changes
+
+    rng_len = rng.uniform(4.0, 6.0, n)
+    acc, ey, changes = run(HumanTraffic)
+    acc_np, ey_np, changes_np = run(NumpyPerception)
+    assert changes and changes == changes_np
+    assert acc.tobytes() == acc_np.tobytes() and ey.tobytes() == ey_np.tobytes()

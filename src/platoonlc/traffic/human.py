@@ -39,15 +39,16 @@ indicator and its first lateral motion).
 from __future__ import annotations
 
 import dataclasses
+import math
 import zlib
-from collections import deque
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from platoonlc.errors import ConfigError
 from platoonlc.models import geometry
-from platoonlc.traffic.eidm import EIDMParams, eidm_acceleration
+from platoonlc.traffic.eidm import EIDMParams, eidm_acceleration, eidm_into
 from platoonlc.traffic.model import (
     TrafficModel,
     TrafficScene,
@@ -283,6 +284,50 @@ def quintic(tau):
             60 * tau - 180 * tau**2 + 120 * tau**3)
 
 
+# What the drivers perceive of the vehicles ahead, compiled (numba, cached on disk): as
+# numpy expressions over every (driver, vehicle ahead) pair it cost about 230 us a step,
+# most of it the calls; here element by element with numpy's operations in numpy's order,
+# the same numbers to the bit (tests/traffic/test_human.py checks a run against the numpy
+# form).
+
+
+@numba.njit(cache=True)
+def _perceive(ahead, s, v, length, reaction, back_i, back_f, ring, head, stored, w,
+              distance_error, speed_error, v_own, v_lead, gap, a_lead):
+    """Per (j-th vehicle ahead, driver i) pair, at j * n + i: the driver's speed and what
+    it perceives of that vehicle (``ahead[j, i]``, -1: none), HumanTraffic's perception:
+    seen one reaction time ago (linear between the stored steps, the oldest before that),
+    extrapolated over it at that speed, at the net gap (less the lengths of the vehicles
+    between), with the estimation errors ``w``; an inf gap, the own speed and no
+    acceleration where there is none. ``ring``: the history (HumanTraffic.set_reactions),
+    ``head`` now's slot, ``stored`` how many steps it holds."""
+    k, n = ahead.shape
+    slots = ring.shape[1]
+    for i in range(n):
+        i0 = min(back_i[i], stored - 1)
+        i1 = min(back_i[i] + 1, stored - 1)
+        r0, r1 = (head - i0) % slots, (head - i1) % slots
+        f = back_f[i]
+        between = 0.0  # the lengths of the vehicles passed, summed in order
+        for t in range(k):
+            q = t * n + i
+            j = ahead[t, i]
+            v_own[q] = v[i]
+            if j < 0:
+                gap[q], v_lead[q], a_lead[q] = np.inf, v[i], 0.0
+                continue
+            s_j = (1 - f) * ring[0, r0, j] + f * ring[0, r1, j]
+            v_j = (1 - f) * ring[1, r0, j] + f * ring[1, r1, j]
+            a_j = (1 - f) * ring[2, r0, j] + f * ring[2, r1, j]
+            g = s_j + reaction[i] * v_j - s[i] - 0.5 * (length[i] + length[j])
+            g = g - between
+            g_est = g * math.exp(distance_error * w[0, i])
+            gap[q] = g_est
+            v_lead[q] = v_j - speed_error * (g_est if not g_est < 0.0 else 0.0) * w[1, i]
+            a_lead[q] = a_j
+            between += length[j]
+
+
 class HumanTraffic(TrafficModel):
     """Human drivers (module docstring). ``rng`` draws the estimation errors."""
 
@@ -296,12 +341,7 @@ class HumanTraffic(TrafficModel):
         self.rng = rng
         n = scene.is_cav.size
         self.npc = ~scene.is_cav
-        # The reaction time in steps back, split into whole steps and a fraction.
-        back = drivers.reaction / dt
-        self.back_i = np.floor(back).astype(int)
-        self.back_f = back - self.back_i
-        self.history: deque = deque(maxlen=int(self.back_i.max(initial=0)) + 2)
-        self._stacks: dict[int, np.ndarray] = {}  # the history of a field as one array
+        self.set_reactions(drivers.reaction)
         self.w = np.zeros((2, n))  # the gap's and the approach rate's error processes
         self.home = scene.home.astype(float).copy()  # the lane each driver keeps
         self.lc_from = np.full(n, np.nan)  # a lane change under way: from e_y [m] ...
@@ -315,46 +355,37 @@ class HumanTraffic(TrafficModel):
 
     # -- perception -------------------------------------------------------------------
 
-    def _perceived_leader(self, z, row, lead, between):
-        """(gap [m], speed [m/s], acceleration [m/s^2]) of the leaders ``lead`` of the
-        drivers ``row`` (arrays of one length; -1: none) as those drivers perceive them:
-        seen one reaction time ago, extrapolated at that speed, with their estimation
-        errors; an inf gap (and the driver's own speed) where there is no leader.
-        ``between``: the lengths of the vehicles between a driver and its ``lead`` [m] (a
-        vehicle further ahead than the nearest: the gap is the net one)."""
-        m = row.size
-        has = lead >= 0
-        gap = np.full(m, np.inf)
-        v_l = z[3][row]
-        a_l = np.zeros(m)
-        k = np.nonzero(has)[0]
-        if k.size:
-            i, j = row[k], lead[k]
-            # The leader's state one reaction time of driver i ago.
-            s_j = self._delayed_other(i, j, 0)
-            v_j = self._delayed_other(i, j, 1)
-            a_j = self._delayed_other(i, j, 2)
-            tau = self.dr.reaction[i]
-            g = s_j + tau * v_j - z[0][i] - 0.5 * (self.sc.length[i] + self.sc.length[j])
-            g = g - between[k]
-            g_est = g * np.exp(self.p.distance_error * self.w[0, i])
-            gap[k] = g_est
-            v_l[k] = v_j - self.p.speed_error * np.maximum(g_est, 0.0) * self.w[1, i]
-            a_l[k] = a_j
-        return gap, v_l, a_l
+    def set_reactions(self, reaction: np.ndarray) -> None:
+        """The drivers' reaction times [s] (``Drivers.reaction``), and a fresh history of
+        the last ``max(reaction) / dt + 2`` steps' s, v and a of every vehicle."""
+        self.dr = dataclasses.replace(self.dr, reaction=np.asarray(reaction, float))
+        # The reaction time in steps back, split into whole steps and a fraction.
+        back = self.dr.reaction / self.dt
+        self.back_i = np.floor(back).astype(np.int64)
+        self.back_f = back - self.back_i
+        #: the history, a ring: [field (s, v, a), slot, vehicle]; ``_head`` is now's slot
+        self._ring = np.zeros((3, int(self.back_i.max(initial=0)) + 2, self.sc.is_cav.size))
+        self._head, self._stored = -1, 0
+        #: the drivers' EIDM fields per (j-th vehicle ahead, driver) pair
+        self._pairs: tuple[np.ndarray, ...] | None = None
 
-    def _delayed_other(self, i: np.ndarray, j: np.ndarray, k: int) -> np.ndarray:
-        """Field k (0: s, 1: v, 2: a) of vehicles j as drivers i saw them, one reaction
-        time of i ago (linear between the stored steps; the oldest one before that)."""
-        h = len(self.history)
-        stack = self._stacks.get(k)
-        if stack is None:  # once a step and field: history[-1] is now, [-1 - m] m steps ago
-            stack = self._stacks[k] = np.stack([self.history[-1 - m][k] for m in range(h)])
-        i0 = np.minimum(self.back_i[i], h - 1)
-        i1 = np.minimum(self.back_i[i] + 1, h - 1)
-        f = self.back_f[i]
-        return (1 - f) * stack[i0, j] + f * stack[i1, j]
+    def _remember(self, z, u) -> None:
+        """Store this step's s, v and a of every vehicle in the history."""
+        self._head = (self._head + 1) % self._ring.shape[1]
+        self._stored = min(self._stored + 1, self._ring.shape[1])
+        self._ring[0, self._head], self._ring[1, self._head] = z[0], z[3]
+        self._ring[2, self._head] = u[0]
 
+    def _pair_fields(self, k: int) -> tuple[np.ndarray, ...]:
+        """The EIDM fields of driver i towards its j-th vehicle ahead, at j * n + i (j from
+        0): its own, with the standstill gap and the headway of j + 1 vehicles."""
+        if self._pairs is None or self._pairs[0].size != k * self.dr.a.size:
+            dr, n = self.dr, self.dr.a.size
+            row = np.tile(np.arange(n), k)
+            j = np.repeat(np.arange(1, k + 1), n)
+            self._pairs = tuple(np.ascontiguousarray(x, float) for x in (
+                dr.a[row], dr.b[row], j * dr.s0[row], j * dr.T[row], dr.v0[row]))
+        return self._pairs
     def _advance_errors(self) -> None:
         """One step of the Wiener processes of correlation time ``error_time``
         (stationary unit variance)."""
@@ -387,8 +418,7 @@ class HumanTraffic(TrafficModel):
 
     def decide(self, t, z, u, kappa):
         p = self.p
-        self.history.append((z[0].copy(), z[3].copy(), u[0].copy()))
-        self._stacks.clear()
+        self._remember(z, u)
         self._advance_errors()
         self._finish_lane_changes(t)
         e_app, w_app = self._apparent(z)
@@ -405,21 +435,20 @@ class HumanTraffic(TrafficModel):
         """The acceleration each driver wants [m/s^2]: EIDM on what it perceives of the
         ``anticipation`` nearest vehicles ahead in its band, the most critical of them
         (module docstring). Every (driver, j-th vehicle ahead) pair in one evaluation."""
-        sc, dr = self.sc, self.dr
+        sc = self.sc
         band_lo, band_hi = self._bands()
         ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, band_lo, band_hi,
                                           self.p.anticipation)
         k, n = ahead.shape
-        # The lengths of the vehicles between a driver and its j-th vehicle ahead.
-        passed = np.where(ahead >= 0, sc.length[np.maximum(ahead, 0)], 0.0)
-        between = np.zeros((k, n))
-        between[1:] = np.cumsum(passed, axis=0)[:-1]
-        row = np.tile(np.arange(n), k)
-        gap, v_l, a_l = self._perceived_leader(z, row, ahead.ravel(), between.ravel())
-        # The j-th vehicle ahead with j s0 and j T.
-        j = np.repeat(np.arange(1, k + 1), n)
-        dj = dataclasses.replace(dr.pick(row), s0=j * dr.s0[row], T=j * dr.T[row])
-        return np.min(eidm_acceleration(z[3][row], v_l, gap, a_l, dj).reshape(k, n), axis=0)
+        v, v_l, gap, a_l = np.empty(k * n), np.empty(k * n), np.empty(k * n), np.empty(k * n)
+        _perceive(ahead, np.ascontiguousarray(z[0]), np.ascontiguousarray(z[3]),
+                  np.asarray(sc.length, float), self.dr.reaction, self.back_i, self.back_f,
+                  self._ring, self._head, self._stored, self.w, self.p.distance_error,
+                  self.p.speed_error, v, v_l, gap, a_l)
+        a, b, s0, T, v0 = self._pair_fields(k)  # noqa: N806 (the model's names)
+        acc = eidm_into(v, v_l, gap, a_l, a, b, s0, T, v0, self.dr.delta, self.dr.c,
+                        np.empty(k * n))
+        return np.min(acc.reshape(k, n), axis=0)
 
     def _steer(self, t, z, kappa):
         y_ref = self.home.copy()

@@ -1,0 +1,90 @@
+"""The drivers' arithmetic as numpy expressions over arrays: the forms the compiled code
+in ``platoonlc.traffic`` replaced, kept here so that the tests can check the two give the
+same numbers to the bit."""
+
+from collections import deque
+
+import numpy as np
+
+from platoonlc.traffic.human import HumanTraffic
+
+
+def idm(v, v_lead, gap, p):
+    """IDM acceleration [m/s^2] (``gap`` inf: free road); ``p`` EIDMParams or Drivers."""
+    v, v_lead, gap = (np.asarray(x, dtype=float) for x in (v, v_lead, gap))
+    free = 1.0 - (v / p.v0) ** p.delta
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_star = p.s0 + np.maximum(0.0, v * p.T + v * (v - v_lead) / (2.0 * np.sqrt(p.a * p.b)))
+        interaction = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 1e-6)) ** 2, 0.0)
+    return p.a * (free - interaction)
+
+
+def cah(v, v_lead, gap, a_lead, p):
+    """Constant-acceleration-heuristic acceleration [m/s^2] (finite gaps)."""
+    v, v_lead = np.asarray(v, dtype=float), np.asarray(v_lead, dtype=float)
+    s = np.maximum(np.asarray(gap, dtype=float), 1e-6)
+    a_l = np.minimum(np.asarray(a_lead, dtype=float), p.a)
+    dv = v - v_lead
+    denom = v_lead**2 - 2.0 * s * a_l
+    first = v**2 * a_l / np.where(denom > 0, denom, 1.0)
+    second = a_l - np.where(dv > 0, dv**2, 0.0) / (2.0 * s)
+    return np.where((v_lead * dv <= -2.0 * s * a_l) & (denom > 0), first, second)
+
+
+def eidm(v, v_lead, gap, a_lead, p):
+    """EIDM acceleration [m/s^2]."""
+    v, v_lead, gap, a_lead = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (v, v_lead, gap, a_lead)))
+    finite = np.isfinite(gap)
+    vl_f = np.where(finite, v_lead, v)
+    a_idm = idm(v, vl_f, np.where(finite, gap, np.inf), p)
+    a_cah = cah(v, vl_f, np.where(finite, gap, 1.0), np.where(finite, a_lead, 0.0), p)
+    blended = (1.0 - p.c) * a_idm + p.c * (a_cah + p.b * np.tanh((a_idm - a_cah) / p.b))
+    return np.where(finite & (a_idm < a_cah), blended, a_idm)
+
+
+class NumpyPerception(HumanTraffic):
+    """HumanTraffic whose drivers perceive and evaluate EIDM by the numpy forms, on a
+    history of its own (a deque of the steps' s, v and a)."""
+
+    def set_reactions(self, reaction):
+        super().set_reactions(reaction)
+        self.history: deque = deque(maxlen=self._ring.shape[1])
+
+    def _remember(self, z, u):
+        super()._remember(z, u)
+        self.history.append((z[0].copy(), z[3].copy(), u[0].copy()))
+
+    def _delayed(self, i, j, k):
+        stack = np.stack([self.history[-1 - m][k] for m in range(len(self.history))])
+        i0 = np.minimum(self.back_i[i], len(self.history) - 1)
+        i1 = np.minimum(self.back_i[i] + 1, len(self.history) - 1)
+        f = self.back_f[i]
+        return (1 - f) * stack[i0, j] + f * stack[i1, j]
+
+    def _wanted(self, z, e_app, w_app):
+        from platoonlc.models import geometry
+        sc, dr = self.sc, self.dr
+        band_lo, band_hi = self._bands()
+        ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, band_lo, band_hi,
+                                          self.p.anticipation)
+        k, n = ahead.shape
+        passed = np.where(ahead >= 0, sc.length[np.maximum(ahead, 0)], 0.0)
+        between = np.zeros((k, n))
+        between[1:] = np.cumsum(passed, axis=0)[:-1]
+        row, lead, between = np.tile(np.arange(n), k), ahead.ravel(), between.ravel()
+        gap, v_l, a_l = np.full(row.size, np.inf), z[3][row], np.zeros(row.size)
+        q = np.nonzero(lead >= 0)[0]
+        i, j = row[q], lead[q]
+        s_j, v_j, a_j = (self._delayed(i, j, f) for f in range(3))
+        g = s_j + dr.reaction[i] * v_j - z[0][i] - 0.5 * (sc.length[i] + sc.length[j])
+        g = (g - between[q]) * np.exp(self.p.distance_error * self.w[0, i])
+        gap[q] = g
+        v_l[q] = v_j - self.p.speed_error * np.maximum(g, 0.0) * self.w[1, i]
+        a_l[q] = a_j
+        jj = np.repeat(np.arange(1, k + 1), n)
+
+        class _Pair:  # the drivers' fields per pair, with j s0 and j T
+            a, b, v0, delta, c = dr.a[row], dr.b[row], dr.v0[row], dr.delta, dr.c
+            s0, T = jj * dr.s0[row], jj * dr.T[row]  # noqa: N815
+        return np.min(eidm(z[3][row], v_l, gap, a_l, _Pair).reshape(k, n), axis=0)
