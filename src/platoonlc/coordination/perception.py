@@ -6,9 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from statistics import NormalDist
 
+import numba
 import numpy as np
 
-from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.road import Road
 from platoonlc.traffic.prediction import predict_npc
 
@@ -96,8 +96,80 @@ def d_safe(d_gap: float, length_i: float, length_j) -> np.ndarray:
 
 def occupies(pred: Predictions, rows: np.ndarray, width: np.ndarray, band) -> np.ndarray:
     """True for rows whose predicted footprint overlaps ``band`` at some stage."""
-    lo, hi = band
-    return np.any(lateral_overlap(pred.e_y[rows], width[rows, None], lo, hi), axis=1)
+    rows = np.asarray(rows, np.int64)
+    out = np.empty(rows.size, np.bool_)
+    _occupies(pred.e_y, rows, np.asarray(width, float), float(band[0]), float(band[1]), out)
+    return out
+
+
+# The bounds below are built several times a step for every CAV, from (vehicles x stages)
+# arrays. As numpy expressions they cost 40-70 us a call, most of it the calls; compiled
+# (numba, cached on disk) with numpy's operations in numpy's order, the same numbers to
+# the bit (tests/coordination/test_perception.py holds the numpy forms and compares).
+
+
+@numba.njit(cache=True)
+def _occupies(e_y, rows, width, lo, hi, out):
+    """out[r]: some stage of ``e_y[rows[r]]`` overlaps [lo, hi] with ``width``."""
+    for r in range(rows.size):
+        i = rows[r]
+        half = 0.5 * width[i]
+        out[r] = False
+        for k in range(e_y.shape[1]):
+            if e_y[i, k] + half > lo and e_y[i, k] - half < hi:
+                out[r] = True
+                break
+
+
+@numba.njit(cache=True)
+def _front(me, rows, s, v, length, pred_s, pred_v, margin, d_gap, brake, mode, out):
+    """:func:`front_bound` into ``out`` (filled with inf by the caller). ``margin``: the
+    s_margin array, or a 0 x 0 one for none; ``brake`` per vehicle (a scalar repeated);
+    ``mode`` 0: no brake, 1: stopping at entries 0 and N, 2: and at every stage."""
+    stages = out.size
+    for r in range(rows.size):
+        j = rows[r]
+        if not (s[j] > s[me] and j != me):
+            continue
+        ds = d_gap + 0.5 * (length[me] + length[j])
+        for k in range(stages):
+            b = pred_s[j, k] - ds
+            if margin.shape[0]:
+                b = b - margin[j, k]
+            if mode == 2 or (mode == 1 and k == stages - 1):
+                b = b + pred_v[j, k] * pred_v[j, k] / (2.0 * brake[j])
+            if b < out[k]:
+                out[k] = b
+    if mode == 0:
+        return
+    first = np.inf
+    for r in range(rows.size):
+        j = rows[r]
+        if s[j] > s[me] and j != me:
+            ds = d_gap + 0.5 * (length[me] + length[j])
+            b = s[j] + v[j] * v[j] / (2.0 * brake[j]) - ds
+            if b < first:
+                first = b
+    out[0] = first
+
+
+@numba.njit(cache=True)
+def _rear(me, rows, s, length, pred_s, margin, d_gap, out):
+    """:func:`rear_bound` into ``out`` (filled with -inf by the caller)."""
+    for r in range(rows.size):
+        j = rows[r]
+        if not (s[j] <= s[me] and j != me):
+            continue
+        ds = d_gap + 0.5 * (length[me] + length[j])
+        for k in range(out.size):
+            b = pred_s[j, k] + ds
+            if margin.shape[0]:
+                b = b + margin[j, k]
+            if b > out[k]:
+                out[k] = b
+
+
+_NO_MARGIN = np.zeros((0, 0))
 
 
 def _ahead(me: int, rows: np.ndarray, snap: Snapshot) -> np.ndarray:
@@ -124,38 +196,23 @@ def front_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
     worst-case braking (the RSS rows). With ``every_stage`` every entry credits the
     leaders' predicted states so (the RSS rows of every stage).
     """
-    ahead = _ahead(me, rows, snap)
-    if ahead.size == 0:
-        return np.full(pred.s.shape[1], np.inf)
-    ds = d_safe(d_gap, snap.length[me], snap.length[ahead])
-    bound = pred.s[ahead] - ds[:, None]
-    if pred.s_margin is not None:
-        bound = bound - pred.s_margin[ahead]
-    if brake is None:
-        return np.min(bound, axis=0)
-    b = np.asarray(brake, float)
-    b = b[ahead] if b.ndim else b
-    if every_stage:
-        b_col = b[:, None] if b.ndim else b
-        out = np.min(bound + pred.v[ahead] ** 2 / (2.0 * b_col), axis=0)
-    else:
-        out = np.min(bound, axis=0)
-        out[-1] = np.min(bound[:, -1] + pred.v[ahead, -1] ** 2 / (2.0 * b))
-    out[0] = np.min(snap.s[ahead] + snap.v[ahead] ** 2 / (2.0 * b) - ds)
+    out = np.full(pred.s.shape[1], np.inf)
+    margin = _NO_MARGIN if pred.s_margin is None else pred.s_margin
+    mode = 0 if brake is None else 2 if every_stage else 1
+    b = np.broadcast_to(np.asarray(0.0 if brake is None else brake, float), snap.s.shape)
+    _front(int(me), np.asarray(rows, np.int64), snap.s, snap.v, snap.length, pred.s, pred.v,
+           margin, float(d_gap), np.ascontiguousarray(b), mode, out)
     return out
 
 
 def rear_bound(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
                d_gap: float) -> np.ndarray:
     """Lower bound on s_k, max_j E[s_j,k] + d_safe, over ``rows`` behind ``me``; -inf if none."""
-    behind = _behind(me, rows, snap)
-    if behind.size == 0:
-        return np.full(pred.s.shape[1], -np.inf)
-    ds = d_safe(d_gap, snap.length[me], snap.length[behind])
-    rows = pred.s[behind] + ds[:, None]
-    if pred.s_margin is not None:
-        rows = rows + pred.s_margin[behind]
-    return np.max(rows, axis=0)
+    out = np.full(pred.s.shape[1], -np.inf)
+    margin = _NO_MARGIN if pred.s_margin is None else pred.s_margin
+    _rear(int(me), np.asarray(rows, np.int64), snap.s, snap.length, pred.s, margin,
+          float(d_gap), out)
+    return out
 
 
 def rear_required_decel(me: int, rows: np.ndarray, snap: Snapshot, pred: Predictions,
