@@ -293,3 +293,32 @@ def test_a_lane_change_behind_a_9_ms2_driver_brakes_in_time():
         faults=FaultParams(hard_brake_events=1))).summary
     assert s.faults["hard_brakes"][0][0] == pytest.approx(16.97)
     assert s.collisions == 0 and s.aeb_steps > 0
+
+
+def test_the_compiled_emergency_layer_decides_as_the_numpy_form_to_the_bit():
+    # The built-in scene's facilitator run, whose followers brake at the layer's limit
+    # (docs/results.md) while the facilitator changes lanes (the lane sets, their fresh
+    # entries and the RSS rule), once with the compiled layer and once with its numpy form:
+    # the same inputs to the bit.
+    from platoonlc.simulation.simulator import Simulation
+    from tests.simulation.numpy_safety import NumpyEmergencyLayer
+
+    cfg = preset_config()
+    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=9.0))
+    assert cfg.aeb.enabled and cfg.planner.rss
+
+    def run(numpy_form: bool):
+        sim = Simulation(builtin_scene(), "facilitator", cfg)
+        if numpy_form:
+            lay = sim.safety
+            sim.safety = NumpyEmergencyLayer(lay.params, lay.rows, lay.width, lay.length,
+                                             lay.lanes, lay.lane_width, lay.tl_offset,
+                                             lay.a_min, lay.rss_rule)
+        while not sim.done:
+            sim.step()
+        return sim.result()
+
+    compiled, numpy_form = run(False), run(True)
+    assert compiled.summary.aeb_steps > 0
+    assert compiled.summary.aeb_steps == numpy_form.summary.aeb_steps
+    assert compiled.cav_inputs.tobytes() == numpy_form.cav_inputs.tobytes()

@@ -6,6 +6,7 @@ rotated by e_psi. Collision checks use the separating-axis test on those rectang
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numba
@@ -141,11 +142,16 @@ def leaders_ahead(s, e_y, width, length, band_lo, band_hi, k):
     return _ahead_of(_arrays(n, s, e_y, width, length, band_lo, band_hi), np.arange(n), k)
 
 
+@numba.njit(cache=True)
 def turned_extent(psi, length, width):
     """(along s, across) [m]: the sides of the axis-aligned box around each footprint
-    turned by its heading ``psi`` [rad]."""
-    c, si = np.abs(np.cos(psi)), np.abs(np.sin(psi))
-    return c * length + si * width, si * length + c * width
+    turned by its heading ``psi`` [rad] (arrays over vehicles; compiled, numpy's numbers)."""
+    along, across = np.empty(psi.size), np.empty(psi.size)
+    for i in range(psi.size):
+        c, si = abs(math.cos(psi[i])), abs(math.sin(psi[i]))
+        along[i] = c * length[i] + si * width[i]
+        across[i] = si * length[i] + c * width[i]
+    return along, across
 
 
 def turned_leaders(s, e_y, psi, width, length, rows=None):

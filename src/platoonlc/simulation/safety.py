@@ -10,22 +10,15 @@ is about to be hit, and keeps braking while it is still closing in.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from platoonlc.config import EmergencyBrakeParams
 from platoonlc.models import geometry
-from platoonlc.models.geometry import leaders, on_rows, time_to_collision, turned_extent
+from platoonlc.models.geometry import on_rows
 from platoonlc.models.vehicle import rss_stopping_distance
-
-
-def rss_violated(gap: np.ndarray, v_f: np.ndarray, a_f: np.ndarray, v_l: np.ndarray,
-                 response: float, brake_own: float, brake_lead: np.ndarray) -> np.ndarray:
-    """True where a bumper gap [m] is below the RSS safe distance (Shalev-Shwartz, Shammah
-    and Shashua 2017): the rear car, at v_f [m/s] and accelerating at a_f [m/s^2] for the
-    response time [s], then braking at brake_own [m/s^2], could not stop behind a leader at
-    v_l braking at brake_lead [m/s^2] from now."""
-    own = rss_stopping_distance(v_f, a_f, response, brake_own)
-    return gap < own - v_l ** 2 / (2.0 * brake_lead)
 
 
 def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndarray,
@@ -46,18 +39,88 @@ def lane_leaders(s: np.ndarray, e_y: np.ndarray, psi: np.ndarray, width: np.ndar
     vehicles the lane does not concern have none), and per CAV whether the lane concerns
     it.
     """
-    _, across = turned_extent(psi, length, width)
+    m = np.size(rows)
+    lead_r, gap_r, concerned = np.empty(m, np.int64), np.empty(m), np.empty(m, np.bool_)
+    s, e_y, psi, width, length = geometry._arrays(np.size(s), s, e_y, psi, width, length)
+    across = geometry.turned_extent(psi, length, width)[1]
+    _lane_leaders(s, e_y, psi, width, length, np.asarray(rows, np.int64), float(lane),
+                  float(lane_width), np.asarray(changing_into, np.bool_), across, lead_r, gap_r,
+                  concerned)
+    lead, gap = on_rows(s.size, rows, lead_r, gap_r)
+    return lead, gap, concerned
+
+
+# The emergency layer runs every step for every CAV, on a handful of numbers per CAV. As
+# numpy expressions over the CAVs it cost about 540 us a step, nearly all of it the calls;
+# compiled (numba, cached on disk) with numpy's operations in numpy's order, the same
+# numbers to the bit (tests/simulation/test_faults.py runs a closed loop through the numpy
+# form, tests/simulation/numpy_safety.py, and compares).
+
+
+@numba.njit(cache=True)
+def _lane_leaders(s, e_y, psi, width, length, rows, lane, lane_width, changing_into, across,
+                  lead, gap, concerned):
+    """:func:`lane_leaders` per CAV of ``rows`` into ``lead``, ``gap``, ``concerned``
+    (``across``: every body's turned lateral extent [m])."""
     lo, hi = lane - 0.5 * lane_width, lane + 0.5 * lane_width
-    reaches = (e_y - 0.5 * across < hi) & (e_y + 0.5 * across > lo)
-    # A body that still reaches into a lane its centre has left and that it is heading away
-    # from (the end of a lane change) is not concerned with it: the car ahead there is
-    # beside it, laterally ever further. A car whose centre is in the lane always is.
-    leaving = (np.abs(e_y - lane) > 0.5 * lane_width) & ((e_y - lane) * np.sin(psi) > 0)
-    concerned = np.zeros(s.size, bool)
-    concerned[rows] = (reaches[rows] & ~leaving[rows]) | np.asarray(changing_into, bool)
-    band_lo, band_hi = np.full(s.size, lo), np.full(s.size, hi)
-    lead, gap = on_rows(s.size, rows, *leaders(s, e_y, width, length, band_lo, band_hi, rows))
-    return np.where(concerned, lead, -1), np.where(concerned, gap, np.inf), concerned[rows]
+    n, m = s.size, rows.size
+    idx, g = np.full((1, m), -1, np.int64), np.full((1, m), np.inf)
+    geometry._ahead_kernel(s, e_y, width, length, np.full(n, lo), np.full(n, hi), rows, 1,
+                           idx, g)
+    for q in range(m):
+        i = rows[q]
+        reaches = e_y[i] - 0.5 * across[i] < hi and e_y[i] + 0.5 * across[i] > lo
+        leaving = (abs(e_y[i] - lane) > 0.5 * lane_width
+                   and (e_y[i] - lane) * math.sin(psi[i]) > 0)
+        concerned[q] = (reaches and not leaving) or changing_into[q]
+        lead[q] = idx[0, q] if concerned[q] else -1
+        gap[q] = g[0, q] if concerned[q] else np.inf
+
+
+@numba.njit(cache=True)
+def _turned(s, e_y, psi, width, length, rows, lead, gap):
+    """:func:`~platoonlc.models.geometry.turned_leaders` per CAV of ``rows``."""
+    along, across = geometry.turned_extent(psi, length, width)
+    idx, g = np.full((1, rows.size), -1, np.int64), np.full((1, rows.size), np.inf)
+    geometry._ahead_kernel(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across,
+                           rows, 1, idx, g)
+    lead[:], gap[:] = idx[0], g[0]
+    return across
+
+
+@numba.njit(cache=True)
+def _braking(lead, gap, rows, v, a, active, ttc_s, a_min, rss, own, brake_lead, rss_was_ok,
+             rss_known, fresh, on, ok_now):
+    """:func:`emergency_braking` per CAV q of ``rows``, whose leader is ``lead[q]`` (-1:
+    none) at the gap ``gap[q]``, into ``on`` and ``ok_now``. With ``rss``, ``own[q]`` is
+    the CAV's RSS stopping distance [m] (:func:`rss_stopping_distance` at the commanded
+    acceleration) and the rule is violated where the gap is below it less the leader's
+    stopping distance at ``brake_lead``; ``rss_known``: whether ``rss_was_ok`` holds the
+    last step's (else the first step's rule applies)."""
+    for q in range(rows.size):
+        i, ld = rows[q], lead[q]
+        has = ld >= 0
+        j = ld if has else i
+        v_f, v_l, g = v[i], v[j], gap[q]
+        closing = v_f - v_l
+        ttc = g / closing if closing > 0 else np.inf  # geometry.time_to_collision
+        if g <= 0:
+            ttc = 0.0
+        b_l = -a[j] if (-a[j] >= 0.0 or a[j] != a[j]) else 0.0
+        leader_stops = v_l * v_l / (2.0 * b_l) if b_l > 0 else np.inf
+        room = g + leader_stops
+        need = v_f * v_f / (2.0 * room) if room > 0 else np.inf
+        trigger = ttc < ttc_s or need > -a_min
+        hold = closing > 0
+        if rss:
+            unsafe = has and g < own[q] - v_l * v_l / (2.0 * brake_lead[j])
+            was_ok = rss_was_ok[q] if rss_known else not unsafe
+            if fresh[q]:
+                was_ok = not unsafe
+            trigger = trigger or (unsafe and was_ok)
+            hold = hold or unsafe
+            ok_now[q] = not unsafe
+        on[q] = has and (trigger or (active[q] and hold))
 
 
 def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
@@ -76,7 +139,9 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
       assumes away: it takes b_l <= -a_min),
 
     * with ``rss = (response, brake_own, brake_lead)`` (brake_lead [m/s^2] per vehicle),
-      the gap has just fallen below the RSS safe distance (:func:`rss_violated`; it was
+      the gap has just fallen below the RSS safe distance (Shalev-Shwartz, Shammah and
+      Shashua 2017: the CAV, accelerating at ``a_cmd`` for the response time and then
+      braking at brake_own, could not stop behind its leader braking at brake_lead; it was
       not below it in the previous step, ``rss_was_ok``): an event broke the rule, and the
       car brakes at its emergency capability, RSS's proper response. (A gap that starts
       below it, as a scene may, is the planner's to restore at its comfort limits,)
@@ -107,32 +172,28 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
     """
     if not params.enabled:
         return np.zeros(rows.size, bool), None
-    ld = lead[rows]
-    has = ld >= 0
-    j = np.where(has, ld, rows)
-    v_f, v_l, g = v[rows], v[j], gap[rows]
-    closing = v_f - v_l
-    ttc = time_to_collision(g, closing)
-    b_l = np.maximum(-a[j], 0.0)
-    leader_stops = np.where(b_l > 0, v_l ** 2 / (2.0 * np.where(b_l > 0, b_l, 1.0)), np.inf)
-    room = g + leader_stops
-    need = np.where(room > 0, v_f ** 2 / (2.0 * np.where(room > 0, room, 1.0)), np.inf)
-    trigger = (ttc < params.ttc_s) | (need > -a_min)
-    hold = closing > 0
-    ok_now = None
-    if rss is not None:
-        response, brake_own, brake_lead = rss
-        a_own = a[rows] if a_cmd is None else a_cmd
-        unsafe = has & rss_violated(g, v_f, a_own, v_l, response, brake_own,
-                                    np.asarray(brake_lead, float)[j])
-        # At the first step a gap below the RSS distance is the scene's, not an event's.
-        was_ok = ~unsafe if rss_was_ok is None else rss_was_ok
-        if fresh is not None:
-            was_ok = np.where(fresh, ~unsafe, was_ok)
-        trigger |= unsafe & was_ok
-        hold |= unsafe
-        ok_now = ~unsafe
-    return has & (trigger | (active & hold)), ok_now
+    rows = np.asarray(rows, np.int64)
+    m = rows.size
+    v, a = geometry._arrays(np.size(v), v, a)
+    own, brake_lead = _rss_terms(rss, v[rows], a[rows] if a_cmd is None else a_cmd, v.size)
+    on, ok_now = np.empty(m, np.bool_), np.empty(m, np.bool_)
+    none = np.zeros(m, np.bool_)
+    _braking(np.asarray(lead, np.int64)[rows], np.asarray(gap, float)[rows], rows, v, a,
+             np.asarray(active, np.bool_), float(params.ttc_s), float(a_min), rss is not None,
+             own, brake_lead, none if rss_was_ok is None else np.asarray(rss_was_ok, np.bool_),
+             rss_was_ok is not None, none if fresh is None else np.asarray(fresh, np.bool_),
+             on, ok_now)
+    return on, (ok_now if rss is not None else None)
+
+
+def _rss_terms(rss: tuple | None, v_f: np.ndarray, a_own, n: int):
+    """(each CAV's RSS stopping distance at its commanded acceleration [m], each
+    vehicle's worst braking [m/s^2]) of the rule ``rss``; placeholders without one."""
+    if rss is None:
+        return np.zeros(v_f.size), np.ones(n)
+    response, brake_own, brake_lead = rss
+    own = rss_stopping_distance(v_f, np.asarray(a_own, float), response, brake_own)
+    return own, np.ascontiguousarray(np.broadcast_to(np.asarray(brake_lead, float), (n,)))
 
 
 class EmergencyLayer:
@@ -161,8 +222,8 @@ class EmergencyLayer:
     def __init__(self, params: EmergencyBrakeParams, rows: np.ndarray, width: np.ndarray,
                  length: np.ndarray, lanes: tuple[float, ...], lane_width: float,
                  tl_offset: float, a_min: float, rss_rule: tuple | None):
-        self.params, self.rows = params, rows
-        self.width, self.length = width, length
+        self.params, self.rows = params, np.asarray(rows, np.int64)
+        self.width, self.length = geometry._arrays(np.size(width), width, length)
         self.lanes, self.lane_width, self.tl_offset = lanes, lane_width, tl_offset
         self.a_min, self.rss_rule = a_min, rss_rule
         self.on = np.zeros(rows.size, bool)
@@ -187,24 +248,31 @@ class EmergencyLayer:
         p, rows = self.params, self.rows
         if not p.enabled:
             return self.on
-        width, length = self.width, self.length
-        turned_lead, turned_gap = on_rows(z.shape[1], rows, *geometry.turned_leaders(
-            z[0], z[1], z[2], width, length, rows))
-        sets: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = [
-            (turned_lead, turned_gap, None)]
-        sets += [lane_leaders(z[0], z[1], z[2], width, length, rows, lane,
-                              self.lane_width, changing & (lane == self.tl_offset))
-                 for lane in self.lanes]
-        was_on, on = self.on, np.zeros(rows.size, bool)
-        for k, (lead, gap, concerned) in enumerate(sets):
+        m, n_lanes = rows.size, len(self.lanes)
+        s, e_y, psi, v = (np.ascontiguousarray(z[i]) for i in range(4))
+        a_prev, a_cmd = np.ascontiguousarray(u[0]), u_new[0, rows]
+        lead, gap = np.empty((1 + n_lanes, m), np.int64), np.empty((1 + n_lanes, m))
+        concerned = np.empty((n_lanes, m), np.bool_)
+        across = _turned(s, e_y, psi, self.width, self.length, rows, lead[0], gap[0])
+        for k, lane in enumerate(self.lanes):
+            _lane_leaders(s, e_y, psi, self.width, self.length, rows, float(lane),
+                          float(self.lane_width), changing & (lane == self.tl_offset), across,
+                          lead[1 + k], gap[1 + k], concerned[k])
+        own, brake_lead = _rss_terms(self.rss_rule, v[rows], a_cmd, v.size)
+        was_on, on = self.on, np.zeros(m, bool)
+        on_k, ok_now = np.empty(m, np.bool_), np.empty(m, np.bool_)
+        for k in range(1 + n_lanes):
             # A lane the CAV has just begun to enter: the gap to the vehicle ahead there is
             # not an event's (a vehicle cutting in later is one).
-            fresh = None if concerned is None else concerned & ~self.concerned[k]
-            on_k, self.rss_ok[k] = emergency_braking(
-                was_on, rows, lead, gap, z[3], u[0], self.a_min, p, self.rss_rule,
-                self.rss_ok[k], u_new[0, rows], fresh)
-            if concerned is not None:
-                self.concerned[k] = concerned
+            fresh = (concerned[k - 1] & ~self.concerned[k] if k else np.zeros(m, np.bool_))
+            known = self.rss_ok[k] is not None
+            _braking(lead[k], gap[k], rows, v, a_prev, was_on, float(p.ttc_s),
+                     float(self.a_min), self.rss_rule is not None, own, brake_lead,
+                     self.rss_ok[k] if known else on_k, known, fresh, on_k, ok_now)
+            if self.rss_rule is not None:
+                self.rss_ok[k] = ok_now.copy()
+            if k:
+                self.concerned[k] = concerned[k - 1]
             on |= on_k
         self.on = on
         # The brakes build up and release at the actuator's jerk.
