@@ -317,11 +317,11 @@ class RequestBuilder:
         occupants = self.tl_occupants(a, snap, pred, lc_group or set())
         tl_lb, tl_ub = self._tl_corridor(r, occupants, snap, pred)
         lb, ub = tl_lb[1:], tl_ub[1:]
-        if np.any(lb > ub):
+        if (lb > ub).any():
             return False
         s0, v0 = snap.s[r], snap.v[r]
         veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
         t = self.cfg.planner.dt * np.arange(1, self.n + 1)
         s_hi = s0 + v0 * t + 0.5 * veh.a_max * t**2
         s_lo = s0 + np.maximum(v0 * t + 0.5 * veh.a_min * t**2, 0.0)
-        return bool(np.all(s_hi >= lb) and np.all(s_lo <= ub))
+        return bool((s_hi >= lb).all() and (s_lo <= ub).all())

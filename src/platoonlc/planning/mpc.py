@@ -409,7 +409,7 @@ class MPCPlanner:
                 lbx[xi[1:, 0]] = req.tl_lb[1:] - s0
             if req.tl_ub is not None:
                 ubx[xi[1:, 0]] = req.tl_ub[1:] - s0
-        if np.any(lbx > ubx):
+        if (lbx > ubx).any():
             return self._failure("infeasible_bounds")
         if req.mode is not Mode.LK and req.s_ref is not None:
             q_d, s_ref = self.pp.q_d, np.asarray(req.s_ref, float) - s0
@@ -445,8 +445,8 @@ class MPCPlanner:
                 return w
 
             retry = turn_back
-            if (np.any(w0[lat] < lbx[lat] - FUNNEL_TOL)
-                    or np.any(w0[lat] > ubx[lat] + FUNNEL_TOL)):
+            if ((w0[lat] < lbx[lat] - FUNNEL_TOL).any()
+                    or (w0[lat] > ubx[lat] + FUNNEL_TOL).any()):
                 w0, retry = turn_back(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,

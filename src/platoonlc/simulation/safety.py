@@ -186,14 +186,18 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
     return on, (ok_now if rss is not None else None)
 
 
-def _rss_terms(rss: tuple | None, v_f: np.ndarray, a_own, n: int):
-    """(each CAV's RSS stopping distance at its commanded acceleration [m], each
-    vehicle's worst braking [m/s^2]) of the rule ``rss``; placeholders without one."""
+def _rss_terms(rss: tuple | None, v_f: np.ndarray, a_own, n: int,
+               brake_lead: np.ndarray | None = None):
+    """(each CAV's RSS stopping distance at its commanded acceleration [m], each of the
+    ``n`` vehicles' worst braking [m/s^2], ``brake_lead`` where given) of the rule
+    ``rss``; placeholders without one."""
     if rss is None:
         return np.zeros(v_f.size), np.ones(n)
-    response, brake_own, brake_lead = rss
+    response, brake_own, lead = rss
     own = rss_stopping_distance(v_f, np.asarray(a_own, float), response, brake_own)
-    return own, np.ascontiguousarray(np.broadcast_to(np.asarray(brake_lead, float), (n,)))
+    if brake_lead is None:
+        brake_lead = np.ascontiguousarray(np.broadcast_to(np.asarray(lead, float), (n,)))
+    return own, brake_lead
 
 
 class EmergencyLayer:
@@ -226,6 +230,8 @@ class EmergencyLayer:
         self.width, self.length = geometry._arrays(np.size(width), width, length)
         self.lanes, self.lane_width, self.tl_offset = lanes, lane_width, tl_offset
         self.a_min, self.rss_rule = a_min, rss_rule
+        #: each vehicle's worst braking of the RSS rule, as the compiled decision takes it
+        self._brake_lead = _rss_terms(rss_rule, np.zeros(0), np.zeros(0), self.width.size)[1]
         self.on = np.zeros(rows.size, bool)
         self.steps = 0
         # per leader set and CAV: whether it kept the RSS distance in the last step
@@ -258,7 +264,7 @@ class EmergencyLayer:
             _lane_leaders(s, e_y, psi, self.width, self.length, rows, float(lane),
                           float(self.lane_width), changing & (lane == self.tl_offset), across,
                           lead[1 + k], gap[1 + k], concerned[k])
-        own, brake_lead = _rss_terms(self.rss_rule, v[rows], a_cmd, v.size)
+        own, brake_lead = _rss_terms(self.rss_rule, v[rows], a_cmd, v.size, self._brake_lead)
         was_on, on = self.on, np.zeros(m, bool)
         on_k, ok_now = np.empty(m, np.bool_), np.empty(m, np.bool_)
         for k in range(1 + n_lanes):

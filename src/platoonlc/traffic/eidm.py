@@ -157,8 +157,11 @@ def eidm_into(v, v_lead, gap, a_lead, a, b, s0, T, v0, delta: float,  # noqa: N8
 
 
 def _flat(shape, *xs) -> list[np.ndarray]:
-    """Each of ``xs`` broadcast to ``shape``, as a contiguous flat float array."""
-    return [np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape)).ravel()
+    """Each of ``xs`` broadcast to ``shape``, as a contiguous flat float array (an array
+    that is one already is taken as it is)."""
+    return [x.reshape(-1) if (isinstance(x, np.ndarray) and x.dtype == np.float64
+                              and x.shape == shape and x.flags.c_contiguous)
+            else np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), shape)).ravel()
             for x in xs]
 
 
