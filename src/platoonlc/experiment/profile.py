@@ -8,7 +8,8 @@ cumulative time of each part of the loop, as a tree (a part's time includes its 
   solves, within those the backend (the QPs, the CasADi function evaluations, the merit
   evaluations of the line search), and beside them the request building (bounds, funnels
   and rollouts) and the perception (predictions of everyone);
-* the traffic and the physics of the simulator (EIDM, leaders, integration, collisions);
+* the traffic (the drivers' decisions), the CAVs' emergency layer and the physics of the
+  simulator (the plant's integration, the collision check);
 * logging (the per-step log and the final frame) and the run's metrics.
 
 Every later speed-up is judged against this in the same run (the machines are shared and
@@ -35,10 +36,10 @@ def _parts():
     """The parts of a run: (label, depth in the tree, functions); a part's time is the
     cumulative time of its functions."""
     from platoonlc.coordination import coordinator, perception, requests
-    from platoonlc.models import geometry
+    from platoonlc.models import plant
     from platoonlc.planning import backends, hpipm, mpc
-    from platoonlc.simulation import comfort, metrics, runlog, simulator
-    from platoonlc.traffic import eidm
+    from platoonlc.simulation import collisions, comfort, metrics, runlog, safety, simulator
+    from platoonlc.traffic import human, model
 
     rti, ipopt = backends.RTIBackend, backends.IpoptBackend
     return (
@@ -53,8 +54,11 @@ def _parts():
         ("funnels and rollouts", 3, [mpc.MPCPlanner._funnel]),
         ("request building", 2, [requests.RequestBuilder.request]),
         ("perception (predictions)", 2, [perception.predict_all]),
-        ("traffic: EIDM", 1, [eidm.eidm_acceleration]),
-        ("physics: leaders and collisions", 1, [geometry.leaders, geometry.collisions]),
+        ("traffic: the drivers' decisions", 1, [human.HumanTraffic.decide,
+                                                 model.IdealisedTraffic.decide]),
+        ("emergency layer", 1, [safety.EmergencyLayer.act]),
+        ("physics: plant and collisions", 1, [plant.VehicleMotion.step,
+                                              collisions.CollisionMonitor.check]),
         ("logging", 1, [runlog._log_step, runlog._log_frame]),
         ("metrics", 1, [metrics.summarise, comfort.comfort_stats]),
     )
