@@ -280,8 +280,14 @@ class EmergencyLayer:
             if k:
                 self.concerned[k] = concerned[k - 1]
             on |= on_k
+        return self._apply(on, u, u_new, beyond, dt)
+
+    def _apply(self, on: np.ndarray, u: np.ndarray, u_new: np.ndarray, beyond: np.ndarray,
+               dt: float) -> np.ndarray:
+        """Make ``on`` (per CAV) this step's braking: the brakes build up, and those of the
+        CAVs ``beyond`` that no longer brake release, at the actuator's jerk."""
+        p, rows = self.params, self.rows
         self.on = on
-        # The brakes build up and release at the actuator's jerk.
         braking = rows[on]
         u_new[0, braking] = np.maximum(-p.decel, u[0, braking] - p.jerk * dt)
         release = np.setdiff1d(beyond, braking)
