@@ -90,3 +90,14 @@ def test_the_chance_margin_is_z_times_the_predicted_spread_and_tightens_the_rows
                                front_bound(0, rows, snap, mean, 2.0) - z * std)
     np.testing.assert_allclose(rear_bound(0, rows, snap, risky, 2.0),
                                rear_bound(0, rows, snap, mean, 2.0) + z * std)
+
+
+def test_the_compiled_mean_gives_the_numpy_expressions_numbers_to_the_bit():
+    rng = np.random.default_rng(5)
+    s0, e_y, v0 = rng.uniform(0, 500, 300), rng.uniform(-4, 4, 300), rng.uniform(0, 35, 300)
+    k = np.arange(81, dtype=float)
+    for kappa in (0.0, 1e-3, -2e-3):
+        scale = 1.0 / (1.0 - e_y[:, None] * kappa)
+        numpy_form = s0[:, None] + 0.1 * v0[:, None] * scale * k
+        assert predict_npc(s0, e_y, v0, kappa, 0.1, 80, 0.2).s_mean.tobytes() == \
+            numpy_form.tobytes()

@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from platoonlc.models.road import Road
-from platoonlc.traffic.prediction import predict_npc
+from platoonlc.traffic.prediction import predict_npc, s_mean_into
 
 
 @dataclass(frozen=True)
@@ -75,11 +75,12 @@ def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
             ahead = snap.e_y[moving, None] + v_lat[moving, None] * k
             pe[moving] = np.clip(ahead, np.minimum(lo, snap.e_y[moving, None]),
                                  np.maximum(hi, snap.e_y[moving, None]))
-    npc_pred = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt, n,
-                           sigma2)
-    ps[npc] = npc_pred.s_mean
+    s_mean_into(np.flatnonzero(npc), snap.s, snap.e_y, snap.v, float(road.curvature),
+                float(dt), ps)
     margin = None
     if risk > 0:
+        npc_pred = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt,
+                               n, sigma2)
         margin = np.zeros_like(ps)
         margin[npc] = NormalDist().inv_cdf(1.0 - risk) * np.sqrt(npc_pred.s_var)
     pv = np.repeat(snap.v[:, None], n + 1, axis=1)

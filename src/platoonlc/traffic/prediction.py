@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -36,6 +37,18 @@ class NPCPrediction:
     v_var: np.ndarray
 
 
+@numba.njit(cache=True)
+def s_mean_into(rows, s0, e_y, v0, kappa, dt, out):
+    """E[s_k] of eq. (3), k = 0 .. out.shape[1] - 1, of the NPCs ``rows`` into those rows
+    of ``out`` [m]: s_0 + dt v_0 k / (1 - e_y kappa) (compiled, with the numbers of the
+    numpy expression ``s0 + dt * v0 * scale * k``)."""
+    for r in range(rows.size):
+        i = rows[r]
+        c = dt * v0[i] * (1.0 / (1.0 - e_y[i] * kappa))
+        for k in range(out.shape[1]):
+            out[i, k] = s0[i] + c * float(k)
+
+
 def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> NPCPrediction:
     """Mean and variance of eq. (3) over ``n`` steps of ``dt`` [s].
 
@@ -50,7 +63,13 @@ def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> 
     k = np.arange(n + 1, dtype=float)
     s0, e_y, v0 = (np.asarray(x, float)[..., None] for x in (s0, e_y, v0))
     scale = 1.0 / (1.0 - e_y * kappa)
-    s_mean = s0 + dt * v0 * scale * k
+    s_mean: np.ndarray = np.empty(
+        np.broadcast_shapes(s0.shape, e_y.shape, v0.shape)[:-1] + (n + 1,))
+    flat = (np.ascontiguousarray(np.broadcast_to(x[..., 0], s_mean.shape[:-1])).ravel()
+            for x in (s0, e_y, v0))
+    s0_f, e_y_f, v0_f = flat
+    s_mean_into(np.arange(s0_f.size), s0_f, e_y_f, v0_f, float(kappa), float(dt),
+                s_mean.reshape(-1, n + 1))
     v_mean = v0 + 0.0 * k
     v_var = k * dt**2 * sigma2 + 0.0 * v0
     s_var = dt**4 * sigma2 * (k - 1.0) * k * (2.0 * k - 1.0) / 6.0 * scale**2
