@@ -177,6 +177,7 @@ def idm_acceleration(v, v_lead, gap, params: DriverParams):
 
 @numba.njit(cache=True)
 def _idm_all(v, v_lead, gap, a, b, s0, T, v0, delta, out):  # noqa: N803
+    """:func:`_idm` of every element into ``out``."""
     for i in range(out.size):
         out[i] = _idm(v[i], v_lead[i], gap[i], a[i], b[i], s0[i], T[i], v0[i], delta)
 
