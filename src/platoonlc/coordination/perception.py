@@ -128,6 +128,7 @@ def _front(me, rows, s, v, length, pred_s, pred_v, margin, d_gap, brake, mode, o
     s_margin array, or a 0 x 0 one for none; ``brake`` per vehicle (a scalar repeated);
     ``mode`` 0: no brake, 1: stopping at entries 0 and N, 2: and at every stage."""
     stages = out.size
+    first = np.inf  # entry 0 with a brake: where each leader stops from now
     for r in range(rows.size):
         j = rows[r]
         if not (s[j] > s[me] and j != me):
@@ -141,17 +142,10 @@ def _front(me, rows, s, v, length, pred_s, pred_v, margin, d_gap, brake, mode, o
                 b = b + pred_v[j, k] * pred_v[j, k] / (2.0 * brake[j])
             if b < out[k]:
                 out[k] = b
-    if mode == 0:
-        return
-    first = np.inf
-    for r in range(rows.size):
-        j = rows[r]
-        if s[j] > s[me] and j != me:
-            ds = d_gap + 0.5 * (length[me] + length[j])
-            b = s[j] + v[j] * v[j] / (2.0 * brake[j]) - ds
-            if b < first:
-                first = b
-    out[0] = first
+        if mode:
+            first = min(first, s[j] + v[j] * v[j] / (2.0 * brake[j]) - ds)
+    if mode:
+        out[0] = first
 
 
 @numba.njit(cache=True)

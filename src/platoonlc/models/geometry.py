@@ -118,13 +118,16 @@ def leaders(s, e_y, width, length, band_lo, band_hi, rows=None):
         ``rows``.
     """
     n = np.size(s)
-    if rows is None:
-        i = np.arange(n)
-    else:
-        rows = np.asarray(rows)
-        i = np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.int64).reshape(-1)
-    idx, gap = _ahead_of(_arrays(n, s, e_y, width, length, band_lo, band_hi), i, 1)
+    idx, gap = _ahead_of(_arrays(n, s, e_y, width, length, band_lo, band_hi), _rows(n, rows), 1)
     return idx[0], gap[0]
+
+
+def _rows(n: int, rows) -> np.ndarray:
+    """``rows`` (None: all ``n``; a mask; indices) as an int64 index array."""
+    if rows is None:
+        return np.arange(n)
+    rows = np.asarray(rows)
+    return np.flatnonzero(rows) if rows.dtype == bool else rows.astype(np.int64).reshape(-1)
 
 
 def leaders_ahead(s, e_y, width, length, band_lo, band_hi, k):
@@ -158,8 +161,24 @@ def turned_leaders(s, e_y, psi, width, length, rows=None):
     """:func:`leaders` of the footprints turned by their headings: each vehicle's band is
     its own turned lateral extent, and every gap is between the turned boxes (``rows``:
     only those vehicles' leaders, as in :func:`leaders`)."""
+    n = np.size(s)
+    i = _rows(n, rows)
+    lead, gap = np.empty(i.size, np.int64), np.empty(i.size)
+    s, e_y, psi, width, length = _arrays(n, s, e_y, psi, width, length)
+    turned_leaders_into(s, e_y, psi, width, length, i, lead, gap)
+    return lead, gap
+
+
+@numba.njit(cache=True)
+def turned_leaders_into(s, e_y, psi, width, length, rows, lead, gap):
+    """:func:`turned_leaders` of the vehicles ``rows`` into ``lead`` and ``gap``; returns
+    every vehicle's turned lateral extent [m] (compiled code calls it so)."""
     along, across = turned_extent(psi, length, width)
-    return leaders(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across, rows)
+    idx, g = np.full((1, rows.size), -1, np.int64), np.full((1, rows.size), np.inf)
+    _ahead_kernel(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across, rows, 1,
+                  idx, g)
+    lead[:], gap[:] = idx[0], g[0]
+    return across
 
 
 def on_rows(n: int, rows, lead: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

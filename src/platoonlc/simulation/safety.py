@@ -78,17 +78,6 @@ def _lane_leaders(s, e_y, psi, width, length, rows, lane, lane_width, changing_i
 
 
 @numba.njit(cache=True)
-def _turned(s, e_y, psi, width, length, rows, lead, gap):
-    """:func:`~platoonlc.models.geometry.turned_leaders` per CAV of ``rows``."""
-    along, across = geometry.turned_extent(psi, length, width)
-    idx, g = np.full((1, rows.size), -1, np.int64), np.full((1, rows.size), np.inf)
-    geometry._ahead_kernel(s, e_y, across, along, e_y - 0.5 * across, e_y + 0.5 * across,
-                           rows, 1, idx, g)
-    lead[:], gap[:] = idx[0], g[0]
-    return across
-
-
-@numba.njit(cache=True)
 def _braking(lead, gap, rows, v, a, active, ttc_s, a_min, rss, own, brake_lead, rss_was_ok,
              rss_known, fresh, on, ok_now):
     """:func:`emergency_braking` per CAV q of ``rows``, whose leader is ``lead[q]`` (-1:
@@ -175,29 +164,32 @@ def emergency_braking(active: np.ndarray, rows: np.ndarray, lead: np.ndarray,
     rows = np.asarray(rows, np.int64)
     m = rows.size
     v, a = geometry._arrays(np.size(v), v, a)
-    own, brake_lead = _rss_terms(rss, v[rows], a[rows] if a_cmd is None else a_cmd, v.size)
+    own = _own_stops(rss, v[rows], a[rows] if a_cmd is None else a_cmd)
     on, ok_now = np.empty(m, np.bool_), np.empty(m, np.bool_)
     none = np.zeros(m, np.bool_)
     _braking(np.asarray(lead, np.int64)[rows], np.asarray(gap, float)[rows], rows, v, a,
              np.asarray(active, np.bool_), float(params.ttc_s), float(a_min), rss is not None,
-             own, brake_lead, none if rss_was_ok is None else np.asarray(rss_was_ok, np.bool_),
+             own, _lead_brakings(rss, v.size),
+             none if rss_was_ok is None else np.asarray(rss_was_ok, np.bool_),
              rss_was_ok is not None, none if fresh is None else np.asarray(fresh, np.bool_),
              on, ok_now)
     return on, (ok_now if rss is not None else None)
 
 
-def _rss_terms(rss: tuple | None, v_f: np.ndarray, a_own, n: int,
-               brake_lead: np.ndarray | None = None):
-    """(each CAV's RSS stopping distance at its commanded acceleration [m], each of the
-    ``n`` vehicles' worst braking [m/s^2], ``brake_lead`` where given) of the rule
-    ``rss``; placeholders without one."""
+def _own_stops(rss: tuple | None, v_f: np.ndarray, a_own) -> np.ndarray:
+    """Each CAV's RSS stopping distance [m] at its commanded acceleration ``a_own`` under
+    the rule ``rss`` (:func:`rss_stopping_distance`); zeros without one."""
     if rss is None:
-        return np.zeros(v_f.size), np.ones(n)
-    response, brake_own, lead = rss
-    own = rss_stopping_distance(v_f, np.asarray(a_own, float), response, brake_own)
-    if brake_lead is None:
-        brake_lead = np.ascontiguousarray(np.broadcast_to(np.asarray(lead, float), (n,)))
-    return own, brake_lead
+        return np.zeros(v_f.size)
+    return rss_stopping_distance(v_f, np.asarray(a_own, float), rss[0], rss[1])
+
+
+def _lead_brakings(rss: tuple | None, n: int) -> np.ndarray:
+    """The worst braking [m/s^2] of each of the ``n`` vehicles under the rule ``rss``, as a
+    contiguous array; ones without one."""
+    if rss is None:
+        return np.ones(n)
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(rss[2], float), (n,)))
 
 
 class EmergencyLayer:
@@ -231,7 +223,7 @@ class EmergencyLayer:
         self.lanes, self.lane_width, self.tl_offset = lanes, lane_width, tl_offset
         self.a_min, self.rss_rule = a_min, rss_rule
         #: each vehicle's worst braking of the RSS rule, as the compiled decision takes it
-        self._brake_lead = _rss_terms(rss_rule, np.zeros(0), np.zeros(0), self.width.size)[1]
+        self._brake_lead = _lead_brakings(rss_rule, self.width.size)
         self.on = np.zeros(rows.size, bool)
         self.steps = 0
         # per leader set and CAV: whether it kept the RSS distance in the last step
@@ -259,12 +251,13 @@ class EmergencyLayer:
         a_prev, a_cmd = np.ascontiguousarray(u[0]), u_new[0, rows]
         lead, gap = np.empty((1 + n_lanes, m), np.int64), np.empty((1 + n_lanes, m))
         concerned = np.empty((n_lanes, m), np.bool_)
-        across = _turned(s, e_y, psi, self.width, self.length, rows, lead[0], gap[0])
+        across = geometry.turned_leaders_into(s, e_y, psi, self.width, self.length, rows,
+                                              lead[0], gap[0])
         for k, lane in enumerate(self.lanes):
             _lane_leaders(s, e_y, psi, self.width, self.length, rows, float(lane),
                           float(self.lane_width), changing & (lane == self.tl_offset), across,
                           lead[1 + k], gap[1 + k], concerned[k])
-        own, brake_lead = _rss_terms(self.rss_rule, v[rows], a_cmd, v.size, self._brake_lead)
+        own = _own_stops(self.rss_rule, v[rows], a_cmd)
         was_on, on = self.on, np.zeros(m, bool)
         on_k, ok_now = np.empty(m, np.bool_), np.empty(m, np.bool_)
         for k in range(1 + n_lanes):
@@ -273,7 +266,7 @@ class EmergencyLayer:
             fresh = (concerned[k - 1] & ~self.concerned[k] if k else np.zeros(m, np.bool_))
             known = self.rss_ok[k] is not None
             _braking(lead[k], gap[k], rows, v, a_prev, was_on, float(p.ttc_s),
-                     float(self.a_min), self.rss_rule is not None, own, brake_lead,
+                     float(self.a_min), self.rss_rule is not None, own, self._brake_lead,
                      self.rss_ok[k] if known else on_k, known, fresh, on_k, ok_now)
             if self.rss_rule is not None:
                 self.rss_ok[k] = ok_now.copy()

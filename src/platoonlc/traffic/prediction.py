@@ -65,9 +65,8 @@ def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> 
     scale = 1.0 / (1.0 - e_y * kappa)
     s_mean: np.ndarray = np.empty(
         np.broadcast_shapes(s0.shape, e_y.shape, v0.shape)[:-1] + (n + 1,))
-    flat = (np.ascontiguousarray(np.broadcast_to(x[..., 0], s_mean.shape[:-1])).ravel()
-            for x in (s0, e_y, v0))
-    s0_f, e_y_f, v0_f = flat
+    s0_f, e_y_f, v0_f = (np.ascontiguousarray(np.broadcast_to(x[..., 0], s_mean.shape[:-1]))
+                         .ravel() for x in (s0, e_y, v0))
     s_mean_into(np.arange(s0_f.size), s0_f, e_y_f, v0_f, float(kappa), float(dt),
                 s_mean.reshape(-1, n + 1))
     v_mean = v0 + 0.0 * k
