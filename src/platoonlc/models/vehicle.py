@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
+import numba
 import numpy as np
 
 from platoonlc.errors import ConfigError
@@ -142,12 +146,7 @@ class VehicleParams:
         rate = np.atleast_1d(rate)
         rate = np.maximum(rate, abs(float(ddelta_now)) - q * np.arange(1, rate.size + 1))
         path = np.zeros(rate.size)
-        delta, change = float(delta_now), float(ddelta_now)
-        for k, r in enumerate(rate):  # the steering back to 0 as fast as it may go
-            if delta == 0.0 and change == 0.0:
-                break  # straight and still: it stays so (steer_toward of (0, 0) to 0)
-            delta, change = steer_toward(delta, change, 0.0, -r, r, q)
-            path[k] = delta
+        _steer_back(path, np.asarray(rate, float), float(delta_now), float(ddelta_now), q)
         return np.maximum(d_max, np.abs(path)), rate
 
     @property
@@ -196,16 +195,65 @@ def bicycle_rhs(z, u, kappa, l_f, l_r, lib=np):
     Returns:
         [ds/dt, de_y/dt, de_psi/dt, dv/dt] in the backend's array type.
     """
-    s_dot_den = 1 - z[EY] * kappa
-    ds = z[V] * lib.cos(z[EPSI]) / s_dot_den
-    dey = z[V] * lib.sin(z[EPSI])
-    depsi = z[V] * (lib.tan(u[DELTA]) / (l_f + l_r) - kappa * lib.cos(z[EPSI]) / s_dot_den)
+    ds, dey, depsi = _rates_of(lib)(z[EY], z[EPSI], z[V], u[DELTA], kappa, l_f, l_r)
     dv = u[A]
     if lib is np:
         return np.stack([ds, dey, depsi, dv * np.ones_like(ds)])
     if lib is math:
         return (ds, dey, depsi, dv)
     return lib.vertcat(ds, dey, depsi, dv)
+
+
+#: The functions :func:`_rates` computes with: each backend's copy of it binds its own
+#: module to this name (:func:`_rates_of`).
+_lib = math
+
+
+def _rates(ey, epsi, v, delta, kappa, l_f, l_r):
+    """ds/dt, de_y/dt and de_psi/dt of eq. (1) (dv/dt is the input a), in the numbers of
+    the backend bound to ``_lib``: the one definition of the model, which the numpy,
+    CasADi and math forms and the compiled form (:data:`rates_kernel`) share."""
+    s_dot_den = 1 - ey * kappa
+    ds = v * _lib.cos(epsi) / s_dot_den
+    dey = v * _lib.sin(epsi)
+    depsi = v * (_lib.tan(delta) / (l_f + l_r) - kappa * _lib.cos(epsi) / s_dot_den)
+    return ds, dey, depsi
+
+
+def _bound(f: Callable, **names: Any) -> Callable:
+    """A copy of the function ``f`` with its global ``names`` bound to other values."""
+    return types.FunctionType(f.__code__, {**f.__globals__, **names}, f.__name__,
+                              f.__defaults__, f.__closure__)
+
+
+_RATES: dict[Any, Callable] = {math: _rates}
+
+
+def _rates_of(lib) -> Callable:
+    """:func:`_rates` computing with the module ``lib`` (numpy, casadi or math)."""
+    f = _RATES.get(lib)
+    if f is None:
+        f = _RATES[lib] = _bound(_rates, _lib=lib)
+    return f
+
+
+#: :func:`_rates` on floats, compiled by numba (the libm functions Python's math calls).
+rates_kernel: Callable = numba.njit(cache=True)(_rates)
+
+
+#: The rates :func:`_euler_floats` steps with (:data:`rates_kernel` in its compiled form).
+_rates_floats = _rates
+
+
+def _euler_floats(s, ey, epsi, v, a, delta, kappa, dt, l_f, l_r):
+    """One forward-Euler step of eq. (1) on floats (:func:`euler_step` with ``math``)."""
+    ds, dey, depsi = _rates_floats(ey, epsi, v, delta, kappa, l_f, l_r)
+    return s + dt * ds, ey + dt * dey, epsi + dt * depsi, v + dt * a
+
+
+#: :func:`_euler_floats` compiled by numba, over :data:`rates_kernel`.
+euler_kernel: Callable = numba.njit(cache=True)(_bound(_euler_floats,
+                                                       _rates_floats=rates_kernel))
 
 
 def steer_toward(delta: float, change: float, target: float, rate_lo: float,
@@ -225,11 +273,31 @@ def steer_toward(delta: float, change: float, target: float, rate_lo: float,
     return delta + new, new
 
 
+#: :func:`steer_toward` compiled by numba (numba's min and max pick as Python's do, signed
+#: zeros included).
+steer_toward_kernel: Callable = numba.njit(cache=True)(steer_toward)
+
+
+@numba.njit(cache=True)
+def _steer_back(path, rate, delta, change, q):
+    """The steering angle of each step into ``path`` [rad] while it goes back to 0 from
+    ``delta`` [rad], last changed by ``change`` [rad per step], as fast as the rate bound
+    ``rate`` [rad per step] of each step and ``q`` [rad per step^2] allow
+    (:func:`steer_toward`); 0 from where it is straight and still."""
+    for k in range(rate.size):
+        if delta == 0.0 and change == 0.0:
+            break  # straight and still: it stays so (steer_toward of (0, 0) to 0)
+        r = rate[k]
+        delta, change = steer_toward_kernel(delta, change, 0.0, -r, r, q)
+        path[k] = delta
+
+
 def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):
     """One forward-Euler step of eq. (1) with sampling time ``dt`` [s], paper eq. (2)."""
-    rhs = bicycle_rhs(z, u, kappa, l_f, l_r, lib)
     if lib is math:
-        return tuple(zi + dt * ri for zi, ri in zip(z, rhs, strict=True))
+        (s, ey, epsi, v), (a, delta) = z, u
+        return _euler_floats(s, ey, epsi, v, a, delta, kappa, dt, l_f, l_r)
+    rhs = bicycle_rhs(z, u, kappa, l_f, l_r, lib)
     return z + dt * rhs
 
 

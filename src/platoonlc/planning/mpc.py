@@ -22,10 +22,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from platoonlc.config import PlannerParams
-from platoonlc.models.vehicle import VehicleParams, euler_step, steer_toward
+from platoonlc.models.vehicle import VehicleParams, euler_kernel, steer_toward_kernel
 from platoonlc.planning.backends import NLPData, make_backend
 from platoonlc.planning.problem import DDELTA_PREV, NU, NX, Layout
 
@@ -148,6 +149,64 @@ def release_step(a0: float, v0: float, dt: float, da_hi: float) -> float:
         # speed lost while a climbs from a0 at the bound: a0^2 dt / (2 da) (+ one step)
         need = a0 * a0 * dt / (2.0 * max(v0 + a0 * dt, 1e-3))
     return STOP_RELEASE_MARGIN * need if need > da_hi else da_hi
+
+
+#: Entries of the parameter array of :func:`_rollout_into`.
+(_DT, _WB, _LF, _LR, _DA_LO, _DD_LO, _DD_HI, _Q, _D_MIN, _D_MAX, _A_MIN, _V_MIN, _T_RETURN,
+ _SETTLED, _STOP_TIME) = range(15)
+
+
+@numba.njit(cache=True)
+def _rollout_into(xs, us, x0, kappa, d_cap, r_cap, a_lo, par, accel):
+    """The loop of :meth:`MPCPlanner._rollout`, compiled: writes the states ``xs`` (every
+    row) and the inputs ``us`` (columns a and delta; the caller zeroes them). ``d_cap``,
+    ``r_cap`` (the lateral limits) and ``a_lo`` are empty where not given; in ``par`` the
+    settled heading and the smooth stop's time constant are NaN where not given."""
+    n = us.shape[0]
+    dt, wb, l_f, l_r = par[_DT], par[_WB], par[_LF], par[_LR]
+    da_lo, dd_lo, dd_hi, q = par[_DA_LO], par[_DD_LO], par[_DD_HI], par[_Q]
+    a_min, v_min, t_return = par[_A_MIN], par[_V_MIN], par[_T_RETURN]
+    settled, stop_time = par[_SETTLED], par[_STOP_TIME]
+    has_settled, has_stop = not math.isnan(settled), not math.isnan(stop_time)
+    xs[0] = x0
+    s, y, h, v = x0[0], x0[1], x0[2], x0[3]
+    acc, delta = x0[4], x0[5]
+    change = x0[DDELTA_PREV] if accel else 0.0
+    for k in range(n):
+        kap = kappa[k]
+        if v > V_GUESS_MIN:
+            yaw_rate = kap * v * math.cos(h) / (1.0 - y * kap) - h / t_return
+            target = math.atan(wb * yaw_rate / v)
+        else:
+            target = delta
+        d_lo, d_hi, r_lo, r_hi = par[_D_MIN], par[_D_MAX], dd_lo, dd_hi
+        if d_cap.size:
+            d_lo, d_hi = max(d_lo, -d_cap[k]), min(d_hi, d_cap[k])
+            r_lo, r_hi = max(r_lo, -r_cap[k]), min(r_hi, r_cap[k])
+        if accel:
+            # at the steering-acceleration bound too, easing off not to overshoot
+            delta, change = steer_toward_kernel(delta, change, min(max(target, d_lo), d_hi),
+                                                r_lo, r_hi, q)
+        else:
+            delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
+        acc = max(acc + da_lo, a_lo[k] if a_lo.size else a_min)
+        if has_stop:
+            # the smooth stop at its own speed: the plan cannot stop more abruptly
+            acc = max(acc, -max(v - v_min, 0.0) / stop_time)
+        if v + acc * dt < v_min:
+            acc = min((v_min - v) / dt, 0.0)
+        s, y, h, v = euler_kernel(s, y, h, v, acc, delta, kap, dt, l_f, l_r)
+        us[k, 0], us[k, 1] = acc, delta
+        xs[k + 1, 0], xs[k + 1, 1], xs[k + 1, 2], xs[k + 1, 3] = s, y, h, v
+        xs[k + 1, 4], xs[k + 1, 5], xs[k + 1, SIGMA] = acc, delta, s
+        if accel:
+            xs[k + 1, DDELTA_PREV] = change
+        if has_settled and delta == target and abs(h) <= settled:
+            for j in range(k + 2, n + 1):
+                xs[j] = xs[k + 1]
+            for j in range(k + 1, n):
+                us[j] = us[k]
+            break
 
 
 class MPCPlanner:
@@ -281,51 +340,20 @@ class MPCPlanner:
         (bound on |delta_k|, bound on its rate) per stage of the lateral limits
         (:meth:`_lateral_arrays`), the same the solve then imposes, or None."""
         vp, pp, n = self.vp, self.pp, self.n
-        dt, wb = pp.dt, vp.wheelbase
+        dt = pp.dt
         da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
         xs = np.empty((n + 1, self._lay.nx))
         us = np.zeros((n, NU))
-        xs[0] = x0
-        z = (float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]))
-        acc, delta = float(x0[4]), float(x0[5])
-        q = vp.steer_accel_step(dt)
-        change = float(x0[DDELTA_PREV]) if self._accel else 0.0
         stop_time = self._stop_time if self.pp.smooth_stop else None
-        for k in range(n):
-            kap = float(kappa[k])
-            _, y, h, v = z
-            if v > V_GUESS_MIN:
-                yaw_rate = kap * v * math.cos(h) / (1.0 - y * kap) - h / t_return
-                target = math.atan(wb * yaw_rate / v)
-            else:
-                target = delta
-            d_lo, d_hi, r_lo, r_hi = vp.delta_min, vp.delta_max, dd_lo, dd_hi
-            if lat is not None:
-                d_cap, r_cap = float(lat[0][k]), float(lat[1][k])
-                d_lo, d_hi = max(d_lo, -d_cap), min(d_hi, d_cap)
-                r_lo, r_hi = max(r_lo, -r_cap), min(r_hi, r_cap)
-            if self._accel:
-                # at the steering-acceleration bound too, easing off not to overshoot
-                delta, change = steer_toward(delta, change, min(max(target, d_lo), d_hi),
-                                             r_lo, r_hi, q)
-            else:
-                delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
-            acc = max(acc + da_lo, vp.a_min if a_lo is None else float(a_lo[k]))
-            if stop_time is not None:
-                # the smooth stop at its own speed: the plan cannot stop more abruptly
-                acc = max(acc, -max(v - vp.v_min, 0.0) / stop_time)
-            if v + acc * dt < vp.v_min:
-                acc = min((vp.v_min - v) / dt, 0.0)
-            z = euler_step(z, (acc, delta), kap, dt, vp.l_f, vp.l_r, lib=math)
-            us[k, 0], us[k, 1] = acc, delta
-            xs[k + 1, :4] = z
-            xs[k + 1, 4], xs[k + 1, 5], xs[k + 1, SIGMA] = acc, delta, z[0]
-            if self._accel:
-                xs[k + 1, DDELTA_PREV] = change
-            if settled is not None and delta == target and abs(z[2]) <= settled:
-                xs[k + 2:] = xs[k + 1]
-                us[k + 1:] = us[k]
-                break
+        par = np.array([dt, vp.wheelbase, vp.l_f, vp.l_r, da_lo, dd_lo, dd_hi,
+                        vp.steer_accel_step(dt), vp.delta_min, vp.delta_max, vp.a_min,
+                        vp.v_min, t_return, math.nan if settled is None else settled,
+                        math.nan if stop_time is None else stop_time])
+        none = np.empty(0)
+        _rollout_into(xs, us, np.asarray(x0, float), np.asarray(kappa, float),
+                      none if lat is None else np.asarray(lat[0], float),
+                      none if lat is None else np.asarray(lat[1], float),
+                      none if a_lo is None else np.asarray(a_lo, float), par, self._accel)
         return xs, us
 
     def reset(self) -> None:

@@ -1,0 +1,70 @@
+"""The planner's loops in plain Python: the forms the compiled code in
+``platoonlc.planning.mpc`` and ``platoonlc.models.vehicle`` replaced, kept here so that the
+tests can check the two give the same numbers to the bit."""
+
+import math
+
+import numpy as np
+
+from platoonlc.models.vehicle import euler_step, steer_toward
+from platoonlc.planning.mpc import DDELTA_PREV, NU, SIGMA, V_GUESS_MIN
+
+
+def rollout(planner, x0, kappa, t_return, settled, lat=None, a_lo=None):
+    """``MPCPlanner._rollout`` as the Python loop it was."""
+    vp, pp, n = planner.vp, planner.pp, planner.n
+    dt, wb = pp.dt, vp.wheelbase
+    da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+    xs = np.empty((n + 1, planner._lay.nx))
+    us = np.zeros((n, NU))
+    xs[0] = x0
+    z = (float(x0[0]), float(x0[1]), float(x0[2]), float(x0[3]))
+    acc, delta = float(x0[4]), float(x0[5])
+    q = vp.steer_accel_step(dt)
+    change = float(x0[DDELTA_PREV]) if planner._accel else 0.0
+    stop_time = planner._stop_time if pp.smooth_stop else None
+    for k in range(n):
+        kap = float(kappa[k])
+        _, y, h, v = z
+        if v > V_GUESS_MIN:
+            yaw_rate = kap * v * math.cos(h) / (1.0 - y * kap) - h / t_return
+            target = math.atan(wb * yaw_rate / v)
+        else:
+            target = delta
+        d_lo, d_hi, r_lo, r_hi = vp.delta_min, vp.delta_max, dd_lo, dd_hi
+        if lat is not None:
+            d_cap, r_cap = float(lat[0][k]), float(lat[1][k])
+            d_lo, d_hi = max(d_lo, -d_cap), min(d_hi, d_cap)
+            r_lo, r_hi = max(r_lo, -r_cap), min(r_hi, r_cap)
+        if planner._accel:
+            delta, change = steer_toward(delta, change, min(max(target, d_lo), d_hi),
+                                         r_lo, r_hi, q)
+        else:
+            delta = min(max(target, delta + r_lo, d_lo), delta + r_hi, d_hi)
+        acc = max(acc + da_lo, vp.a_min if a_lo is None else float(a_lo[k]))
+        if stop_time is not None:
+            acc = max(acc, -max(v - vp.v_min, 0.0) / stop_time)
+        if v + acc * dt < vp.v_min:
+            acc = min((vp.v_min - v) / dt, 0.0)
+        z = euler_step(z, (acc, delta), kap, dt, vp.l_f, vp.l_r, lib=math)
+        us[k, 0], us[k, 1] = acc, delta
+        xs[k + 1, :4] = z
+        xs[k + 1, 4], xs[k + 1, 5], xs[k + 1, SIGMA] = acc, delta, z[0]
+        if planner._accel:
+            xs[k + 1, DDELTA_PREV] = change
+        if settled is not None and delta == target and abs(z[2]) <= settled:
+            xs[k + 2:] = xs[k + 1]
+            us[k + 1:] = us[k]
+            break
+    return xs, us
+
+
+def steer_back(rate, delta, change, q):
+    """The steering path of ``VehicleParams.steer_limits`` as the Python loop it was."""
+    path = np.zeros(len(rate))
+    for k, r in enumerate(rate):
+        if delta == 0.0 and change == 0.0:
+            break
+        delta, change = steer_toward(delta, change, 0.0, -r, r, q)
+        path[k] = delta
+    return path
