@@ -59,12 +59,25 @@ def rollout(planner, x0, kappa, t_return, settled, lat=None, a_lo=None):
     return xs, us
 
 
-def steer_back(rate, delta, change, q):
-    """The steering path of ``VehicleParams.steer_limits`` as the Python loop it was."""
-    path = np.zeros(len(rate))
+def steer_limits(vp, v, dt, delta_now=None, ddelta_now=None):
+    """``VehicleParams.steer_limits`` as the numpy and the Python loop it was."""
+    v2 = np.maximum(np.asarray(v, float), vp.v_lat_floor) ** 2
+    wb = vp.wheelbase
+    d_max = np.minimum(np.arctan(vp.lat_accel_max * wb / v2), min(-vp.delta_min, vp.delta_max))
+    _, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+    rate = np.minimum(dt * vp.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
+    if delta_now is None:
+        return d_max, rate
+    if not (vp.steer_accel_limited and ddelta_now is not None):
+        return np.maximum(d_max, abs(float(delta_now)) - np.cumsum(rate)), rate
+    q = vp.steer_accel_step(dt)
+    rate = np.atleast_1d(rate)
+    rate = np.maximum(rate, abs(float(ddelta_now)) - q * np.arange(1, rate.size + 1))
+    path = np.zeros(rate.size)
+    delta, change = float(delta_now), float(ddelta_now)
     for k, r in enumerate(rate):
         if delta == 0.0 and change == 0.0:
             break
         delta, change = steer_toward(delta, change, 0.0, -r, r, q)
         path[k] = delta
-    return path
+    return np.maximum(d_max, np.abs(path)), rate

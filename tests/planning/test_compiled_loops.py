@@ -9,7 +9,6 @@ import pytest
 
 from platoonlc.config import preset_config
 from platoonlc.models.vehicle import (
-    _steer_back,
     euler_kernel,
     euler_step,
     steer_toward,
@@ -17,7 +16,7 @@ from platoonlc.models.vehicle import (
 )
 from platoonlc.planning.mpc import MPCPlanner
 
-from .python_forms import rollout, steer_back
+from .python_forms import rollout, steer_limits
 
 
 def _same(a, b) -> bool:
@@ -68,13 +67,21 @@ def test_the_compiled_rollouts_give_the_python_loops_numbers(preset):
                 assert _same(got[0], want[0]) and _same(got[1], want[1]), (trial, settled)
 
 
-def test_the_compiled_steering_path_gives_the_python_loops_numbers():
+def test_the_compiled_steering_limits_give_the_numpy_forms_numbers():
     rng = np.random.default_rng(5)
-    for trial in range(300):
-        rate = np.abs(rng.normal(size=40)) * 0.01
+    base = preset_config().vehicle
+    vehicles = [base, dataclasses.replace(base, steer_accel_max=math.inf),
+                dataclasses.replace(base, lat_accel_max=math.inf, lat_jerk_max=math.inf),
+                dataclasses.replace(base, rate_bounds="per_step")]
+    for trial in range(400):
+        vp = vehicles[trial % len(vehicles)]
+        v = np.abs(rng.normal(size=40)) * 15.0
         delta = 0.0 if trial % 7 == 0 else float(rng.normal() * 0.1)
         change = 0.0 if trial % 7 == 0 else float(rng.normal() * 0.01)
-        q = float(abs(rng.normal()) * 1e-3)
-        path = np.zeros(rate.size)
-        _steer_back(path, rate, delta, change, q)
-        assert _same(path, steer_back(rate, delta, change, q))
+        for args in ((), (delta,), (delta, change)):
+            got, want = vp.steer_limits(v, 0.05, *args), steer_limits(vp, v, 0.05, *args)
+            assert _same(got[0], want[0]) and _same(got[1], want[1]), (trial, args)
+        got = vp.steer_limits(float(v[0]), 0.05, delta)
+        want = steer_limits(vp, float(v[0]), 0.05, delta)
+        assert _same(np.ravel(got[0]), np.ravel(want[0]))
+        assert _same(np.ravel(got[1]), np.ravel(want[1]))

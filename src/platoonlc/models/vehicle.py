@@ -132,22 +132,23 @@ class VehicleParams:
         steering-acceleration bound and ``ddelta_now`` (the last steering change [rad per
         step]) neither bound is tighter than where a steering that is still turning at
         ``ddelta_now`` can get to (:func:`steer_toward`)."""
-        v2 = np.maximum(np.asarray(v, float), self.v_lat_floor) ** 2
+        speeds = np.atleast_1d(np.asarray(v, float))
         wb = self.wheelbase
-        d_max = np.minimum(np.arctan(self.lat_accel_max * wb / v2),
-                           min(-self.delta_min, self.delta_max))
         _, _, dd_lo, dd_hi = self.step_rate_bounds(dt)
-        rate = np.minimum(dt * self.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
+        par = np.array([self.v_lat_floor, self.lat_accel_max * wb,
+                        dt * self.lat_jerk_max * wb, min(-self.delta_min, self.delta_max),
+                        min(-dd_lo, dd_hi), self.steer_accel_step(dt)])
         if delta_now is None:
-            return d_max, rate
-        if not (self.steer_accel_limited and ddelta_now is not None):
-            return np.maximum(d_max, abs(float(delta_now)) - np.cumsum(rate)), rate
-        q = self.steer_accel_step(dt)
-        rate = np.atleast_1d(rate)
-        rate = np.maximum(rate, abs(float(ddelta_now)) - q * np.arange(1, rate.size + 1))
-        path = np.zeros(rate.size)
-        _steer_back(path, np.asarray(rate, float), float(delta_now), float(ddelta_now), q)
-        return np.maximum(d_max, np.abs(path)), rate
+            now, change, mode = 0.0, 0.0, _LIMITS_ONLY
+        elif self.steer_accel_limited and ddelta_now is not None:
+            now, change, mode = float(delta_now), float(ddelta_now), _LIMITS_STEERING_BACK
+        else:
+            now, change, mode = float(delta_now), 0.0, _LIMITS_AT_RATE
+        d_max, rate = np.empty(speeds.size), np.empty(speeds.size)
+        _steer_limits_into(d_max, rate, np.zeros(speeds.size), speeds, par, now, change, mode)
+        if np.ndim(v) == 0:
+            return d_max[0], rate[0]
+        return d_max, rate
 
     @property
     def steer_accel_limited(self) -> bool:
@@ -290,6 +291,38 @@ def _steer_back(path, rate, delta, change, q):
         r = rate[k]
         delta, change = steer_toward_kernel(delta, change, 0.0, -r, r, q)
         path[k] = delta
+
+
+#: What :func:`_steer_limits_into` computes: the limits alone; never tighter than where the
+#: steering gets to at the rate bound; never tighter than where a steering still turning
+#: gets to (a steering-acceleration bound).
+_LIMITS_ONLY, _LIMITS_AT_RATE, _LIMITS_STEERING_BACK = range(3)
+
+
+@numba.njit(cache=True)
+def _steer_limits_into(d_max, rate, path, v, par, delta_now, change, mode):
+    """The arithmetic of :meth:`VehicleParams.steer_limits`, compiled: the bounds on
+    |delta| into ``d_max`` and on its change into ``rate`` at the speeds ``v`` [m/s];
+    ``par`` is (v_lat_floor [m/s], lat_accel_max * wheelbase, dt * lat_jerk_max *
+    wheelbase, Table 2's bound on |delta| [rad], on its change [rad per step], the bound on
+    the change of the change [rad per step^2]); ``path`` (zeros) is scratch."""
+    floor, c_acc, c_jerk, d_cap, r_cap, q = par[0], par[1], par[2], par[3], par[4], par[5]
+    for k in range(v.size):
+        speed = max(v[k], floor)
+        v2 = speed * speed
+        d_max[k] = min(math.atan(c_acc / v2), d_cap)
+        rate[k] = min(c_jerk / v2, r_cap)
+    if mode == _LIMITS_AT_RATE:
+        reach = 0.0
+        for k in range(v.size):
+            reach = rate[k] if k == 0 else reach + rate[k]
+            d_max[k] = max(d_max[k], abs(delta_now) - reach)
+    elif mode == _LIMITS_STEERING_BACK:
+        for k in range(v.size):
+            rate[k] = max(rate[k], abs(change) - q * (k + 1))
+        _steer_back(path, rate, delta_now, change, q)  # back to 0 as fast as it may go
+        for k in range(v.size):
+            d_max[k] = max(d_max[k], abs(path[k]))
 
 
 def euler_step(z, u, kappa, dt, l_f, l_r, lib=np):
