@@ -81,3 +81,30 @@ def steer_limits(vp, v, dt, delta_now=None, ddelta_now=None):
         delta, change = steer_toward(delta, change, 0.0, -r, r, q)
         path[k] = delta
     return np.maximum(d_max, np.abs(path)), rate
+
+
+def funnel_bounds(slow, fast, hmax, ey_lb, ey_ub):
+    """The funnel of ``MPCPlanner._funnel`` from its rollouts, as the numpy it was."""
+    ey = fast[1:, 1]
+    return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
+
+
+def impose_funnel(lbx, ubx, w0, ey_rows, psi_rows, psi_max, ey_lo, ey_hi, tol):
+    """The funnel imposed and the warm start checked, as the numpy it was."""
+    lbx[ey_rows], ubx[ey_rows] = ey_lo, ey_hi
+    lbx[psi_rows], ubx[psi_rows] = -psi_max, psi_max
+    lat = np.r_[ey_rows, psi_rows]
+    return bool((w0[lat] < lbx[lat] - tol).any() or (w0[lat] > ubx[lat] + tol).any())
+
+
+def smooth_stop_floor(lbx, ubg, a_rows, rate_rows, v_hat, a0, stop_time):
+    """The smooth stop's floor on a_k, as the numpy it was."""
+    floor = -np.maximum(v_hat, 0.0) / stop_time
+    floor = np.minimum(floor, a0 + np.cumsum(ubg[rate_rows]))
+    lbx[a_rows] = np.maximum(lbx[a_rows], floor)
+
+
+def within(lo, hi, rows, cap):
+    """The lateral limits imposed, as the numpy it was."""
+    lo[rows] = np.maximum(lo[rows], -cap)
+    hi[rows] = np.minimum(hi[rows], cap)

@@ -14,9 +14,18 @@ from platoonlc.models.vehicle import (
     steer_toward,
     steer_toward_kernel,
 )
+from platoonlc.numerics import np_max, np_min
+from platoonlc.planning import mpc
 from platoonlc.planning.mpc import MPCPlanner
 
-from .python_forms import rollout, steer_limits
+from .python_forms import (
+    funnel_bounds,
+    impose_funnel,
+    rollout,
+    smooth_stop_floor,
+    steer_limits,
+    within,
+)
 
 
 def _same(a, b) -> bool:
@@ -85,3 +94,57 @@ def test_the_compiled_steering_limits_give_the_numpy_forms_numbers():
         want = steer_limits(vp, float(v[0]), 0.05, delta)
         assert _same(np.ravel(got[0]), np.ravel(want[0]))
         assert _same(np.ravel(got[1]), np.ravel(want[1]))
+
+
+def _awkward(rng, n):
+    """n floats with the values where numpy's and Python's picks part: signed zeros, ties,
+    infinities."""
+    x = rng.normal(size=n)
+    pick = rng.random(n)
+    x[pick < 0.15] = 0.0
+    x[(pick >= 0.15) & (pick < 0.3)] = -0.0
+    x[(pick >= 0.3) & (pick < 0.35)] = np.inf
+    x[(pick >= 0.35) & (pick < 0.4)] = -np.inf
+    return x
+
+
+def test_numpys_min_and_max_compiled_pick_as_numpy_does():
+    rng = np.random.default_rng(2)
+    a, b = _awkward(rng, 4000), _awkward(rng, 4000)
+    b[:50] = a[:50]
+    a[50:60] = np.nan
+    b[60:70] = np.nan
+    got_min = np.array([np_min(x, y) for x, y in zip(a, b, strict=True)])
+    got_max = np.array([np_max(x, y) for x, y in zip(a, b, strict=True)])
+    assert _same(got_min, np.minimum(a, b)) and _same(got_max, np.maximum(a, b))
+
+
+def test_the_compiled_bounds_of_the_planner_give_the_numpy_forms_numbers():
+    rng = np.random.default_rng(8)
+    n, nw = 40, 500
+    rows = rng.permutation(nw)
+    ey_rows, psi_rows, a_rows, r_rows = rows[:4 * n].reshape(4, n)
+    for trial in range(200):
+        slow, fast = _awkward(rng, 3 * (n + 1)).reshape(n + 1, 3), rng.normal(size=(n + 1, 3))
+        fast[rng.random(n + 1) < 0.2, 1] = 0.0
+        hmax, ey_lb, ey_ub = 0.05, float(rng.choice([-0.9, 0.0, -0.0])), 0.9
+        got = [np.empty(n) for _ in range(3)]
+        mpc._funnel_bounds(*got, slow, fast, hmax, ey_lb, ey_ub)
+        want = funnel_bounds(slow, fast, hmax, ey_lb, ey_ub)
+        assert all(_same(g, w) for g, w in zip(got, want, strict=True))
+        lbx, ubx = _awkward(rng, nw), _awkward(rng, nw)
+        w0 = rng.normal(size=nw) * (0.3 if trial % 2 else 3.0)
+        lb2, ub2 = lbx.copy(), ubx.copy()
+        out = mpc._impose_funnel(lbx, ubx, w0, ey_rows, psi_rows, *want, 1e-6)
+        assert out == impose_funnel(lb2, ub2, w0, ey_rows, psi_rows, *want, 1e-6)
+        assert _same(lbx, lb2) and _same(ubx, ub2)
+        ubg = np.abs(rng.normal(size=nw)) * 0.1
+        v_hat, a0 = _awkward(rng, n), float(rng.normal())
+        lb2 = lbx.copy()
+        mpc._smooth_stop_floor(lbx, ubg, a_rows, r_rows, v_hat, a0, 1.5)
+        smooth_stop_floor(lb2, ubg, a_rows, r_rows, v_hat, a0, 1.5)
+        assert _same(lbx, lb2)
+        cap, lb2, ub2 = np.abs(_awkward(rng, n)), lbx.copy(), ubx.copy()
+        mpc._within(lbx, ubx, a_rows, cap)
+        within(lb2, ub2, a_rows, cap)
+        assert _same(lbx, lb2) and _same(ubx, ub2)

@@ -27,6 +27,7 @@ import numpy as np
 
 from platoonlc.config import PlannerParams
 from platoonlc.models.vehicle import VehicleParams, euler_kernel, steer_toward_kernel
+from platoonlc.numerics import np_max, np_min
 from platoonlc.planning.backends import NLPData, make_backend
 from platoonlc.planning.problem import DDELTA_PREV, NU, NX, Layout
 
@@ -209,6 +210,54 @@ def _rollout_into(xs, us, x0, kappa, d_cap, r_cap, a_lo, par, accel):
             break
 
 
+@numba.njit(cache=True)
+def _funnel_bounds(psi_max, ey_lo, ey_hi, slow, fast, hmax, ey_lb, ey_ub):
+    """The funnel of :meth:`MPCPlanner._funnel` from its two rollouts' states (stages
+    1..N): |e_psi| within the slow rollout's heading or ``hmax``, e_y within the lane
+    [``ey_lb``, ``ey_ub``] widened to the fast one's e_y."""
+    for k in range(psi_max.size):
+        psi_max[k] = np_max(abs(slow[k + 1, 2]), hmax)
+        ey = fast[k + 1, 1]
+        ey_lo[k] = np_min(ey, ey_lb)
+        ey_hi[k] = np_max(ey, ey_ub)
+
+
+@numba.njit(cache=True)
+def _impose_funnel(lbx, ubx, w0, ey_rows, psi_rows, psi_max, ey_lo, ey_hi, tol):
+    """The funnel's bounds into ``lbx`` and ``ubx`` at the e_y and e_psi rows of stages
+    1..N; returns whether the warm start ``w0`` leaves them by more than ``tol``."""
+    for k in range(ey_rows.size):
+        lbx[ey_rows[k]], ubx[ey_rows[k]] = ey_lo[k], ey_hi[k]
+        lbx[psi_rows[k]], ubx[psi_rows[k]] = -psi_max[k], psi_max[k]
+    outside = False
+    for rows in (ey_rows, psi_rows):
+        for i in rows:
+            if w0[i] < lbx[i] - tol or w0[i] > ubx[i] + tol:
+                outside = True
+    return outside
+
+
+@numba.njit(cache=True)
+def _smooth_stop_floor(lbx, ubg, a_rows, rate_rows, v_hat, a0, stop_time):
+    """The floor of :meth:`MPCPlanner._smooth_stop` on a_k (the entries ``a_rows`` of
+    ``lbx``): -max(v_hat_k, 0) / stop_time, never above a0 plus the rate bounds (the
+    entries ``rate_rows`` of ``ubg``) summed up to stage k."""
+    reach = 0.0
+    for k in range(a_rows.size):
+        reach = ubg[rate_rows[k]] if k == 0 else reach + ubg[rate_rows[k]]
+        floor = np_min(-np_max(v_hat[k], 0.0) / stop_time, a0 + reach)
+        lbx[a_rows[k]] = np_max(lbx[a_rows[k]], floor)
+
+
+@numba.njit(cache=True)
+def _within(lo, hi, rows, cap):
+    """Tighten the bounds ``lo``, ``hi`` at ``rows`` to [-cap, cap] (entry by entry)."""
+    for k in range(rows.size):
+        i = rows[k]
+        lo[i] = np_max(lo[i], -cap[k])
+        hi[i] = np_min(hi[i], cap[k])
+
+
 class MPCPlanner:
     """One CAV's MPC path planner: holds the warm start, calls the shared solver.
 
@@ -321,8 +370,9 @@ class MPCPlanner:
         hmax = self.pp.heading_max
         slow, _ = self._rollout(x0, kappa, HEADING_RETURN_TIME, hmax, lat, a_lo)
         fast, _ = self._rollout(x0, kappa, self.pp.dt, HEADING_SETTLED, lat, a_lo)
-        ey = fast[1:, 1]
-        return np.maximum(np.abs(slow[1:, 2]), hmax), np.minimum(ey, ey_lb), np.maximum(ey, ey_ub)
+        psi_max, ey_lo, ey_hi = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+        _funnel_bounds(psi_max, ey_lo, ey_hi, slow, fast, hmax, ey_lb, ey_ub)
+        return psi_max, ey_lo, ey_hi
 
     def _rollout(self, x0: np.ndarray, kappa: np.ndarray, t_return: float,
                  settled: float | None, lat=None,
@@ -458,13 +508,11 @@ class MPCPlanner:
         if req.mode is not Mode.LC:
             # After the input bounds: the funnel's rollouts keep them (a_lo, steer_lim).
             a_lo = lbx[self._ui[:, 0]]
-            psi_max, lbx[xi[1:, 1]], ubx[xi[1:, 1]] = self._funnel(x0, req.kappa, req.ey_lb,
-                                                                   req.ey_ub, steer_lim, a_lo)
-            lbx[xi[1:, 2]], ubx[xi[1:, 2]] = -psi_max, psi_max
+            funnel = self._funnel(x0, req.kappa, req.ey_lb, req.ey_ub, steer_lim, a_lo)
             # The turn-back rollout rides the funnel, so a QP linearised along it is
             # feasible; linearised elsewhere the funnel can be out of the QP's reach. Start
             # from it if the warm start leaves the funnel, else keep it for a retry.
-            lat = xi[1:, 1:3]
+            outside = _impose_funnel(lbx, ubx, w0, xi[1:, 1], xi[1:, 2], *funnel, FUNNEL_TOL)
 
             def turn_back() -> np.ndarray:
                 w = np.empty_like(w0)
@@ -473,8 +521,7 @@ class MPCPlanner:
                 return w
 
             retry = turn_back
-            if ((w0[lat] < lbx[lat] - FUNNEL_TOL).any()
-                    or (w0[lat] > ubx[lat] + FUNNEL_TOL).any()):
+            if outside:
                 w0, retry = turn_back(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
@@ -538,22 +585,16 @@ class MPCPlanner:
         # constant T into the stop, its deceleration falling at |a| / T <= j, within the
         # jerk bound, and the brakes are off when it stands (the square root sqrt(2 j v)
         # of a stop at constant jerk is looser above 2 j T^2 and leaves a last step of
-        # jerk at 20 Hz).
-        floor = -np.maximum(v_hat, 0.0) / self._stop_time
-        # Never above what a_k can reach from a_0 at the rate bound (or the brake release).
-        floor = np.minimum(floor, x0[4] + np.cumsum(ubg[rows]))
-        lbx[ui[:, 0]] = np.maximum(lbx[ui[:, 0]], floor)
+        # jerk at 20 Hz). Never above what a_k can reach from a_0 at the rate bound (or
+        # the brake release).
+        _smooth_stop_floor(lbx, ubg, ui[:, 0], rows, v_hat, float(x0[4]), self._stop_time)
 
     def _lateral_limits(self, lat, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray,
                         ubg: np.ndarray) -> None:
         """Impose the per-stage steering bounds ``lat`` (:meth:`_lateral_arrays`)."""
         d_max, rate = lat
-        ui = self._ui
-        lbx[ui[:, 1]] = np.maximum(lbx[ui[:, 1]], -d_max)
-        ubx[ui[:, 1]] = np.minimum(ubx[ui[:, 1]], d_max)
-        rows = self._rate_delta_rows
-        lbg[rows] = np.maximum(lbg[rows], -rate)
-        ubg[rows] = np.minimum(ubg[rows], rate)
+        _within(lbx, ubx, self._ui[:, 1], d_max)
+        _within(lbg, ubg, self._rate_delta_rows, rate)
 
     def adopt(self, res: PlanResult) -> None:
         """Make a plan found by a trial solve (``commit=False``) the next warm start."""
