@@ -43,8 +43,6 @@ from platoonlc.scenarios.sources import SOURCES, make_scenes, scenes_for
 from platoonlc.scenarios.synthetic import SIDES
 from platoonlc.simulation.record import RunRecord
 from platoonlc.simulation.simulator import RunResult, simulate
-from platoonlc.viz.plots import plot_snapshots, plot_states
-from platoonlc.viz.replay import replay_data, write_replay
 
 EXIT_USAGE = 2
 #: Exit status of a benchmark in which some runs failed (the others are stored).
@@ -181,6 +179,8 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
     rec = RunRecord(result.log, road, f"{scene.id}: {strategy}", result.summary.facilitator,
                     result.summary.completion_time_s, result.plans)
     rec.write(out, summary)
+    from platoonlc.viz.plots import plot_snapshots, plot_states  # matplotlib: only here
+
     plot_states(rec.log, out / "states.png", rec.title)
     plot_snapshots(rec.log, rec.road, out / "snapshots.png", rec.completion_time_s, rec.title)
     _write_replay(out / "replay.html", rec)
@@ -189,6 +189,8 @@ def run_and_write(scene: Scene, strategy: str, cfg: Config, out: Path,
 
 def _write_replay(path: Path, rec: RunRecord) -> None:
     """The replay page of a run's record."""
+    from platoonlc.viz.replay import replay_data, write_replay
+
     write_replay(path, replay_data(rec.log, rec.road, rec.title, rec.facilitator,
                                    rec.completion_time_s, rec.plans))
 

@@ -31,11 +31,14 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from platoonlc.errors import DataError, DataWarning
+
+if TYPE_CHECKING:  # pandas is imported where a file is read: it costs 0.4 s to load
+    import pandas as pd
 
 FT = 0.3048  #: metres per foot
 #: Length of a vehicle whose recorded length is 0 [m]: the mean passenger-car length of the
@@ -285,6 +288,8 @@ def _check_numeric(chunk: pd.DataFrame, path: Path, lines: np.ndarray) -> pd.Dat
     """``chunk`` with every column but Location numeric, or a DataError naming the first
     cell that is not a number (pandas leaves a column of text, or of integers too large for
     int64, as objects)."""
+    import pandas as pd
+
     for col in chunk.columns:
         if col == "Location" or pd.api.types.is_numeric_dtype(chunk[col]):
             continue
@@ -316,6 +321,8 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
         DataError: unreadable or malformed file, unknown location, duplicated rows, lane ids
             that do not exist (not positive integers).
     """
+    import pandas as pd
+
     path = Path(path)
     src = _open(path)
     layout = _detect(src)
@@ -388,6 +395,8 @@ def read_ngsim(path: str | Path, location: str | None = None) -> Trajectories:
 
 
 def _compact(chunk: pd.DataFrame, lines: np.ndarray) -> pd.DataFrame:
+    import pandas as pd
+
     out = pd.DataFrame({
         "vehicle": chunk["Vehicle_ID"].to_numpy(np.float64),
         "frame": chunk["Frame_ID"].to_numpy(np.float64),
@@ -404,6 +413,8 @@ def _compact(chunk: pd.DataFrame, lines: np.ndarray) -> pd.DataFrame:
 
 
 def _finish(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
+    import pandas as pd
+
     for col in ("vehicle", "frame"):
         x = raw[col].to_numpy()
         bad = np.flatnonzero((x != np.round(x)) | (x < 0) | (x > MAX_ID))
