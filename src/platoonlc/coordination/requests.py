@@ -147,7 +147,7 @@ class RequestBuilder:
         z0 = np.array([snap.s[r], snap.e_y[r], snap.e_psi[r], snap.v[r]])
         u_prev = np.array([snap.a[r], snap.delta[r]])
         ddelta_prev = a.steer_change
-        kappa = np.broadcast_to(cfg.road.kappa(snap.s[r]), (n,)).astype(float)
+        kappa = np.full(n, float(cfg.road.kappa(snap.s[r])))  # the CAV's, over the horizon
         d_gap = cfg.perception.d_gap
         co = cfg.coordination
         if mode is Mode.LC:

@@ -494,7 +494,8 @@ class MPCPlanner:
         else:
             q_d, s_ref = 0.0, np.zeros(n + 1)
         p = np.concatenate([[req.v_des, req.y_des, q_d, req.d_des, self.vp.l_f, self.vp.l_r],
-                            np.broadcast_to(req.kappa, (n,)), s_ref,
+                            req.kappa if np.shape(req.kappa) == (n,)
+                            else np.broadcast_to(req.kappa, (n,)), s_ref,
                             np.full(n + 1, req.y_des) if req.y_ref is None else req.y_ref,
                             np.zeros(n + 1) if req.psi_ref is None else req.psi_ref])
         lbg = self._lbg_base
