@@ -108,3 +108,30 @@ def within(lo, hi, rows, cap):
     """The lateral limits imposed, as the numpy it was."""
     lo[rows] = np.maximum(lo[rows], -cap)
     hi[rows] = np.minimum(hi[rows], cap)
+
+
+def shift_plan(w_prev, xi, ui, x0, s0):
+    """The shifted warm start of ``MPCPlanner._shifted_guess``, as the numpy it was."""
+    w = w_prev.copy()
+    w[xi[:, 0]] -= s0
+    w[xi[:, SIGMA]] -= s0
+    xs, us = w[xi], w[ui]
+    xs[:-1] = xs[1:]
+    us[:-1] = us[1:]
+    w[xi], w[ui] = xs, us
+    w[xi[0]] = x0
+    return w
+
+
+def start_bounds(lbx_base, ubx_base, ubg_base, xi, x0, v_lo, v_hi, acc_rows, front_ub,
+                 acc_entries, s0, open_first):
+    """A solve's first bounds in ``MPCPlanner.solve``, as the numpy they were."""
+    lbx, ubx, ubg = lbx_base.copy(), ubx_base.copy(), ubg_base.copy()
+    lbx[xi[0]] = x0
+    ubx[xi[0]] = x0
+    lbx[xi[1:, 3]] = v_lo
+    ubx[xi[1:, 3]] = v_hi
+    ubg[acc_rows] = front_ub[acc_entries] - s0
+    if open_first:
+        ubg[acc_rows[0]] = np.inf
+    return lbx, ubx, ubg

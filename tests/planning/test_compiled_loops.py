@@ -22,7 +22,9 @@ from .python_forms import (
     funnel_bounds,
     impose_funnel,
     rollout,
+    shift_plan,
     smooth_stop_floor,
+    start_bounds,
     steer_limits,
     within,
 )
@@ -148,3 +150,29 @@ def test_the_compiled_bounds_of_the_planner_give_the_numpy_forms_numbers():
         mpc._within(lbx, ubx, a_rows, cap)
         within(lb2, ub2, a_rows, cap)
         assert _same(lbx, lb2) and _same(ubx, ub2)
+
+
+def test_the_compiled_warm_start_and_first_bounds_give_the_numpy_forms_numbers():
+    cfg = preset_config()
+    planner = MPCPlanner(cfg.planner, cfg.vehicle)
+    xi, ui, nw = planner._xi, planner._ui, planner._lay.nw
+    rng = np.random.default_rng(4)
+    for trial in range(100):
+        w_prev = _awkward(rng, nw) * 30.0
+        x0, s0 = rng.normal(size=xi.shape[1]), float(rng.normal() * 100.0)
+        w = np.empty(nw)
+        mpc._shift_plan(w, w_prev, xi, ui, x0, s0)
+        assert _same(w, shift_plan(w_prev, xi, ui, x0, s0))
+        back = w.copy()
+        mpc._shift_s(back, xi, s0)
+        want = w.copy()
+        want[xi[:, 0]] += s0
+        want[xi[:, mpc.SIGMA]] += s0
+        assert _same(back, want)
+        front = _awkward(rng, planner.n + 1) * 50.0
+        args = (planner._lbx_base, planner._ubx_base, planner._ubg_base, xi, x0,
+                float(rng.normal()), float(rng.normal()) + 30.0, planner._acc_rows, front,
+                planner._acc_entries, s0, bool(trial % 2))
+        got = [np.empty(nw), np.empty(nw), np.empty(planner._ubg_base.size)]
+        mpc._start_bounds(*got, *args)
+        assert all(_same(g, w_) for g, w_ in zip(got, start_bounds(*args), strict=True))

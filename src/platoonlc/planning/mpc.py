@@ -211,6 +211,54 @@ def _rollout_into(xs, us, x0, kappa, d_cap, r_cap, a_lo, par, accel):
 
 
 @numba.njit(cache=True)
+def _shift_plan(w, w_prev, xi, ui, x0, s0):
+    """The plan ``w_prev`` shifted one stage into ``w`` (the last stage kept), its s and
+    sigma made relative to ``s0`` [m], and stage 0's state ``x0``; ``xi`` and ``ui`` are
+    the rows of the states and the inputs."""
+    w[:] = w_prev
+    for k in range(xi.shape[0]):
+        w[xi[k, 0]] -= s0
+        w[xi[k, SIGMA]] -= s0
+    for k in range(xi.shape[0] - 1):
+        for j in range(xi.shape[1]):
+            w[xi[k, j]] = w[xi[k + 1, j]]
+    for k in range(ui.shape[0] - 1):
+        for j in range(ui.shape[1]):
+            w[ui[k, j]] = w[ui[k + 1, j]]
+    for j in range(xi.shape[1]):
+        w[xi[0, j]] = x0[j]
+
+
+@numba.njit(cache=True)
+def _shift_s(w, xi, s0):
+    """s and sigma of every stage of the plan ``w`` moved by ``s0`` [m]."""
+    for k in range(xi.shape[0]):
+        w[xi[k, 0]] += s0
+        w[xi[k, SIGMA]] += s0
+
+
+@numba.njit(cache=True)
+def _start_bounds(lbx, ubx, ubg, lbx_base, ubx_base, ubg_base, xi, x0, v_lo, v_hi,
+                  acc_rows, front_ub, acc_entries, s0, open_first):
+    """A solve's bounds before its mode's: the bases, stage 0's state fixed at ``x0``, the
+    speed of stages 1..N within [``v_lo``, ``v_hi``], the ACC rows' upper bounds from
+    ``front_ub`` [m] relative to ``s0`` (the first one open with ``open_first``)."""
+    lbx[:] = lbx_base
+    ubx[:] = ubx_base
+    ubg[:] = ubg_base
+    for j in range(xi.shape[1]):
+        lbx[xi[0, j]] = x0[j]
+        ubx[xi[0, j]] = x0[j]
+    for k in range(1, xi.shape[0]):
+        lbx[xi[k, 3]] = v_lo
+        ubx[xi[k, 3]] = v_hi
+    for k in range(acc_rows.size):
+        ubg[acc_rows[k]] = front_ub[acc_entries[k]] - s0
+    if open_first:
+        ubg[acc_rows[0]] = np.inf
+
+
+@numba.njit(cache=True)
 def _funnel_bounds(psi_max, ey_lo, ey_hi, slow, fast, hmax, ey_lb, ey_ub):
     """The funnel of :meth:`MPCPlanner._funnel` from its two rollouts' states (stages
     1..N): |e_psi| within the slow rollout's heading or ``hmax``, e_y within the lane
@@ -320,16 +368,8 @@ class MPCPlanner:
     def _shifted_guess(self, x0: np.ndarray, s0: float) -> np.ndarray:
         """The previous plan shifted one step, else constant speed straight ahead."""
         if self._w_prev is not None:
-            w = self._w_prev.copy()
-            w[self._xi[:, 0]] -= s0
-            w[self._xi[:, SIGMA]] -= s0
-            xs = w[self._xi]
-            us = w[self._ui]
-            xs[:-1] = xs[1:]
-            us[:-1] = us[1:]
-            w[self._xi] = xs
-            w[self._ui] = us
-            w[self._xi[0]] = x0
+            w = np.empty_like(self._w_prev)
+            _shift_plan(w, self._w_prev, self._xi, self._ui, x0, s0)
             return w
         w = np.zeros(self._lay.nw)
         k = np.arange(self.n + 1)
@@ -453,18 +493,16 @@ class MPCPlanner:
         x0 = np.concatenate([np.asarray(req.z0, float), np.asarray(req.u_prev, float), [0.0],
                              [req.ddelta_prev] if self._accel else []])
         x0[0] = 0.0
-        lbx, ubx = self._lbx_base.copy(), self._ubx_base.copy()
+        lbx, ubx = np.empty_like(self._lbx_base), np.empty_like(self._ubx_base)
+        ubg = np.empty_like(self._ubg_base)
         xi = self._xi
-        lbx[xi[0]] = x0
-        ubx[xi[0]] = x0
         v0 = x0[3]
-        lbx[xi[1:, 3]] = min(self.vp.v_min, v0)
-        ubx[xi[1:, 3]] = max(self.vp.v_max, v0)
-        ubg = self._ubg_base.copy()
-        # Row k < N-1 bounds s_k (row 0: the brake-now row on s_1, v_1), row N-1 s_N.
-        ubg[self._acc_rows] = req.front_ub[self._acc_entries] - s0
-        if not self.pp.safe_stop_now:
-            ubg[self._acc_rows[0]] = np.inf
+        # The bases; x_0 fixed; the speed within [v_min, v_max], widened to v0. Row k < N-1
+        # of the ACC rows bounds s_k (row 0: the brake-now row on s_1, v_1), row N-1 s_N.
+        _start_bounds(lbx, ubx, ubg, self._lbx_base, self._ubx_base, self._ubg_base, xi,
+                      x0, min(self.vp.v_min, v0), max(self.vp.v_max, v0), self._acc_rows,
+                      np.asarray(req.front_ub, float), self._acc_entries, s0,
+                      not self.pp.safe_stop_now)
         w0 = self._initial_guess(x0, s0, req)
         # The speed of each stage k < N for the speed-dependent bounds: the warm start's, or
         # the current speed where it is higher (a plan rarely speeds up much faster than
@@ -533,8 +571,7 @@ class MPCPlanner:
         out = self._backend.solve(data)
         ok = out.accepted(self._backend.feasibility_tol)
         w = out.w
-        w[xi[:, 0]] += s0
-        w[xi[:, SIGMA]] += s0
+        _shift_s(w, xi, s0)
         if ok and commit:
             self._w_prev = w
         return PlanResult(
