@@ -353,6 +353,10 @@ class MPCPlanner:
         self._stop_time = -vehicle.a_min / jerk if np.isfinite(jerk) and jerk > 0 else None
         #: the front_ub entry of each ACC row
         self._acc_entries = np.r_[np.arange(self.n - 1), self.n]
+        #: the parameters of :func:`_rollout_into` by (t_return, settled), and its empty
+        #: array (a limit not given)
+        self._rollout_par: dict[tuple[float, float | None], np.ndarray] = {}
+        self._none = np.empty(0)
 
     def _base_bounds(self):
         lb = np.full(self._lay.nw, -np.inf)
@@ -429,17 +433,20 @@ class MPCPlanner:
         |e_psi| <= settled, and the later rows repeat the last state. ``lat`` is the
         (bound on |delta_k|, bound on its rate) per stage of the lateral limits
         (:meth:`_lateral_arrays`), the same the solve then imposes, or None."""
-        vp, pp, n = self.vp, self.pp, self.n
-        dt = pp.dt
-        da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+        n = self.n
         xs = np.empty((n + 1, self._lay.nx))
         us = np.zeros((n, NU))
-        stop_time = self._stop_time if self.pp.smooth_stop else None
-        par = np.array([dt, vp.wheelbase, vp.l_f, vp.l_r, da_lo, dd_lo, dd_hi,
-                        vp.steer_accel_step(dt), vp.delta_min, vp.delta_max, vp.a_min,
-                        vp.v_min, t_return, math.nan if settled is None else settled,
-                        math.nan if stop_time is None else stop_time])
-        none = np.empty(0)
+        par = self._rollout_par.get((t_return, settled))
+        if par is None:
+            vp, dt = self.vp, self.pp.dt
+            da_lo, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
+            stop_time = self._stop_time if self.pp.smooth_stop else None
+            par = self._rollout_par[(t_return, settled)] = np.array([
+                dt, vp.wheelbase, vp.l_f, vp.l_r, da_lo, dd_lo, dd_hi, vp.steer_accel_step(dt),
+                vp.delta_min, vp.delta_max, vp.a_min, vp.v_min, t_return,
+                math.nan if settled is None else settled,
+                math.nan if stop_time is None else stop_time])
+        none = self._none
         _rollout_into(xs, us, np.asarray(x0, float), np.asarray(kappa, float),
                       none if lat is None else np.asarray(lat[0], float),
                       none if lat is None else np.asarray(lat[1], float),
