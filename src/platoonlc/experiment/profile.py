@@ -32,9 +32,10 @@ from platoonlc.simulation.simulator import simulate
 
 SCENE_SEED = 0  #: the fixed scenes of the profile
 
-def _parts():
-    """The parts of a run: (label, depth in the tree, functions); a part's time is the
-    cumulative time of its functions."""
+def _parts(solver: str = "fast"):
+    """The parts of a run with the backend ``solver``: (label, depth in the tree,
+    functions); a part's time is the cumulative time of its functions, so no function of
+    a part may call another of the same part (its time would count twice)."""
     from platoonlc.coordination import coordinator, perception, requests
     from platoonlc.models import plant
     from platoonlc.planning import backends, hpipm, mpc
@@ -46,7 +47,8 @@ def _parts():
         ("closed-loop run", 0, [simulator.simulate]),
         ("coordination step", 1, [coordinator.Coordinator.step]),
         ("planner solves", 2, [mpc.MPCPlanner.solve]),
-        ("backend", 3, [rti.solve, ipopt.solve]),
+        # the fast backend's IPOPT rescues run inside its solve
+        ("backend", 3, [rti.solve] if solver == "fast" else [ipopt.solve]),
         ("QP (HPIPM)", 4, [rti._solve_qp, hpipm.OcpQP.solve]),
         ("NLP function evaluations", 4, [backends._Buffered.__call__]),
         ("merit evaluations (line search)", 4, [rti._merit]),
@@ -99,7 +101,7 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
     # The same scenes once more without the profiler: the times a user's runs take.
     plain = [simulate(sc, strategy, cfg).summary for sc in scenes]
     stats = pstats.Stats(prof)
-    table = _parts()
+    table = _parts(cfg.planner.solver)
     total = _cumulative(stats, table[0][2])[0]
     parts = []
     for label, depth, funcs in table:
