@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import functools
 import math
-import types
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -49,6 +48,7 @@ from vehiclemodels.utils.tire_model import formula_lateral
 
 from platoonlc.errors import ConfigError
 from platoonlc.models.vehicle import euler_step
+from platoonlc.numerics import rebound
 
 #: Plant models (``plant.model``): the planner's own kinematic bicycle (eq. 1, forward
 #: Euler, the paper's simulator), or the single-track model with tyres of this module.
@@ -141,10 +141,7 @@ def vehicle_set(parameter_set: int):
 def _compiled(f: Callable, **bindings: Any) -> Any:
     """numba's compiled form of the function ``f``, its global names ``bindings`` bound to
     compiled functions (commonroad's helpers call each other by global name)."""
-    if bindings:
-        f = types.FunctionType(f.__code__, {**f.__globals__, **bindings}, f.__name__,
-                               f.__defaults__, f.__closure__)
-    return numba.njit(f)
+    return numba.njit(rebound(f, **bindings) if bindings else f)
 
 
 _sign = _compiled(_cr_tire.sign)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import types
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +21,7 @@ import numba
 import numpy as np
 
 from platoonlc.errors import ConfigError
+from platoonlc.numerics import rebound
 
 #: Indices of the state vector z.
 S, EY, EPSI, V = 0, 1, 2, 3
@@ -221,12 +221,6 @@ def _rates(ey, epsi, v, delta, kappa, l_f, l_r):
     return ds, dey, depsi
 
 
-def _bound(f: Callable, **names: Any) -> Callable:
-    """A copy of the function ``f`` with its global ``names`` bound to other values."""
-    return types.FunctionType(f.__code__, {**f.__globals__, **names}, f.__name__,
-                              f.__defaults__, f.__closure__)
-
-
 _RATES: dict[Any, Callable] = {math: _rates}
 
 
@@ -234,7 +228,7 @@ def _rates_of(lib) -> Callable:
     """:func:`_rates` computing with the module ``lib`` (numpy, casadi or math)."""
     f = _RATES.get(lib)
     if f is None:
-        f = _RATES[lib] = _bound(_rates, _lib=lib)
+        f = _RATES[lib] = rebound(_rates, _lib=lib)
     return f
 
 
@@ -253,8 +247,8 @@ def _euler_floats(s, ey, epsi, v, a, delta, kappa, dt, l_f, l_r):
 
 
 #: :func:`_euler_floats` compiled by numba, over :data:`rates_kernel`.
-euler_kernel: Callable = numba.njit(cache=True)(_bound(_euler_floats,
-                                                       _rates_floats=rates_kernel))
+euler_kernel: Callable = numba.njit(cache=True)(rebound(_euler_floats,
+                                                        _rates_floats=rates_kernel))
 
 
 def steer_toward(delta: float, change: float, target: float, rate_lo: float,
