@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from platoonlc.models.road import Road
-from platoonlc.traffic.prediction import predict_npc, s_mean_into
+from platoonlc.traffic.prediction import s_mean_into, s_variance
 
 
 @dataclass(frozen=True)
@@ -79,10 +79,9 @@ def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
                 float(dt), ps)
     margin = None
     if risk > 0:
-        npc_pred = predict_npc(snap.s[npc], snap.e_y[npc], snap.v[npc], road.curvature, dt,
-                               n, sigma2)
         margin = np.zeros_like(ps)
-        margin[npc] = NormalDist().inv_cdf(1.0 - risk) * np.sqrt(npc_pred.s_var)
+        margin[npc] = NormalDist().inv_cdf(1.0 - risk) * np.sqrt(
+            s_variance(snap.e_y[npc], road.curvature, dt, n, sigma2))
     pv = np.repeat(snap.v[:, None], n + 1, axis=1)
     for r in np.nonzero(snap.is_cav)[0]:
         ps[r], pe[r], pv[r] = bus.prediction(int(snap.cav_index[r]), step, n, dt,

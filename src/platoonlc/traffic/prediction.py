@@ -62,7 +62,6 @@ def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> 
     squeeze = np.ndim(s0) == 0
     k = np.arange(n + 1, dtype=float)
     s0, e_y, v0 = (np.asarray(x, float)[..., None] for x in (s0, e_y, v0))
-    scale = 1.0 / (1.0 - e_y * kappa)
     s_mean: np.ndarray = np.empty(
         np.broadcast_shapes(s0.shape, e_y.shape, v0.shape)[:-1] + (n + 1,))
     s0_f, e_y_f, v0_f = (np.ascontiguousarray(np.broadcast_to(x[..., 0], s_mean.shape[:-1]))
@@ -71,7 +70,16 @@ def predict_npc(s0, e_y, v0, kappa: float, dt: float, n: int, sigma2: float) -> 
                 s_mean.reshape(-1, n + 1))
     v_mean = v0 + 0.0 * k
     v_var = k * dt**2 * sigma2 + 0.0 * v0
-    s_var = dt**4 * sigma2 * (k - 1.0) * k * (2.0 * k - 1.0) / 6.0 * scale**2
+    s_var = s_variance(e_y[..., 0], kappa, dt, n, sigma2)
     if s_mean.shape[0] == 1 and np.ndim(s_mean) == 2 and squeeze:
         s_mean, s_var, v_mean, v_var = s_mean[0], s_var[0], v_mean[0], v_var[0]
     return NPCPrediction(s_mean=s_mean, s_var=s_var, v_mean=v_mean, v_var=v_var)
+
+
+def s_variance(e_y, kappa: float, dt: float, n: int, sigma2: float) -> np.ndarray:
+    """Var[s_k] of eq. (3), k = 0 .. n [m^2], of NPCs at lateral offsets ``e_y`` [m]
+    (scalar, or an array over NPCs: then a leading NPC axis), without the mean (the
+    chance constraints' margin needs only this)."""
+    k = np.arange(n + 1, dtype=float)
+    scale = 1.0 / (1.0 - np.asarray(e_y, float)[..., None] * kappa)
+    return dt**4 * sigma2 * (k - 1.0) * k * (2.0 * k - 1.0) / 6.0 * scale**2
