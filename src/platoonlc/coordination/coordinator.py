@@ -472,7 +472,7 @@ class Coordinator:
                  - sim.npc_heading_gain * snap.e_psi[r])
         d_lo, d_hi = veh.delta_min, veh.delta_max
         if veh.lateral_limited:
-            cap, rate = (float(np.ravel(x)[0])
+            cap, rate = (float(x)  # a scalar speed: two floats
                          for x in veh.steer_limits(snap.v[r], dt, delta_now=snap.delta[r]))
             dd_lo, dd_hi = max(dd_lo, -rate), min(dd_hi, rate)
             d_lo, d_hi = max(d_lo, -cap), min(d_hi, cap)

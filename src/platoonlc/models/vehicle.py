@@ -309,7 +309,7 @@ def _steer_limits_into(d_max, rate, path, v, par, delta_now, change, mode):
     if mode == _LIMITS_AT_RATE:
         reach = 0.0
         for k in range(v.size):
-            reach = rate[k] if k == 0 else reach + rate[k]
+            reach = rate[k] if k == 0 else reach + rate[k]  # numpy's cumsum
             d_max[k] = max(d_max[k], abs(delta_now) - reach)
     elif mode == _LIMITS_STEERING_BACK:
         for k in range(v.size):

@@ -292,6 +292,7 @@ def _smooth_stop_floor(lbx, ubg, a_rows, rate_rows, v_hat, a0, stop_time):
     entries ``rate_rows`` of ``ubg``) summed up to stage k."""
     reach = 0.0
     for k in range(a_rows.size):
+        # numpy's cumsum: its first term as it is (0.0 + -0.0 would be 0.0)
         reach = ubg[rate_rows[k]] if k == 0 else reach + ubg[rate_rows[k]]
         floor = np_min(-np_max(v_hat[k], 0.0) / stop_time, a0 + reach)
         lbx[a_rows[k]] = np_max(lbx[a_rows[k]], floor)
