@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from platoonlc.config import Config
+from platoonlc.coordination import requests as requests_module
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot, d_safe, predict_all
 from platoonlc.coordination.v2v import V2VBus
@@ -484,3 +485,27 @@ def test_strategies_see_the_coordinator_through_its_protocol_only():
         coord = Coordinator(make_strategy(name, 3), CFG, [0, 1, 2], 15.0)
         assert isinstance(coord, CoordinatorView)
         assert all(isinstance(a, AgentView) for a in coord.agents)
+
+
+def test_a_trials_pre_check_and_request_compute_its_corridor_once_a_step(monkeypatch):
+    coord = Coordinator("passive", CFG, [0, 1, 2], 15.0)
+    calls = []
+    rear = requests_module.rear_bound
+    monkeypatch.setattr(requests_module, "rear_bound",
+                        lambda r, rows, *args: calls.append((r, tuple(rows)))
+                        or rear(r, rows, *args))
+    c2 = coord.agents[1]
+    for step, npcs in enumerate(([(60.0, TL, 10.0)], [(70.0, TL, 10.0)])):
+        snap = snapshot(PLATOON, npcs)
+        pred = prediction(coord, snap)
+        coord.requests.begin(step)
+        assert coord.requests.corridor_open(c2, snap, pred, set())
+        req = coord.requests.request(c2, Mode.LC, snap, pred, set())
+        # the same bounds as computed afresh, once for the pre-check and the request
+        fresh = rear(c2.row, coord.requests.tl_occupants(c2, snap, pred, set()), snap, pred,
+                     CFG.perception.d_gap)
+        np.testing.assert_array_equal(req.tl_lb, fresh)
+        # other occupants (CAVs 1 and 3 changing with it) are another corridor
+        coord.requests.request(c2, Mode.LC, snap, pred, {1, 2, 3})
+        assert calls == [(c2.row, (3,)), (c2.row, (0, 2, 3))]
+        calls.clear()

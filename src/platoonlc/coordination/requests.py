@@ -86,12 +86,14 @@ class RequestBuilder:
         self.tl = road.tl_offset
         self._rss = cfg.planner.rss  #: RSS rows at every stage
         self._occ: dict = {}  #: per-step cache of :meth:`_occupying`
+        self._corr: dict = {}  #: per-step cache of :meth:`_tl_corridor`
         self._step = 0  #: the step being decided (the timed lane-change path counts from it)
 
     def begin(self, step: int) -> None:
         """A new step: forget the last step's occupancy."""
         self._step = step
         self._occ = {}
+        self._corr = {}
 
     def gap_target(self, a: CAVAgent, snap: Snapshot, pred: Predictions):
         """(row of the reference vehicle, d^i_des) of the GR mode, or (-1, 0) if none.
@@ -302,10 +304,15 @@ class RequestBuilder:
     def _tl_corridor(self, r: int, occupants: np.ndarray, snap: Snapshot,
                      pred: Predictions) -> tuple[np.ndarray, np.ndarray]:
         """(tl_lb, tl_ub) of an LC request of row ``r``: the rear and front bounds on s_k
-        [m] from the TL ``occupants``."""
-        d_gap = self.cfg.perception.d_gap
-        return (rear_bound(r, occupants, snap, pred, d_gap),
-                front_bound(r, occupants, snap, pred, d_gap))
+        [m] from the TL ``occupants``, computed once per step, row and occupants (the
+        pre-check of a trial and its request share them; do not modify)."""
+        key = (r, occupants.tobytes())
+        bounds = self._corr.get(key)
+        if bounds is None:
+            d_gap = self.cfg.perception.d_gap
+            bounds = self._corr[key] = (rear_bound(r, occupants, snap, pred, d_gap),
+                                        front_bound(r, occupants, snap, pred, d_gap))
+        return bounds
 
     def corridor_open(self, a: CAVAgent, snap: Snapshot, pred: Predictions,
                       lc_group: set[int] | None = None) -> bool:
