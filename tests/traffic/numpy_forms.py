@@ -6,7 +6,9 @@ from collections import deque
 
 import numpy as np
 
-from platoonlc.traffic.human import HumanTraffic
+from platoonlc.models import geometry
+from platoonlc.traffic.eidm import eidm_acceleration
+from platoonlc.traffic.human import HumanTraffic, other_lane
 
 
 def idm(v, v_lead, gap, p):
@@ -88,3 +90,69 @@ class NumpyPerception(HumanTraffic):
             a, b, v0, delta, c = dr.a[row], dr.b[row], dr.v0[row], dr.delta, dr.c
             s0, T = jj * dr.s0[row], jj * dr.T[row]  # noqa: N815
         return np.min(eidm(z[3][row], v_l, gap, a_l, _Pair).reshape(k, n), axis=0)
+
+
+def mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, politeness):
+    """MOBIL's incentive [m/s^2]: the driver's gain plus p times its followers' (new n,
+    old o) change of acceleration (absent followers: enter their terms as 0)."""
+    return a_c_new - a_c + politeness * (a_n_new - a_n + a_o_new - a_o)
+
+
+def mobil_decisions(z, u, e_app, w_app, home, sc, dr, p, free):
+    """``platoonlc.traffic.human.mobil_decisions`` as numpy expressions over the free
+    drivers."""
+    n = z.shape[1]
+    me = np.flatnonzero(free)
+    go, gain = np.zeros(n, bool), np.full(n, -np.inf)
+    lead_out, fol_out = np.full(n, -1), np.full(n, -1)
+    if me.size == 0:
+        return go, gain, lead_out, fol_out
+    half = 0.5 * sc.lane_width
+    home = np.asarray(home, float)
+    target = other_lane(home, sc.lanes)
+    s, v, a = z[0], z[3], u[0]
+    length = sc.length
+    # Leaders and followers in the own lane and in the other one; followers are the
+    # leaders on the reversed road.
+    own = (home - half, home + half)
+    new = (target - half, target + half)
+    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own, rows=me)
+    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own, rows=me)
+    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new, rows=me)
+    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new, rows=me)
+
+    def acc(who, lead_row, gap):
+        """EIDM of vehicles ``who`` behind ``lead_row`` (-1: free road) at ``gap``."""
+        has = lead_row >= 0
+        lr = np.where(has, lead_row, who)
+        return eidm_acceleration(v[who], np.where(has, v[lr], v[who]),
+                                 np.where(has, gap, np.inf), np.where(has, a[lr], 0.0),
+                                 dr.pick(who))
+
+    def behind(rear, front):
+        """The bumper gap of ``rear`` behind ``front`` (-1: inf) [m]."""
+        f = np.where(front >= 0, front, rear)
+        return np.where(front >= 0, s[f] - s[rear] - 0.5 * (length[f] + length[rear]), np.inf)
+
+    has_n, has_o = fol_n >= 0, fol_c >= 0
+    fn, fo = np.where(has_n, fol_n, me), np.where(has_o, fol_c, me)
+    # The driver now and after; the new follower now (behind the driver's new leader) and
+    # after (behind the driver); the old follower now (behind the driver) and after
+    # (behind the driver's old leader): one evaluation of all six.
+    a_c, a_c_new, a_n, a_n_new, a_o, a_o_new = acc(
+        np.concatenate([me, me, fn, fn, fo, fo]),
+        np.concatenate([lead_c, lead_n, lead_n, me, me, lead_c]),
+        np.concatenate([gap_c, gap_n, behind(fn, lead_n), gap_fn, gap_fc, behind(fo, lead_c)]),
+    ).reshape(6, me.size)
+    a_n, a_n_new = np.where(has_n, a_n, 0.0), np.where(has_n, a_n_new, 0.0)
+    a_o, a_o_new = np.where(has_o, a_o, 0.0), np.where(has_o, a_o_new, 0.0)
+    # Safe: the new follower brakes no harder than b_safe, the driver neither, and both
+    # gaps are ones a driver accepts (accept_time).
+    lag_ok = gap_fn >= dr.s0[fn] + p.accept_time * v[fn]
+    lead_ok = gap_n >= dr.s0[me] + p.accept_time * v[me]
+    safe = ((~has_n | (lag_ok & (a_n_new >= -p.b_safe)))
+            & ((lead_n < 0) | lead_ok) & (a_c_new >= -p.b_safe))
+    gain[me] = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness[me])
+    go[me] = safe & (gain[me] > p.threshold)
+    lead_out[me], fol_out[me] = lead_n, fol_n
+    return go, gain, lead_out, fol_out

@@ -304,3 +304,37 @@ def test_the_compiled_perception_drives_as_the_numpy_form_to_the_bit():
     acc_np, ey_np, changes_np = run(NumpyPerception)
     assert changes and changes == changes_np
     assert acc.tobytes() == acc_np.tobytes() and ey.tobytes() == ey_np.tobytes()
+
+
+def test_compiled_mobil_decides_as_the_numpy_form_to_the_bit():
+    # Random snapshots of two lanes, some drivers changing lanes (wider apparent bodies),
+    # some leaders and followers absent, drivers of their own: every decision, incentive,
+    # new leader and new follower the same as the numpy form's.
+    from tests.traffic.numpy_forms import mobil_decisions as numpy_mobil
+
+    rng = np.random.default_rng(7)
+    params = TrafficParams(model="human", politeness_min=0.0, politeness_max=1.0)
+    went = 0
+    for trial in range(60):
+        n = int(rng.integers(1, 25))
+        s = rng.uniform(0.0, 40.0 * n, n)
+        e_y = np.where(rng.random(n) < 0.5, 0.0, -3.8) + rng.normal(0.0, 0.3, n)
+        v = rng.uniform(0.0, 25.0, n)
+        cav = rng.random(n) < 0.2
+        home = np.where(e_y < -1.9, -3.8, 0.0)
+        sc = TrafficScene(length=rng.uniform(4.0, 12.0, n), width=np.full(n, 1.9),
+                          wheelbase=np.full(n, L), is_cav=cav, home=home, lanes=(0.0, -3.8),
+                          lane_width=3.8, v_des=20.0)
+        drivers = draw_drivers(EIDMParams(), 20.0, params, cav, rng)
+        z = np.zeros((4, n))
+        z[0], z[1], z[3] = s, e_y, v
+        u = np.zeros((2, n))
+        u[0] = rng.uniform(-4.0, 2.0, n)
+        w_app = np.where(rng.random(n) < 0.15, 5.7, 1.9)
+        free = rng.random(n) < 0.6
+        args = (z, u, e_y, w_app, home, sc, drivers, params, free)
+        got, want = mobil_decisions(*args), numpy_mobil(*args)
+        for g, w in zip(got, want, strict=True):
+            assert g.dtype == w.dtype and g.tobytes() == w.tobytes(), trial
+        went += int(got[0].sum())
+    assert went > 10  # lane changes were decided, not only refused

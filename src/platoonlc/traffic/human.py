@@ -48,7 +48,7 @@ import numpy as np
 
 from platoonlc.errors import ConfigError
 from platoonlc.models import geometry
-from platoonlc.traffic.eidm import EIDMParams, eidm_acceleration, eidm_into
+from platoonlc.traffic.eidm import EIDMParams, eidm_into
 from platoonlc.traffic.model import (
     TrafficModel,
     TrafficScene,
@@ -268,12 +268,6 @@ def drivers_rng(seed: int, scene_id: str, stream: int = _DRIVERS) -> np.random.G
     per (seed, scene), so that every strategy meets the same drivers."""
     return np.random.default_rng(np.random.SeedSequence(
         [seed, zlib.crc32(scene_id.encode()), stream]))
-
-
-def mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, politeness):
-    """MOBIL's incentive [m/s^2]: the driver's gain plus p times its followers' (new n,
-    old o) change of acceleration (absent followers: enter their terms as 0)."""
-    return a_c_new - a_c + politeness * (a_n_new - a_n + a_o_new - a_o)
 
 
 def quintic(tau):
@@ -525,7 +519,7 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     n = z.shape[1]
     me = np.flatnonzero(free)
     go, gain = np.zeros(n, bool), np.full(n, -np.inf)
-    lead_out, fol_out = np.full(n, -1), np.full(n, -1)
+    lead_out, fol_out = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
     if me.size == 0:
         return go, gain, lead_out, fol_out
     half = 0.5 * sc.lane_width
@@ -541,39 +535,86 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own, rows=me)
     lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new, rows=me)
     fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new, rows=me)
-
-    def acc(who, lead_row, gap):
-        """EIDM of vehicles ``who`` behind ``lead_row`` (-1: free road) at ``gap``."""
-        has = lead_row >= 0
-        lr = np.where(has, lead_row, who)
-        return eidm_acceleration(v[who], np.where(has, v[lr], v[who]),
-                                 np.where(has, gap, np.inf), np.where(has, a[lr], 0.0),
-                                 dr.pick(who))
-
-    def behind(rear, front):
-        """The bumper gap of ``rear`` behind ``front`` (-1: inf) [m]."""
-        f = np.where(front >= 0, front, rear)
-        return np.where(front >= 0, s[f] - s[rear] - 0.5 * (length[f] + length[rear]), np.inf)
-
-    has_n, has_o = fol_n >= 0, fol_c >= 0
-    fn, fo = np.where(has_n, fol_n, me), np.where(has_o, fol_c, me)
     # The driver now and after; the new follower now (behind the driver's new leader) and
     # after (behind the driver); the old follower now (behind the driver) and after
-    # (behind the driver's old leader): one evaluation of all six.
-    a_c, a_c_new, a_n, a_n_new, a_o, a_o_new = acc(
-        np.concatenate([me, me, fn, fn, fo, fo]),
-        np.concatenate([lead_c, lead_n, lead_n, me, me, lead_c]),
-        np.concatenate([gap_c, gap_n, behind(fn, lead_n), gap_fn, gap_fc, behind(fo, lead_c)]),
-    ).reshape(6, me.size)
-    a_n, a_n_new = np.where(has_n, a_n, 0.0), np.where(has_n, a_n_new, 0.0)
-    a_o, a_o_new = np.where(has_o, a_o, 0.0), np.where(has_o, a_o_new, 0.0)
-    # Safe: the new follower brakes no harder than b_safe, the driver neither, and both
-    # gaps are ones a driver accepts (accept_time).
-    lag_ok = gap_fn >= dr.s0[fn] + p.accept_time * v[fn]
-    lead_ok = gap_n >= dr.s0[me] + p.accept_time * v[me]
-    safe = ((~has_n | (lag_ok & (a_n_new >= -p.b_safe)))
-            & ((lead_n < 0) | lead_ok) & (a_c_new >= -p.b_safe))
-    gain[me] = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness[me])
-    go[me] = safe & (gain[me] > p.threshold)
-    lead_out[me], fol_out[me] = lead_n, fol_n
+    # (behind the driver's old leader): one EIDM evaluation of all six, in that order.
+    pairs = np.empty((9, 6 * me.size))
+    _mobil_pairs(me, lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn, s, v, a,
+                 np.asarray(length, float), dr.a, dr.b, dr.s0, dr.T, dr.v0, pairs)
+    acc = eidm_into(*pairs, dr.delta, dr.c, np.empty(6 * me.size))
+    _mobil_choice(me, acc, lead_n, gap_n, fol_n, gap_fn, fol_c, v, dr.s0, dr.politeness,
+                  float(p.accept_time), float(p.b_safe), float(p.threshold), go, gain,
+                  lead_out, fol_out)
     return go, gain, lead_out, fol_out
+
+
+# MOBIL's arithmetic around its EIDM evaluation, compiled (numba, cached on disk): as numpy
+# expressions over the free drivers it cost about 250 us a decision step, nearly all of
+# it the calls. Element by element with numpy's operations in numpy's order, the same
+# numbers to the bit (tests/traffic/numpy_forms.py keeps the numpy form, and
+# tests/traffic/test_human.py compares the two).
+
+
+@numba.njit(cache=True)
+def _mobil_pairs(me, lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn, s, v, a,
+                 length, da, db, ds0, dT, dv0, out):  # noqa: N803 (the model's name)
+    """EIDM's inputs (rows of ``out``: v, v_lead, gap, a_lead and the fields a, b, s0, T,
+    v0) of MOBIL's six accelerations per free driver ``me[q]``, at g * m + q for group g:
+    the driver behind its leader now (0) and in the other lane (1); the new follower
+    (itself where there is none) behind that leader (2) and behind the driver (3); the old
+    follower (likewise) behind the driver (4) and behind the driver's old leader (5). A
+    leader of -1 is a free road (gap inf); a gap "behind" is the bumper gap of the two."""
+    m = me.size
+    for g in range(6):
+        for q in range(m):
+            i = me[q]
+            fn = fol_n[q] if fol_n[q] >= 0 else i
+            fo = fol_c[q] if fol_c[q] >= 0 else i
+            if g == 0:
+                who, lead, gap = i, lead_c[q], gap_c[q]
+            elif g == 1:
+                who, lead, gap = i, lead_n[q], gap_n[q]
+            elif g == 2:
+                who, lead = fn, lead_n[q]
+                gap = (s[lead] - s[fn] - 0.5 * (length[lead] + length[fn]) if lead >= 0
+                       else np.inf)
+            elif g == 3:
+                who, lead, gap = fn, i, gap_fn[q]
+            elif g == 4:
+                who, lead, gap = fo, i, gap_fc[q]
+            else:
+                who, lead = fo, lead_c[q]
+                gap = (s[lead] - s[fo] - 0.5 * (length[lead] + length[fo]) if lead >= 0
+                       else np.inf)
+            k = g * m + q
+            has = lead >= 0
+            out[0, k] = v[who]
+            out[1, k] = v[lead] if has else v[who]
+            out[2, k] = gap if has else np.inf
+            out[3, k] = a[lead] if has else 0.0
+            out[4, k], out[5, k], out[6, k] = da[who], db[who], ds0[who]
+            out[7, k], out[8, k] = dT[who], dv0[who]
+
+
+@numba.njit(cache=True)
+def _mobil_choice(me, acc, lead_n, gap_n, fol_n, gap_fn, fol_c, v, ds0, politeness,
+                  accept_time, b_safe, threshold, go, gain, lead_out, fol_out):
+    """MOBIL's decision per free driver ``me[q]`` from the six accelerations ``acc`` of
+    :func:`_mobil_pairs` (an absent follower's enter as 0): safe (the new follower brakes
+    no harder than ``b_safe``, nor the driver, both gaps ones a driver accepts at
+    ``accept_time``) and an incentive above ``threshold``."""
+    m = me.size
+    for q in range(m):
+        i = me[q]
+        has_n, has_o = fol_n[q] >= 0, fol_c[q] >= 0
+        fn = fol_n[q] if has_n else i
+        a_c, a_c_new = acc[q], acc[m + q]
+        a_n, a_n_new = (acc[2 * m + q], acc[3 * m + q]) if has_n else (0.0, 0.0)
+        a_o, a_o_new = (acc[4 * m + q], acc[5 * m + q]) if has_o else (0.0, 0.0)
+        lag_ok = gap_fn[q] >= ds0[fn] + accept_time * v[fn]
+        lead_ok = gap_n[q] >= ds0[i] + accept_time * v[i]
+        safe = ((not has_n or (lag_ok and a_n_new >= -b_safe))
+                and (lead_n[q] < 0 or lead_ok) and a_c_new >= -b_safe)
+        gain[i] = a_c_new - a_c + politeness[i] * (a_n_new - a_n + a_o_new - a_o)
+        go[i] = safe and gain[i] > threshold
+        lead_out[i], fol_out[i] = lead_n[q], fol_n[q]
