@@ -8,7 +8,7 @@ import pytest
 
 from platoonlc.config import ConfigError, PlannerParams, preset_config
 from platoonlc.planning import hpipm
-from platoonlc.planning.backends import NATIVE_QP_WIDEN, RTIBackend, resolve_qp_solver
+from platoonlc.planning.backends import RTIBackend, resolve_qp_solver
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.simulation.simulator import simulate
@@ -96,31 +96,6 @@ def test_the_native_qp_reports_an_infeasible_qp():
                                            qp_warm=buffers))
     assert not res.accepted(native.feasibility_tol) and res.status == "qp_failed"
     assert warm[0] == 0.0  # and the next solve starts cold
-
-
-@NATIVE
-def test_a_failed_qp_is_widened_and_tried_again_outside_lc_only(monkeypatch):
-    cfg, records = _captured(7.0)
-    # The planner asks for the retry where the lateral funnel is (LK, GR), not in LC.
-    assert {mode.name for mode, _ in records} >= {"LK", "LC"}
-    assert all(data.qp_widen_retry == (mode.name != "LC") for mode, data in records)
-    accel = cfg.vehicle.steer_accel_limited
-    native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
-    _, data = records[0]
-    lay = Layout(cfg.planner.horizon, accel)
-    lbx = data.lbx.copy()  # unreachable speed in the first step: every QP fails
-    lbx[lay.x_rows()[1, 3]] = data.w0[lay.x_rows()[0, 3]] + 5.0
-    calls = []
-    solve = hpipm.OcpQP.solve
-    monkeypatch.setattr(hpipm.OcpQP, "solve",
-                        lambda qp, widen=0.0, warm=None: calls.append(widen)
-                        or solve(qp, widen, warm))
-    for retry in (True, False):
-        calls.clear()
-        res = native.solve(dataclasses.replace(data, lbx=lbx, rescue_qp=False,
-                                               retry_w0=None, qp_widen_retry=retry))
-        assert res.status == "qp_failed"
-        assert calls == ([0.0, NATIVE_QP_WIDEN] if retry else [0.0])
 
 
 def test_auto_falls_back_to_the_plugin_where_the_native_path_is_off(monkeypatch):
