@@ -99,10 +99,6 @@ class NLPData:
     #: the caller's warm-start buffers of the native QP path, one per HPIPM instance (the
     #: backend fills it; planner.qp_warm_start); None: every QP starts cold
     qp_warm: dict[bytes, np.ndarray] | None = None
-    #: solve a failed QP of the native path once more with the box bounds widened (for the
-    #: lateral funnel of LK and GR, see ``RTIBackend._qp_step``); the planner leaves it out
-    #: in LC, which has no funnel
-    qp_widen_retry: bool = True
 
 
 @dataclass(frozen=True)
@@ -260,8 +256,6 @@ class RTIBackend:
         self._native_qp: hpipm.OcpQP | None = None
         #: the solve's warm-start buffer for that instance, or None (a cold start)
         self._native_warm: np.ndarray | None = None
-        #: the widened retry of a failed QP in this solve (NLPData.qp_widen_retry)
-        self._widen_retry = True
         if self.qp_solver == "native":
             # The QP in HPIPM's stage form: the blocks of every stage (native/ocp_qp.c),
             # generated as C and compiled where a compiler is (planning/codegen.py).
@@ -328,13 +322,11 @@ class RTIBackend:
                 raise RuntimeError("no HPIPM instance bound for this solve")
             ok = qp.solve(warm=self._native_warm) == 0
             self._dx[self._step_to_w] = self._step
-            if not ok and self._widen_retry:
+            if not ok:
                 # An interior-point method needs a feasible set with an interior, and the
                 # lateral funnel builds bounds that the turn-back rollout meets exactly (a
                 # QP linearised along it is feasible, but only just): once more with the
-                # box bounds widened, the step projected back onto them. (An LC problem
-                # has no funnel; there the retry turned none of 486 failed QPs into a
-                # step, docs/solver.md, session 25.)
+                # box bounds widened, the step projected back onto them.
                 ok = qp.solve(NATIVE_QP_WIDEN) == 0
                 self._dx[self._step_to_w] = self._step
                 np.clip(self._w + self._dx, self._lbx, self._ubx, out=self._dx)
@@ -477,7 +469,6 @@ class RTIBackend:
                 self._lay.n, self._lay.nx, NU, self._lay.n_path, self._records, self._step,
                 self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX})
             self._native_warm = None
-            self._widen_retry = rescue.qp_widen_retry
         else:
             self._qp_active = self._qp_rescue
         try:
@@ -506,7 +497,6 @@ class RTIBackend:
         self._ubg[:] = data.ubg
         if self._native is not None:
             self._native_qp, self._native_warm = self._native_for(data)
-        self._widen_retry = data.qp_widen_retry
         converged, status, iterations, viol = self._sqp(data, self.max_iter)
         if status == "qp_failed":
             self._fg()

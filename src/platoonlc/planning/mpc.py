@@ -572,7 +572,7 @@ class MPCPlanner:
                 w0, retry = turn_back(), None
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
-                       retry_w0=retry, qp_widen_retry=req.mode is not Mode.LC,
+                       retry_w0=retry,
                        qp_warm=self._qp_warm if commit and self.pp.qp_warm_start else None)
         if self.recorder is not None:
             self.recorder(req.mode, data)
