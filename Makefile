@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint typecheck clean browser dist-check docs acados
+.PHONY: demo test lint typecheck clean clean-numba browser dist-check docs acados
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -89,5 +89,11 @@ dist-check: $(VENV)/.installed
 	done
 	@echo "dist-check: the wheel and the sdist install and run the demo"
 
-clean:
+# numba keys a cached kernel by its own file alone: a kernel that calls one of another
+# module (platoonlc.numerics) keeps the old one after that module changes, so
+# `make clean-numba` after editing such a module (docs/solver.md, session 25).
+clean: clean-numba
 	rm -rf $(VENV) out .pytest_cache build dist site
+
+clean-numba:
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

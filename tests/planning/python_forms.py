@@ -135,3 +135,11 @@ def start_bounds(lbx_base, ubx_base, ubg_base, xi, x0, v_lo, v_hi, acc_rows, fro
     if open_first:
         ubg[acc_rows[0]] = np.inf
     return lbx, ubx, ubg
+
+
+def merit_violations(lbg, g, ubg, lbx, w, ubx):
+    """backends._violations: (the violations' sum, the largest) as numpy operations on one
+    array (below and above each row, then each variable)."""
+    lo = np.concatenate([lbg - g, g - ubg, lbx - w, w - ubx])
+    np.maximum(lo, 0.0, out=lo)
+    return float(lo.sum()), float(lo.max(initial=0.0)), lo

@@ -14,13 +14,14 @@ from platoonlc.models.vehicle import (
     steer_toward,
     steer_toward_kernel,
 )
-from platoonlc.numerics import np_max, np_min
-from platoonlc.planning import mpc
+from platoonlc.numerics import np_max, np_min, np_sum
+from platoonlc.planning import backends, mpc
 from platoonlc.planning.mpc import MPCPlanner
 
 from .python_forms import (
     funnel_bounds,
     impose_funnel,
+    merit_violations,
     rollout,
     shift_plan,
     smooth_stop_floor,
@@ -176,3 +177,32 @@ def test_the_compiled_warm_start_and_first_bounds_give_the_numpy_forms_numbers()
         got = [np.empty(nw), np.empty(nw), np.empty(planner._ubg_base.size)]
         mpc._start_bounds(*got, *args)
         assert all(_same(g, w_) for g, w_ in zip(got, start_bounds(*args), strict=True))
+
+
+def test_numpys_pairwise_sum_compiled_gives_numpys_sums():
+    # numpy sums in blocks of 128 with eight running sums and splits longer runs in
+    # halves: every length across those thresholds, values of every magnitude.
+    rng = np.random.default_rng(4)
+    for n in [*range(0, 300), 1000, 1023, 3696, 8191, 8193, 20000]:
+        a = rng.normal(size=n) * 10.0 ** rng.uniform(-8.0, 8.0, n)
+        assert _same(np_sum(a, 0, n), a.sum()), n
+        if n > 8:
+            assert _same(np_sum(a, 3, n - 5), a[3:n - 2].sum()), n
+
+
+def test_the_compiled_merit_violations_give_the_numpy_forms_numbers():
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        ng, nw = int(rng.integers(1, 900)), int(rng.integers(1, 900))
+        g, w = rng.normal(size=ng), rng.normal(size=nw)
+        # a third with infinite bounds (the sum is then inf), the others finite
+        off = _awkward if trial % 3 == 0 else (lambda rng, n: rng.normal(size=n))
+        lbg, ubg = g + off(rng, ng), g + off(rng, ng)
+        lbx, ubx = w + off(rng, nw), w + off(rng, nw)
+        lbg[:ng // 10], ubx[:nw // 10] = g[:ng // 10], w[:nw // 10]  # ties
+        if trial % 20 == 0:
+            lbx[0] = np.nan  # a NaN propagates into both
+        lo = np.empty(2 * (ng + nw))
+        total, worst = backends._violations(lbg, g, ubg, lbx, w, ubx, lo)
+        want_total, want_worst, want_lo = merit_violations(lbg, g, ubg, lbx, w, ubx)
+        assert _same(total, want_total) and _same(worst, want_worst) and _same(lo, want_lo)

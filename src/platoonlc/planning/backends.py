@@ -34,9 +34,11 @@ from functools import lru_cache
 from typing import Any, Protocol
 
 import casadi as ca
+import numba
 import numpy as np
 
 from platoonlc.config import PlannerParams
+from platoonlc.numerics import np_max, np_sum
 from platoonlc.planning import codegen, hpipm
 from platoonlc.planning.problem import NU, Layout, SymbolicProblem, symbolic_problem
 
@@ -224,6 +226,30 @@ class _Buffered:
         self._eval()
 
 
+# The merit's violations, compiled (numba, cached on disk): as numpy operations on the
+# preallocated parts they cost about 30 us a call, twice an SQP step, nearly all of it the
+# calls. With numpy's maximum and its pairwise sum (platoonlc.numerics), the same numbers
+# to the bit, so that the line search's ties fall the same way
+# (tests/planning/test_compiled_loops.py compares the numpy form).
+
+
+@numba.njit(cache=True)
+def _violations(lbg, g, ubg, lbx, w, ubx, lo):
+    """Into ``lo``: how far each row lies below and above its bounds, then each variable,
+    clipped at 0 (in that order); returns (their sum, the largest, at least 0)."""
+    ng, nw = g.size, w.size
+    for i in range(ng):
+        lo[i] = np_max(lbg[i] - g[i], 0.0)
+        lo[ng + i] = np_max(g[i] - ubg[i], 0.0)
+    for i in range(nw):
+        lo[2 * ng + i] = np_max(lbx[i] - w[i], 0.0)
+        lo[2 * ng + nw + i] = np_max(w[i] - ubx[i], 0.0)
+    worst = 0.0
+    for i in range(lo.size):
+        worst = np_max(worst, lo[i])
+    return np_sum(lo, 0, lo.size), worst
+
+
 class RTIBackend:
     """Real-time SQP iterations, Gauss-Newton Hessian, HPIPM on the stage structure."""
 
@@ -244,8 +270,6 @@ class RTIBackend:
         self._ey_rows = lay.x_rows()[1:, 1]
         #: the merit's violations: below and above each row, below and above each bound
         self._violations = np.zeros(2 * (lay.ng + lay.nw))
-        cuts = np.cumsum([lay.ng, lay.ng, lay.nw])
-        self._violation_parts = tuple(np.split(self._violations, cuts))
         lbx, ubx, lbg, ubg, hess, grad, jg = q.lbx, q.ubx, q.lbg, q.ubg, q.hess, q.grad, q.jg
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
@@ -385,16 +409,9 @@ class RTIBackend:
         if g is None:
             self._fg()
             f, g = self._fg.outputs
-        # In one preallocated array, in this order: the sum is the same to the bit as
-        # over a newly concatenated one, and the line search's ties fall the same way.
-        lo = self._violations
-        below_g, above_g, below_x, above_x = self._violation_parts
-        np.subtract(data.lbg, g, out=below_g)
-        np.subtract(g, data.ubg, out=above_g)
-        np.subtract(data.lbx, self._w, out=below_x)
-        np.subtract(self._w, data.ubx, out=above_x)
-        np.maximum(lo, 0.0, out=lo)
-        return float(f[0]) + mu * float(lo.sum()), float(lo.max(initial=0.0))
+        total, worst = _violations(data.lbg, g, data.ubg, data.lbx, self._w, data.ubx,
+                                   self._violations)
+        return float(f[0]) + mu * total, worst
 
     def solve(self, data: NLPData) -> BackendResult:
         return solve_with_retry(self._solve, data, self.feasibility_tol)
