@@ -541,7 +541,9 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     pairs = np.empty((9, 6 * me.size))
     _mobil_pairs(me, lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn, s, v, a,
                  np.asarray(length, float), dr.a, dr.b, dr.s0, dr.T, dr.v0, pairs)
-    acc = eidm_into(*pairs, dr.delta, dr.c, np.empty(6 * me.size))
+    pv, pv_lead, pgap, pa_lead, pa, pb, ps0, pT, pv0 = pairs  # noqa: N806 (the model's T)
+    acc = eidm_into(pv, pv_lead, pgap, pa_lead, pa, pb, ps0, pT, pv0, dr.delta, dr.c,
+                    np.empty(6 * me.size))
     _mobil_choice(me, acc, lead_n, gap_n, fol_n, gap_fn, fol_c, v, dr.s0, dr.politeness,
                   float(p.accept_time), float(p.b_safe), float(p.threshold), go, gain,
                   lead_out, fol_out)
