@@ -8,7 +8,7 @@ import numpy as np
 
 from platoonlc.models import geometry
 from platoonlc.traffic.eidm import eidm_acceleration
-from platoonlc.traffic.human import HumanTraffic, other_lane
+from platoonlc.traffic.human import HumanTraffic, mobil_neighbours, no_changes
 
 
 def idm(v, v_lead, gap, p):
@@ -65,7 +65,6 @@ class NumpyPerception(HumanTraffic):
         return (1 - f) * stack[i0, j] + f * stack[i1, j]
 
     def _wanted(self, z, e_app, w_app):
-        from platoonlc.models import geometry
         sc, dr = self.sc, self.dr
         band_lo, band_hi = self._bands()
         ahead, _ = geometry.leaders_ahead(z[0], e_app, w_app, sc.length, band_lo, band_hi,
@@ -99,27 +98,21 @@ def mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, politeness):
 
 
 def mobil_decisions(z, u, e_app, w_app, home, sc, dr, p, free):
-    """``platoonlc.traffic.human.mobil_decisions`` as numpy expressions over the free
-    drivers."""
-    n = z.shape[1]
+    """``platoonlc.traffic.human.mobil_decisions`` with its arithmetic as numpy
+    expressions over the free drivers (:func:`mobil_arithmetic`)."""
     me = np.flatnonzero(free)
-    go, gain = np.zeros(n, bool), np.full(n, -np.inf)
-    lead_out, fol_out = np.full(n, -1), np.full(n, -1)
-    if me.size == 0:
-        return go, gain, lead_out, fol_out
-    half = 0.5 * sc.lane_width
-    home = np.asarray(home, float)
-    target = other_lane(home, sc.lanes)
-    s, v, a = z[0], z[3], u[0]
-    length = sc.length
-    # Leaders and followers in the own lane and in the other one; followers are the
-    # leaders on the reversed road.
-    own = (home - half, home + half)
-    new = (target - half, target + half)
-    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own, rows=me)
-    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own, rows=me)
-    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new, rows=me)
-    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new, rows=me)
+    out = no_changes(z.shape[1])
+    if me.size:
+        mobil_arithmetic(out, me, z[0], z[3], u[0], sc.length, dr, p,
+                         *mobil_neighbours(z[0], e_app, w_app, home, sc, me))
+    return out
+
+
+def mobil_arithmetic(out, me, s, v, a, length, dr, p, lead_c, gap_c, fol_c, gap_fc, lead_n,
+                     gap_n, fol_n, gap_fn):
+    """MOBIL's decisions of the drivers ``me`` into ``out`` (change, incentive, new
+    leader, new follower), from their neighbours."""
+    go, gain, lead_out, fol_out = out
 
     def acc(who, lead_row, gap):
         """EIDM of vehicles ``who`` behind ``lead_row`` (-1: free road) at ``gap``."""
@@ -155,4 +148,3 @@ def mobil_decisions(z, u, e_app, w_app, home, sc, dr, p, free):
     gain[me] = mobil_incentive(a_c, a_c_new, a_n, a_n_new, a_o, a_o_new, dr.politeness[me])
     go[me] = safe & (gain[me] > p.threshold)
     lead_out[me], fol_out[me] = lead_n, fol_n
-    return go, gain, lead_out, fol_out

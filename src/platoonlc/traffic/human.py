@@ -509,6 +509,29 @@ def other_lane(centre, lanes: tuple[float, ...]):
     return float(out) if out.ndim == 0 else out
 
 
+def no_changes(n: int):
+    """MOBIL's answer for ``n`` drivers none of which changes: (change False, incentive
+    -inf, new leader -1, new follower -1) per driver."""
+    return np.zeros(n, bool), np.full(n, -np.inf), np.full(n, -1, np.int64), \
+        np.full(n, -1, np.int64)
+
+
+def mobil_neighbours(s, e_app, w_app, home, sc: TrafficScene, me: np.ndarray):
+    """MOBIL's neighbours of the drivers ``me``: (leader, gap) and (follower, gap) in the
+    own lane, then in the other one, each per driver of ``me`` (-1 and inf: none).
+    Followers are the leaders on the reversed road."""
+    half = 0.5 * sc.lane_width
+    home = np.asarray(home, float)
+    target = other_lane(home, sc.lanes)
+    own = (home - half, home + half)
+    new = (target - half, target + half)
+    lead_c, gap_c = geometry.leaders(s, e_app, w_app, sc.length, *own, rows=me)
+    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, sc.length, *own, rows=me)
+    lead_n, gap_n = geometry.leaders(s, e_app, w_app, sc.length, *new, rows=me)
+    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, sc.length, *new, rows=me)
+    return lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn
+
+
 def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
                     p: TrafficParams, free: np.ndarray):
     """MOBIL towards the other lane for the drivers ``free``: (change, incentive [m/s^2],
@@ -516,25 +539,14 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
     incentive of -inf, no leader nor follower). The accelerations are EIDM's on the
     current state with each driver's own parameters (a CAV's: the nominal driver's); only
     the free drivers' are computed."""
-    n = z.shape[1]
     me = np.flatnonzero(free)
-    go, gain = np.zeros(n, bool), np.full(n, -np.inf)
-    lead_out, fol_out = np.full(n, -1, np.int64), np.full(n, -1, np.int64)
+    go, gain, lead_out, fol_out = no_changes(z.shape[1])
     if me.size == 0:
         return go, gain, lead_out, fol_out
-    half = 0.5 * sc.lane_width
-    home = np.asarray(home, float)
-    target = other_lane(home, sc.lanes)
     s, v, a = z[0], z[3], u[0]
     length = sc.length
-    # Leaders and followers in the own lane and in the other one; followers are the
-    # leaders on the reversed road.
-    own = (home - half, home + half)
-    new = (target - half, target + half)
-    lead_c, gap_c = geometry.leaders(s, e_app, w_app, length, *own, rows=me)
-    fol_c, gap_fc = geometry.leaders(-s, e_app, w_app, length, *own, rows=me)
-    lead_n, gap_n = geometry.leaders(s, e_app, w_app, length, *new, rows=me)
-    fol_n, gap_fn = geometry.leaders(-s, e_app, w_app, length, *new, rows=me)
+    lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn = mobil_neighbours(
+        s, e_app, w_app, home, sc, me)
     # The driver now and after; the new follower now (behind the driver's new leader) and
     # after (behind the driver); the old follower now (behind the driver) and after
     # (behind the driver's old leader): one EIDM evaluation of all six, in that order.
