@@ -509,3 +509,49 @@ def test_a_trials_pre_check_and_request_compute_its_corridor_once_a_step(monkeyp
         coord.requests.request(c2, Mode.LC, snap, pred, {1, 2, 3})
         assert calls == [(c2.row, (3,)), (c2.row, (0, 2, 3))]
         calls.clear()
+
+
+def _numpy_reachable(tl_lb, tl_ub, n, s0, v0, dt, a_max, a_min):
+    """The numpy form of requests._corridor_reachable (the pre-check's arithmetic)."""
+    lb, ub = tl_lb[1:], tl_ub[1:]
+    if (lb > ub).any():
+        return False
+    t = dt * np.arange(1, n + 1)
+    s_hi = s0 + v0 * t + 0.5 * a_max * t**2
+    s_lo = s0 + np.maximum(v0 * t + 0.5 * a_min * t**2, 0.0)
+    return bool((s_hi >= lb).all() and (s_lo <= ub).all())
+
+
+def test_the_compiled_pre_check_decides_as_the_numpy_form_on_its_edges():
+    # Corridors whose bounds sit on the reachable edge itself, one ulp inside or outside
+    # it, or cross: any other order of operations decides some of them otherwise.
+    rng = np.random.default_rng(11)
+    n, dt, a_max, a_min = N, DT, CFG.vehicle.a_max, CFG.vehicle.a_min
+    t = dt * np.arange(1, n + 1)
+    decided = set()
+    for _ in range(3000):
+        s0, v0 = rng.uniform(0.0, 300.0), rng.uniform(0.0, 30.0)
+        s_hi = s0 + v0 * t + 0.5 * a_max * t**2
+        s_lo = s0 + np.maximum(v0 * t + 0.5 * a_min * t**2, 0.0)
+        lb = np.r_[-np.inf, s_hi - rng.uniform(0.0, 50.0, n)]
+        ub = np.r_[np.inf, s_lo + rng.uniform(0.0, 50.0, n)]
+        k = int(rng.integers(1, n + 1))
+        edge = rng.integers(0, 5)
+        if edge == 0:
+            lb[k] = s_hi[k - 1]
+        elif edge == 1:
+            lb[k] = np.nextafter(s_hi[k - 1], np.inf)
+        elif edge == 2:
+            ub[k] = s_lo[k - 1]
+        elif edge == 3:
+            ub[k] = np.nextafter(s_lo[k - 1], -np.inf)
+        else:
+            lb[k] = ub[k] + 1.0  # closed
+        want = _numpy_reachable(lb, ub, n, s0, v0, dt, a_max, a_min)
+        assert requests_module._corridor_reachable(lb, ub, n, s0, v0, dt, a_max,
+                                                   a_min) is want
+        decided.add((int(edge), want))
+    # on the edge: reachable (unless that stage is closed); an ulp beyond it or a
+    # closed stage: never
+    assert {(0, True), (2, True), (1, False), (3, False), (4, False)} <= decided
+    assert not decided & {(1, True), (3, True), (4, True)}

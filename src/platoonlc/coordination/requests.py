@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
+import numba
 import numpy as np
 
 from platoonlc.config import Config
@@ -29,6 +30,7 @@ from platoonlc.coordination.perception import (
     rear_bound,
 )
 from platoonlc.models.geometry import lateral_overlap
+from platoonlc.numerics import np_max
 from platoonlc.planning.mpc import Mode, PlanRequest
 
 if TYPE_CHECKING:
@@ -323,12 +325,28 @@ class RequestBuilder:
         r = a.row
         occupants = self.tl_occupants(a, snap, pred, lc_group or set())
         tl_lb, tl_ub = self._tl_corridor(r, occupants, snap, pred)
-        lb, ub = tl_lb[1:], tl_ub[1:]
-        if (lb > ub).any():
-            return False
-        s0, v0 = snap.s[r], snap.v[r]
         veh = self.cfg.vehicle  # acceleration limits, the same for every CAV
-        t = self.cfg.planner.dt * np.arange(1, self.n + 1)
-        s_hi = s0 + v0 * t + 0.5 * veh.a_max * t**2
-        s_lo = s0 + np.maximum(v0 * t + 0.5 * veh.a_min * t**2, 0.0)
-        return bool((s_hi >= lb).all() and (s_lo <= ub).all())
+        return bool(_corridor_reachable(tl_lb, tl_ub, self.n, float(snap.s[r]),
+                                        float(snap.v[r]), float(self.cfg.planner.dt),
+                                        float(veh.a_max), float(veh.a_min)))
+
+
+@numba.njit(cache=True)
+def _corridor_reachable(tl_lb, tl_ub, n, s0, v0, dt, a_max, a_min):
+    """The pre-check of :meth:`RequestBuilder.corridor_open` on the corridor's stages
+    1..n: every stage open (lb <= ub) and within reach, s0 + v0 t + a_max t^2 / 2 >= lb and
+    s0 + max(v0 t + a_min t^2 / 2, 0) <= ub at t = k dt [m, m/s, s, m/s^2]. Compiled
+    (numba, cached on disk): as numpy expressions it cost about 15 us a call, three calls
+    a step, in numpy's order of operations (tests/coordination/test_strategies.py keeps
+    the numpy form)."""
+    for k in range(1, n + 1):
+        if tl_lb[k] > tl_ub[k]:
+            return False
+    c_hi, c_lo = 0.5 * a_max, 0.5 * a_min
+    for k in range(1, n + 1):
+        t = dt * k
+        if not s0 + v0 * t + c_hi * (t * t) >= tl_lb[k]:
+            return False
+        if not s0 + np_max(v0 * t + c_lo * (t * t), 0.0) <= tl_ub[k]:
+            return False
+    return True
