@@ -336,9 +336,9 @@ def _corridor_reachable(tl_lb, tl_ub, n, s0, v0, dt, a_max, a_min):
     """The pre-check of :meth:`RequestBuilder.corridor_open` on the corridor's stages
     1..n: every stage open (lb <= ub) and within reach, s0 + v0 t + a_max t^2 / 2 >= lb and
     s0 + max(v0 t + a_min t^2 / 2, 0) <= ub at t = k dt [m, m/s, s, m/s^2]. Compiled
-    (numba, cached on disk): as numpy expressions it cost about 15 us a call, three calls
-    a step, in numpy's order of operations (tests/coordination/test_strategies.py keeps
-    the numpy form)."""
+    (numba, cached on disk; a pre-check took 61 us with the numpy expressions and takes
+    44-51 us, per call, timing wrappers), in numpy's order of operations
+    (tests/coordination/test_strategies.py keeps the numpy form)."""
     for k in range(1, n + 1):
         if tl_lb[k] > tl_ub[k]:
             return False

@@ -227,8 +227,8 @@ class _Buffered:
 
 
 # The merit's violations, compiled (numba, cached on disk): as numpy operations on the
-# preallocated parts they cost about 30 us a call, twice an SQP step, nearly all of it the
-# calls. With numpy's maximum and its pairwise sum (platoonlc.numerics), the same numbers
+# preallocated parts they cost about 12 us a call (8 us compiled), twice an SQP step, most
+# of it the calls. With numpy's maximum and its pairwise sum (platoonlc.numerics), the same numbers
 # to the bit, so that the line search's ties fall the same way
 # (tests/planning/test_compiled_loops.py compares the numpy form).
 
