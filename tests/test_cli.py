@@ -164,6 +164,13 @@ def test_profile_says_where_the_time_goes():
     # The unprofiled pass: real run and solve times, a solve shorter than a run.
     u = rep["unprofiled"]
     assert 0 < u["solve_ms_median"] <= u["solve_ms_p99_max"] < 1e3 * u["run_s_median"]
+    # The solver calls by kind: every kind listed, every call counted once, all within
+    # the run's time (a second of the default scene: all LK, a kind without calls empty).
+    kinds = {k["kind"]: k for k in rep["solves_by_kind"]}
+    assert list(kinds) == ["LK", "GR", "LC", "trial"]
+    assert sum(k["solves"] for k in kinds.values()) == rep["solves"] == kinds["LK"]["solves"]
+    assert 0 < kinds["LK"]["seconds"] and sum(k["share"] for k in kinds.values()) < 1.0
+    assert kinds["GR"]["solves"] == 0 and kinds["GR"]["median_ms"] is None
     assert run("profile", "--scenes", "0").returncode == 2
 
 

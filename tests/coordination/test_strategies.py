@@ -1,17 +1,19 @@
 """The coordination itself: FSM inputs, virtual vehicles, V2V, the passive consensus, and
 the paper's central claim in closed loop."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from platoonlc.config import Config
+from platoonlc.config import Config, preset_config
 from platoonlc.coordination import requests as requests_module
 from platoonlc.coordination.coordinator import Coordinator
 from platoonlc.coordination.perception import Snapshot, d_safe, predict_all
 from platoonlc.coordination.v2v import V2VBus
 from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.builtin import builtin_scene
-from platoonlc.simulation.simulator import simulate
+from platoonlc.simulation.simulator import Simulation, simulate
 
 CFG = Config()
 N, DT = CFG.planner.horizon, CFG.planner.dt
@@ -555,3 +557,20 @@ def test_the_compiled_pre_check_decides_as_the_numpy_form_on_its_edges():
     # closed stage: never
     assert {(0, True), (2, True), (1, False), (3, False), (4, False)} <= decided
     assert not decided & {(1, True), (3, True), (4, True)}
+
+
+def test_every_solver_call_is_counted_with_its_kind():
+    # The built-in scene's facilitator run (default preset) to just after its lane change
+    # begins at 4.05 s: LK solves, LC_feasible trials, and LC solves under way.
+    cfg = preset_config()
+    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=5.0))
+    run = Simulation(builtin_scene(), "facilitator", cfg)
+    while not run.done:
+        run.step()
+    kinds = []
+    for a in run.coord.agents:
+        st = a.stats
+        assert len(st.solve_kinds) == len(st.solve_ms) == st.solves
+        assert st.solve_kinds.count("trial") <= st.lc_trials
+        kinds += st.solve_kinds
+    assert set(kinds) == {"LK", "LC", "trial"}

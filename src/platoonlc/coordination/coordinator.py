@@ -33,6 +33,8 @@ from platoonlc.models.geometry import lateral_overlap
 from platoonlc.models.vehicle import VehicleParams
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanResult, release_step
 
+#: the kind of a solver call that is an LC_feasible trial (AgentStats.solve_kinds)
+TRIAL = "trial"
 #: brake-now slack [m] up to which a trial plan counts as able to stop
 #: (coordination.lc_start_stop_safe): the solvers' feasibility tolerance, with margin
 STOP_SLACK_TOL_M = 1e-3
@@ -55,6 +57,9 @@ class AgentStats:
         fallback_steps: steps driven on the fallback action [-].
         aborts: LC -> LK aborts [-].
         solve_ms: wall time of every solver call [ms].
+        solve_kinds: what each of those calls solved, in the same order: the mode's
+            problem (``"LK"``, ``"GR"``, ``"LC"``: a lane change under way) or an LC_feasible
+            trial (``"trial"``) [-].
     """
 
     solves: int = 0
@@ -67,6 +72,7 @@ class AgentStats:
     fallback_steps: int = 0
     aborts: int = 0
     solve_ms: list = field(default_factory=list)
+    solve_kinds: list = field(default_factory=list)
 
 
 class CAVAgent:
@@ -99,10 +105,12 @@ class CAVAgent:
         #: the steering change it commanded last step [rad] (vehicle.steer_accel_max)
         self.steer_change = 0.0
 
-    def record(self, res: PlanResult) -> None:
+    def record(self, res: PlanResult, kind: str) -> None:
+        """Count a solver call of ``kind`` (:class:`AgentStats` ``solve_kinds``)."""
         if res.status != "infeasible_bounds":
             self.stats.solves += 1
             self.stats.solve_ms.append(res.solve_ms)
+            self.stats.solve_kinds.append(kind)
 
 
 class Coordinator:
@@ -317,7 +325,7 @@ class Coordinator:
             solved.add(a.index)
             res = a.planner.solve(self.requests.request(a, Mode.LC, snap, pred, idx),
                                   commit=False)
-            a.record(res)
+            a.record(res, TRIAL)
             out[a.index] = res if res.success else None
             if res.success:
                 a.stats.lc_trials_feasible += 1
@@ -382,7 +390,7 @@ class Coordinator:
                 continue
             if a.mode is Mode.LC:
                 res = a.planner.solve(self.requests.request(a, Mode.LC, snap, pred), commit=False)
-                a.record(res)
+                a.record(res, Mode.LC.value)
                 if res.success:
                     results[a.index] = res
         if self.policy.joint_abort:
@@ -402,7 +410,7 @@ class Coordinator:
             got = results.get(a.index)
             if got is None:
                 res = a.planner.solve(self.requests.request(a, a.mode, snap, pred))
-                a.record(res)
+                a.record(res, a.mode.value)
             else:
                 res = got
                 a.planner.adopt(res)

@@ -26,9 +26,12 @@ import numpy as np
 
 from platoonlc import progress
 from platoonlc.config import Config, preset_config
+from platoonlc.coordination.coordinator import TRIAL
 from platoonlc.planning.backends import make_backend
+from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.synthetic import synthetic_scenes
-from platoonlc.simulation.simulator import simulate
+from platoonlc.simulation.metrics import percentile
+from platoonlc.simulation.simulator import Simulation, simulate
 
 SCENE_SEED = 0  #: the fixed scenes of the profile
 
@@ -98,8 +101,18 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
         prof.disable()
         solves += res.summary.solver.solves
     wall = time.perf_counter() - wall0
-    # The same scenes once more without the profiler: the times a user's runs take.
-    plain = [simulate(sc, strategy, cfg).summary for sc in scenes]
+    # The same scenes once more without the profiler: the times a user's runs take, and
+    # the solver calls by kind (each CAV's AgentStats.solve_kinds).
+    plain = []
+    kinds: dict[str, list[float]] = {}
+    for sc in scenes:
+        run = Simulation(sc, strategy, cfg)
+        while not run.done:
+            run.step()
+        plain.append(run.result().summary)
+        for a in run.coord.agents:
+            for kind, ms in zip(a.stats.solve_kinds, a.stats.solve_ms, strict=True):
+                kinds.setdefault(kind, []).append(ms)
     stats = pstats.Stats(prof)
     table = _parts(cfg.planner.solver)
     total = _cumulative(stats, table[0][2])[0]
@@ -118,10 +131,31 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
                 "solve_ms_median": round(float(np.median(
                     [m.solver.median_ms for m in plain])), 4),
                 "solve_ms_p99_max": round(max(m.solver.p99_ms for m in plain), 4)},
+            "solves_by_kind": _by_kind(kinds, sum(m.wall_s for m in plain)),
             "parts": parts,
             "top_self_time": [{"function": f"{name} ({filename.rsplit('/', 1)[-1]}:{line})",
                                "self_s": round(tt, 4), "calls": nc}
                               for (filename, line, name), (_cc, nc, tt, _ct, _c) in top]}
+
+
+#: the kinds of solver calls, in the order of the report, and their names there
+KINDS = {Mode.LK.value: "LK", Mode.GR.value: "GR", Mode.LC.value: "LC (a lane change under way)",
+         TRIAL: "LC_feasible trials"}
+
+
+def _by_kind(kinds: dict[str, list[float]], run_s: float) -> list[dict]:
+    """Per kind of solver call (:data:`KINDS`): how many, their wall time [s], its share
+    of the runs' wall time ``run_s`` [s], the median and p99 of a call [ms] (None for a
+    kind without calls)."""
+    out = []
+    for kind in KINDS:
+        ms = np.asarray(kinds.get(kind, []), float)
+        seconds = float(ms.sum()) / 1e3
+        out.append({"kind": kind, "solves": int(ms.size), "seconds": round(seconds, 4),
+                    "share": round(seconds / run_s, 4) if run_s > 0 else None,
+                    "median_ms": round(percentile(ms, 50), 4) if ms.size else None,
+                    "p99_ms": round(percentile(ms, 99), 4) if ms.size else None})
+    return out
 
 
 def profile_markdown(r: dict) -> str:
@@ -133,6 +167,15 @@ def profile_markdown(r: dict) -> str:
              f"Without the profiler: {u['run_s_median']:.3f} s per run (median over the "
              f"scenes); solve time median {u['solve_ms_median']:.3f} ms, p99 up to "
              f"{u['solve_ms_p99_max']:.3f} ms.", "",
+             "| solver calls, by kind (without the profiler) | calls | seconds | share of the "
+             "runs | median [ms] | p99 [ms] |", "|---|---|---|---|---|---|"]
+    for k in r["solves_by_kind"]:
+        share = "-" if k["share"] is None else f"{100 * k['share']:.1f} %"
+        med, p99 = ("-", "-") if k["median_ms"] is None else (f"{k['median_ms']:.3f}",
+                                                               f"{k['p99_ms']:.3f}")
+        lines.append(f"| {KINDS[k['kind']]} | {k['solves']} | {k['seconds']:.3f} | {share} "
+                     f"| {med} | {p99} |")
+    lines += ["",
              "| part (includes the parts below it) | seconds | share of the run | calls |",
              "|---|---|---|---|"]
     for p in r["parts"]:

@@ -58,7 +58,7 @@ class SolverStats:
         ms = np.concatenate([np.asarray(a.solve_ms, float) for a in agents])
         counts = {f.name: sum(getattr(a, f.name) for a in agents)
                   for f in fields(cls) if f.name not in ("median_ms", "p99_ms")}
-        return cls(median_ms=_percentile(ms, 50), p99_ms=_percentile(ms, 99), **counts)
+        return cls(median_ms=percentile(ms, 50), p99_ms=percentile(ms, 99), **counts)
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,8 @@ class RunSummary:
         return d
 
 
-def _percentile(x, q) -> float:
+def percentile(x, q) -> float:
+    """The ``q``-th percentile of ``x`` (NaN for no values)."""
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
