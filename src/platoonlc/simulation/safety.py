@@ -282,8 +282,12 @@ class EmergencyLayer:
         p, rows = self.params, self.rows
         self.on = on
         braking = rows[on]
-        u_new[0, braking] = np.maximum(-p.decel, u[0, braking] - p.jerk * dt)
-        release = np.setdiff1d(beyond, braking)
-        u_new[0, release] = np.minimum(u_new[0, release], u[0, release] + p.jerk * dt)
+        # (Most steps nobody brakes and nobody releases: the indexing and numpy's
+        # setdiff1d, 25 us a step, only where there is something to do.)
+        if braking.size:
+            u_new[0, braking] = np.maximum(-p.decel, u[0, braking] - p.jerk * dt)
+        if beyond.size:
+            release = np.setdiff1d(beyond, braking)
+            u_new[0, release] = np.minimum(u_new[0, release], u[0, release] + p.jerk * dt)
         self.steps += int(on.sum())
         return on
