@@ -574,3 +574,34 @@ def test_every_solver_call_is_counted_with_its_kind():
         assert st.solve_kinds.count("trial") <= st.lc_trials
         kinds += st.solve_kinds
     assert set(kinds) == {"LK", "LC", "trial"}
+
+
+def _numpy_prediction(states, age, n, dt, s_now):
+    """The numpy form of v2v._shifted_plan (a shared plan shifted, extended, anchored)."""
+    st = states[min(age, states.shape[0] - 1):]
+    if st.shape[0] < n + 1:
+        extra = n + 1 - st.shape[0]
+        last = st[-1]
+        tail = np.tile(last, (extra, 1))
+        tail[:, 0] = last[0] + dt * last[3] * np.arange(1, extra + 1)
+        st = np.vstack([st, tail])
+    return st[: n + 1, 0] + (s_now - st[0, 0]), st[: n + 1, 1].copy(), st[: n + 1, 3].copy()
+
+
+def test_a_shared_plan_is_predicted_as_the_numpy_form_to_the_bit():
+    # Plans of every length against horizons shorter and longer, of every age up to past
+    # their end (a negative age counts from the end, as the slice did).
+    rng = np.random.default_rng(13)
+    for _ in range(500):
+        rows, n = int(rng.integers(1, 90)), int(rng.integers(1, 90))
+        states = np.column_stack([np.cumsum(rng.uniform(0, 2, rows)) + rng.uniform(0, 500),
+                                  rng.normal(0, 2, rows), rng.normal(0, 0.1, rows),
+                                  rng.uniform(0, 30, rows)])
+        age = int(rng.integers(-3, rows + 5))
+        bus = V2VBus()
+        bus.publish(1, 10, states)
+        s_now = float(rng.uniform(0, 600))
+        got = bus.prediction(1, 10 + age, n, DT, s_now, 0.0, 0.0)
+        want = _numpy_prediction(states, age, n, DT, s_now)
+        for g, w in zip(got, want, strict=True):
+            assert g.tobytes() == w.tobytes()

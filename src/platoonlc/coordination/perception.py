@@ -84,8 +84,8 @@ def predict_all(snap: Snapshot, bus, step: int, n: int, dt: float, road: Road,
             s_variance(snap.e_y[npc], road.curvature, dt, n, sigma2))
     pv = np.repeat(snap.v[:, None], n + 1, axis=1)
     for r in np.nonzero(snap.is_cav)[0]:
-        ps[r], pe[r], pv[r] = bus.prediction(int(snap.cav_index[r]), step, n, dt,
-                                             snap.s[r], snap.e_y[r], snap.v[r])
+        bus.prediction_into(int(snap.cav_index[r]), step, n, dt, snap.s[r], snap.e_y[r],
+                            snap.v[r], ps[r], pe[r], pv[r])
     return Predictions(ps, pe, pv, margin)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -73,19 +74,48 @@ class V2VBus:
         The latest plan is shifted by its age and anchored at the measured position; past its
         end it is extended at constant speed. Without a plan: constant speed, lane kept.
         """
+        s, e_y, v = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
+        self.prediction_into(cav_index, step, n, dt, s_now, e_y_now, v_now, s, e_y, v)
+        return s, e_y, v
+
+    def prediction_into(self, cav_index: int, step: int, n: int, dt: float, s_now: float,
+                        e_y_now: float, v_now: float, s: np.ndarray, e_y: np.ndarray,
+                        v: np.ndarray) -> None:
+        """:meth:`prediction` into the arrays ``s``, ``e_y`` and ``v`` (n+1 each)."""
         self._deliver(step)
-        k = np.arange(n + 1)
         msg = self._latest.get(cav_index)
         if msg is None:
-            return s_now + dt * v_now * k, np.full(n + 1, e_y_now), np.full(n + 1, v_now)
-        age = step - msg.step
-        # A plan older than its horizon (lost or late updates) leaves only its last state.
-        st = msg.states[min(age, msg.states.shape[0] - 1):]
-        if st.shape[0] < n + 1:
-            extra = n + 1 - st.shape[0]
-            last = st[-1]
-            tail = np.tile(last, (extra, 1))
-            tail[:, 0] = last[0] + dt * last[3] * np.arange(1, extra + 1)
-            st = np.vstack([st, tail])
-        s = st[: n + 1, 0] + (s_now - st[0, 0])
-        return s, st[: n + 1, 1].copy(), st[: n + 1, 3].copy()
+            s[:] = s_now + dt * v_now * np.arange(n + 1)
+            e_y[:], v[:] = e_y_now, v_now
+            return
+        _shifted_plan(msg.states, step - msg.step, n, float(dt), float(s_now), s, e_y, v)
+
+
+# The CAVs' predictions are built every step from the plans they shared. As numpy
+# operations (a slice, a tiled tail, a stack, three copies) they cost about 15 us a CAV and
+# step; compiled (numba, cached on disk) with numpy's operations in numpy's order, the
+# same numbers to the bit (tests/coordination/test_strategies.py keeps the numpy form).
+
+
+@numba.njit(cache=True)
+def _shifted_plan(states: np.ndarray, age: int, n: int, dt: float, s_now: float,
+                  s: np.ndarray, e_y: np.ndarray, v: np.ndarray) -> None:
+    """A plan's states (rows [s, e_y, e_psi, v]) from ``age`` steps on, as a Python slice
+    takes them (a plan older than its horizon leaves its last state), extended past its
+    end at the last state's speed, s anchored at ``s_now`` [m]: into ``s``, ``e_y``, ``v``
+    (n+1 each)."""
+    rows = states.shape[0]
+    first = min(age, rows - 1)
+    if first < 0:  # a negative start counts from the end, as in a slice
+        first = max(rows + first, 0)
+    have = rows - first
+    shift = s_now - states[first, 0]
+    last = rows - 1
+    for k in range(n + 1):
+        if k < have:
+            s[k] = states[first + k, 0] + shift
+            e_y[k], v[k] = states[first + k, 1], states[first + k, 3]
+        else:
+            j = k - have + 1
+            s[k] = (states[last, 0] + dt * states[last, 3] * j) + shift
+            e_y[k], v[k] = states[last, 1], states[last, 3]
