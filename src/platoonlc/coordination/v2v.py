@@ -92,8 +92,8 @@ class V2VBus:
 
 
 # The CAVs' predictions are built every step from the plans they shared. As numpy
-# operations (a slice, a tiled tail, a stack, three copies) they cost about 15 us a CAV and
-# step; compiled (numba, cached on disk) with numpy's operations in numpy's order, the
+# operations (a slice, a tiled tail, a stack, three copies) they cost about 18 us a CAV and
+# step (1 us compiled; numba, cached on disk), with numpy's operations in numpy's order, the
 # same numbers to the bit (tests/coordination/test_strategies.py keeps the numpy form).
 
 
