@@ -61,6 +61,7 @@ def test_an_npc_moving_sideways_is_predicted_into_the_lane_it_enters():
 
 def test_the_chance_margin_is_z_times_the_predicted_spread_and_tightens_the_rows():
     from platoonlc.coordination.perception import Snapshot, front_bound, predict_all, rear_bound
+    from platoonlc.coordination.v2v import V2VBus
     from platoonlc.models.road import Road
 
     road = Road()
@@ -71,13 +72,9 @@ def test_the_chance_margin_is_z_times_the_predicted_spread_and_tightens_the_rows
                     length=np.full(3, 4.5), width=np.full(3, 1.9),
                     is_cav=np.array([True, False, False]), cav_index=np.array([1, 0, 0]))
 
-    class Bus:  # the CAV's own plan: constant speed
-        def prediction(self, index, step, n, dt, s, e_y, v):
-            k = np.arange(n + 1) * dt
-            return s + v * k, np.full(n + 1, e_y), np.full(n + 1, v)
-
-    mean = predict_all(snap, Bus(), 0, n, dt, road, sigma2)
-    risky = predict_all(snap, Bus(), 0, n, dt, road, sigma2, risk=risk)
+    bus = V2VBus()  # no plan shared yet: the CAV at constant speed
+    mean = predict_all(snap, bus, 0, n, dt, road, sigma2)
+    risky = predict_all(snap, bus, 0, n, dt, road, sigma2, risk=risk)
     assert mean.s_margin is None
     z = 1.6448536269514722  # the 95 % quantile of the standard normal
     std = np.sqrt(predict_npc(80.0, 0.0, 10.0, 0.0, dt, n, sigma2).s_var)
