@@ -107,9 +107,7 @@ def profile_runs(k_scenes: int, strategy: str, cfg: Config | None = None,
     kinds: dict[str, list[float]] = {}
     for sc in scenes:
         run = Simulation(sc, strategy, cfg)
-        while not run.done:
-            run.step()
-        plain.append(run.result().summary)
+        plain.append(run.run().summary)
         for a in run.coord.agents:
             for kind, ms in zip(a.stats.solve_kinds, a.stats.solve_ms, strict=True):
                 kinds.setdefault(kind, []).append(ms)

@@ -308,6 +308,15 @@ class Simulation:
                 or (sim.stop_when_complete_s >= 0 and len(done) == len(agents)
                     and t >= max(done) + sim.stop_when_complete_s))
 
+    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
+        """Step to the run's end and return it (:meth:`result`); ``progress`` is called as
+        ``progress(step, n_steps)`` after every step."""
+        while not self.done:
+            self.step()
+            if progress:
+                progress(self.step_index, self.n_steps)
+        return self.result()
+
     def result(self) -> RunResult:
         """The run so far (at its end: what :func:`simulate` returns)."""
         cfg, sim, road = self.cfg, self.cfg.simulation, self.cfg.road
@@ -349,12 +358,8 @@ def simulate(scene: Scene, strategy: str, cfg: Config | None = None,
             (``bench-solver`` replays them).
         record_plans: keep, per step and CAV, the plan it executed (``RunResult.plans``).
     """
-    run = Simulation(scene, strategy, cfg, recorder=recorder, record_plans=record_plans)
-    while not run.done:
-        run.step()
-        if progress:
-            progress(run.step_index, run.n_steps)
-    return run.result()
+    return Simulation(scene, strategy, cfg, recorder=recorder,
+                      record_plans=record_plans).run(progress)
 
 
 def make_traffic(cfg: Config, scene: Scene, ts: TrafficScene,

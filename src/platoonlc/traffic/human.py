@@ -570,6 +570,14 @@ def mobil_decisions(z, u, e_app, w_app, home, sc: TrafficScene, dr: Drivers,
 
 
 @numba.njit(cache=True)
+def _bumper_gap(s, length, rear, front):
+    """The bumper gap [m] of vehicle ``rear`` behind ``front`` (-1: none, inf)."""
+    if front < 0:
+        return np.inf
+    return s[front] - s[rear] - 0.5 * (length[front] + length[rear])
+
+
+@numba.njit(cache=True)
 def _mobil_pairs(me, lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn, s, v, a,
                  length, da, db, ds0, dT, dv0, out):  # noqa: N803 (the model's name)
     """EIDM's inputs (rows of ``out``: v, v_lead, gap, a_lead and the fields a, b, s0, T,
@@ -590,16 +598,14 @@ def _mobil_pairs(me, lead_c, gap_c, fol_c, gap_fc, lead_n, gap_n, fol_n, gap_fn,
                 who, lead, gap = i, lead_n[q], gap_n[q]
             elif g == 2:
                 who, lead = fn, lead_n[q]
-                gap = (s[lead] - s[fn] - 0.5 * (length[lead] + length[fn]) if lead >= 0
-                       else np.inf)
+                gap = _bumper_gap(s, length, fn, lead)
             elif g == 3:
                 who, lead, gap = fn, i, gap_fn[q]
             elif g == 4:
                 who, lead, gap = fo, i, gap_fc[q]
             else:
                 who, lead = fo, lead_c[q]
-                gap = (s[lead] - s[fo] - 0.5 * (length[lead] + length[fo]) if lead >= 0
-                       else np.inf)
+                gap = _bumper_gap(s, length, fo, lead)
             k = g * m + q
             has = lead >= 0
             out[0, k] = v[who]
