@@ -30,7 +30,7 @@ from platoonlc.coordination.coordinator import TRIAL
 from platoonlc.planning.backends import make_backend
 from platoonlc.planning.mpc import Mode
 from platoonlc.scenarios.synthetic import synthetic_scenes
-from platoonlc.simulation.metrics import percentile
+from platoonlc.simulation.metrics import reported_percentile
 from platoonlc.simulation.simulator import Simulation, simulate
 
 SCENE_SEED = 0  #: the fixed scenes of the profile
@@ -151,8 +151,8 @@ def _by_kind(kinds: dict[str, list[float]], run_s: float) -> list[dict]:
         seconds = float(ms.sum()) / 1e3
         out.append({"kind": kind, "solves": int(ms.size), "seconds": round(seconds, 4),
                     "share": round(seconds / run_s, 4) if run_s > 0 else None,
-                    "median_ms": round(percentile(ms, 50), 4) if ms.size else None,
-                    "p99_ms": round(percentile(ms, 99), 4) if ms.size else None})
+                    "median_ms": reported_percentile(ms, 50),
+                    "p99_ms": reported_percentile(ms, 99)})
     return out
 
 

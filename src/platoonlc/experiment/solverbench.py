@@ -29,6 +29,7 @@ from platoonlc.planning.backends import make_backend
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.comfort import input_difference
+from platoonlc.simulation.metrics import reported_percentile
 from platoonlc.simulation.simulator import simulate
 
 STRATEGY_PAIR = PAPER_STRATEGIES[::-1]  # the baseline first
@@ -39,8 +40,7 @@ def _stats(ms: list[float], failures: int) -> dict:
     a = np.asarray(ms, float)
     return {"solves": int(a.size), "failures": int(failures),
             "median_ms": round(float(np.median(a)), 4) if a.size else None,
-            "p90_ms": round(float(np.percentile(a, 90)), 4) if a.size else None,
-            "p99_ms": round(float(np.percentile(a, 99)), 4) if a.size else None}
+            "p90_ms": reported_percentile(a, 90), "p99_ms": reported_percentile(a, 99)}
 
 
 def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool = True) -> dict:
@@ -109,8 +109,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
         "max_first_input_diff": round(max(all_du), 6) if all_du else None,
         "median_first_input_diff": round(float(np.median(all_du)), 8) if all_du else None,
         "median_rel_objective_gap": round(float(np.median(all_gap)), 8) if all_gap else None,
-        "p99_rel_objective_gap": round(float(np.percentile(all_gap, 99)), 6) if all_gap
-        else None,
+        "p99_rel_objective_gap": reported_percentile(all_gap, 99, 6),
         "by_mode": {m: {"max_first_input_diff": round(max(du[m]), 6),
                         "median_rel_objective_gap": round(float(np.median(gap[m])), 8)}
                     for m in sorted(du)},

@@ -184,6 +184,12 @@ def percentile(x, q) -> float:
     return float(np.percentile(x, q)) if len(x) else float("nan")
 
 
+def reported_percentile(x, q, digits: int = 4) -> float | None:
+    """The ``q``-th percentile of ``x`` rounded to ``digits`` for a report's JSON (None for
+    no values)."""
+    return round(float(np.percentile(x, q)), digits) if len(x) else None
+
+
 def summarise(*, scene: Scene, strategy: str, cfg: Config, coord: Coordinator,
               gaps: list[tuple[np.ndarray, np.ndarray, np.ndarray]], is_cav: np.ndarray,
               collided: dict[tuple[int, int], float], steps: int, wall_s: float,
