@@ -19,15 +19,10 @@ from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.simulation.simulator import simulate
 
 
-def _load(be: RTIBackend, d) -> None:
-    be._w[:], be._p[:] = d.w0, d.p
-    be._lbx[:], be._ubx[:], be._lbg[:], be._ubg[:] = d.lbx, d.ubx, d.lbg, d.ubg
-
-
 def _qp_alone_ms(be: RTIBackend, d) -> float:
     """One QP at the problem's initial guess, its data already evaluated (warm-started from
     ``d.qp_warm`` as it stands, which the caller passes as a copy)."""
-    _load(be, d)
+    be.load(d)
     if be.qp_solver == "native":
         qp, warm = be._native_for(d)
         be._blocks()

@@ -51,8 +51,7 @@ def main(preset: str, seconds: float) -> None:
     times: dict[str, list[float]] = {"QP": [], **{f"LQ, {k}": [] for k in lq}}
     iters = []
     for i, d in enumerate(records):
-        be._w[:], be._p[:] = d.w0, d.p
-        be._lbx[:], be._ubx[:], be._lbg[:], be._ubg[:] = d.lbx, d.ubx, d.lbg, d.ubg
+        be.load(d)
         qp, _ = be._native_for(d)
         be._blocks()
         for q in lq.values():

@@ -504,14 +504,20 @@ class RTIBackend:
             return None
         return self._w.copy(), float(self._fg.outputs[0][0]), g, viol, steps
 
-    def _solve(self, data: NLPData) -> BackendResult:
-        t0 = time.perf_counter()
+    def load(self, data: NLPData) -> None:
+        """Make ``data``'s initial guess the iterate and its parameters and bounds the
+        problem's (what a solve starts from; scripts/qp_bench.py and qp_floor.py replay
+        QPs from there)."""
         self._w[:] = data.w0
         self._p[:] = data.p
         self._lbx[:] = data.lbx
         self._ubx[:] = data.ubx
         self._lbg[:] = data.lbg
         self._ubg[:] = data.ubg
+
+    def _solve(self, data: NLPData) -> BackendResult:
+        t0 = time.perf_counter()
+        self.load(data)
         if self._native is not None:
             self._native_qp, self._native_warm = self._native_for(data)
         converged, status, iterations, viol = self._sqp(data, self.max_iter)
