@@ -54,8 +54,9 @@ def main(preset: str, seconds: float) -> None:
         be.load(d)
         qp, _ = be._native_for(d)
         be._blocks()
+        records = _lq_records(be._records, lay.nx, NU)
         for q in lq.values():
-            q.blocks[:] = _lq_records(be._records, lay.nx, NU)
+            q.blocks[:] = records
         order = ["QP", *(f"LQ, {k}" for k in lq)]
         for k in order[i % 3:] + order[:i % 3]:
             solver = qp if k == "QP" else lq[k.split(", ", 1)[1]]
