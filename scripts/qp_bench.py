@@ -27,7 +27,7 @@ def _qp_alone_ms(be: RTIBackend, d) -> float:
         qp, warm = be._native_for(d)
         be._blocks()
         c = time.thread_time()
-        qp.solve(warm=warm)
+        qp.solve(warm=warm, tol_comp=d.qp_tol_comp)
     else:
         be._data()
         c = time.thread_time()

@@ -54,14 +54,14 @@ def main(preset: str, seconds: float) -> None:
         be.load(d)
         qp, _ = be._native_for(d)
         be._blocks()
-        records = _lq_records(be._records, lay.nx, NU)
+        lq_records = _lq_records(be._records, lay.nx, NU)
         for q in lq.values():
-            q.blocks[:] = records
+            q.blocks[:] = lq_records
         order = ["QP", *(f"LQ, {k}" for k in lq)]
         for k in order[i % 3:] + order[:i % 3]:
             solver = qp if k == "QP" else lq[k.split(", ", 1)[1]]
             c = time.thread_time()
-            solver.solve()
+            solver.solve(tol_comp=d.qp_tol_comp)
             times[k].append(1e6 * (time.thread_time() - c))
             if k == "QP":
                 iters.append(solver.info[1])

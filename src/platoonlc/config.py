@@ -57,6 +57,9 @@ GR_SPEED_REFS = ("reference", "v_des")
 #: The longest prediction horizon accepted [steps]: 20 s at the default step, five times
 #: the default car's; beyond it one solve takes seconds and a run hours.
 MAX_HORIZON = 400
+#: planner.qp_tol_comp's range: from the QPs' other tolerances (1e-6) to the loosest one
+#: measured in closed loop (docs/solver.md, session 27)
+QP_TOL_COMP_RANGE = (1e-6, 1e-2)
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,14 @@ class PlannerParams:
             synthetic scenes; a warm start that does not converge is solved again cold.
             Plans agree with the cold start's within the QP tolerance (docs/solver.md). On
             in the default preset.
+        qp_tol_comp: the complementarity tolerance of the ``fast`` backend's QPs in LK and
+            GR solves [-] (HPIPM's ``tol_comp``: every product of an inequality's
+            multiplier and slack below it). Their stationarity, equality and inequality
+            tolerances stay 1e-6, so a plan is as feasible as with 1e-6 throughout and
+            only its optimality is looser (by at most the duality gap, the sum of those
+            products), far inside the SQP's own tolerance (rti_tol). LC QPs keep 1e-6:
+            whether one converges within its 30 iterations is LC_feasible's answer, and a
+            looser tolerance would move it (docs/solver.md, session 27).
         max_iter: iteration limit of IPOPT [-].
         tol: convergence tolerance of IPOPT [-].
         rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
@@ -218,6 +229,7 @@ class PlannerParams:
     qp_solver: str = "auto"
     codegen: bool = False
     qp_warm_start: bool = False
+    qp_tol_comp: float = 1e-3
     max_iter: int = 100
     tol: float = 1e-6
     rti_max_iter: int = 10
@@ -272,6 +284,10 @@ class PlannerParams:
             raise ConfigError(f"planner.max_iter must be >= 1, got {self.max_iter!r}")
         if not self.tol > 0:
             raise ConfigError(f"planner.tol must be > 0, got {self.tol!r}")
+        lo, hi = QP_TOL_COMP_RANGE
+        if not lo <= self.qp_tol_comp <= hi:
+            raise ConfigError(f"planner.qp_tol_comp must be in [{lo:g}, {hi:g}], "
+                              f"got {self.qp_tol_comp!r}")
         if self.rti_max_iter < 1:
             raise ConfigError(f"planner.rti_max_iter must be >= 1, got {self.rti_max_iter!r}")
         for f in ("c_s", "c_s_quad", "c_y", "c_psi", "c_v", "q_d", "r_a", "r_delta",

@@ -45,18 +45,24 @@ from platoonlc.planning.problem import NU, Layout, SymbolicProblem, symbolic_pro
 #: Largest constraint violation accepted in an IPOPT plan [m or m/s or rad].
 IPOPT_FEASIBILITY_TOL = 1e-4
 
+#: HPIPM's residual tolerances of the fast backend's QPs (stationarity, equality,
+#: inequality, complementarity). An LK or GR QP may have a looser complementarity
+#: tolerance (planner.qp_tol_comp, ``NLPData.qp_tol_comp``); an LC QP keeps this one,
+#: since whether it converges is LC_feasible's answer.
+QP_TOL = 1e-6
+
 #: HPIPM settings of the fast backend: ``speed_abs`` (absolute residual tests, no
 #: predictor-corrector safeguards) with residual tolerances 1e-6 converges in 6-10
 #: interior-point iterations on this problem; 30 iterations bound the time spent on an
 #: infeasible QP (which is how an infeasible lane change shows up).
-HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max": 1e-6,
-                 "res_b_max": 1e-6, "res_d_max": 1e-6, "res_m_max": 1e-6}
+HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max": QP_TOL,
+                 "res_b_max": QP_TOL, "res_d_max": QP_TOL, "res_m_max": QP_TOL}
 
 
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
 #: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
 #: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
-NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": 1e-6, "mu0": 100.0,
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": QP_TOL, "mu0": 100.0,
                      "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
@@ -101,6 +107,9 @@ class NLPData:
     #: the caller's warm-start buffers of the native QP path, one per HPIPM instance (the
     #: backend fills it; planner.qp_warm_start); None: every QP starts cold
     qp_warm: dict[bytes, np.ndarray] | None = None
+    #: the complementarity tolerance of the ``fast`` backend's QPs in this solve (its
+    #: other residual tolerances are QP_TOL; the rescue's QPs keep QP_TOL throughout)
+    qp_tol_comp: float = QP_TOL
 
 
 @dataclass(frozen=True)
@@ -274,6 +283,8 @@ class RTIBackend:
         eval_fg = ca.Function("rti_fg", [w, p], [prob.f, g])
         self.qp_solver = resolve_qp_solver(pp.qp_solver)
         self.compiled = False
+        #: the complementarity tolerance of the solve's QPs (NLPData.qp_tol_comp)
+        self._tol_comp = QP_TOL
         #: one HPIPM instance per pattern of finite box bounds (a few: LK/GR, LC), on the
         #: native path
         self._native: dict[bytes, hpipm.OcpQP] | None = None
@@ -311,9 +322,16 @@ class RTIBackend:
                               [hess, grad, jg, lbg - g, ubg - g, lbx - w, ubx - w, prob.f, g])
         structure: dict[str, Any] = {"N": n, "nx": [lay.nx] * (n + 1), "nu": [NU] * n + [0],
                      "ng": [lay.n_path] * n + [0]}
-        self._qp = ca.conic("rti_qp", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
+        qp_sparsity = {"h": hess.sparsity(), "a": jg.sparsity()}
+
+        def conic(name: str, **hpipm_options) -> ca.Function:
+            return ca.conic(name, "hpipm", qp_sparsity,
                             {**structure, "error_on_fail": False,
-                             "hpipm": dict(HPIPM_OPTIONS)})
+                             "hpipm": {**HPIPM_OPTIONS, **hpipm_options}})
+        self._conic = conic
+        self._qp = conic("rti_qp")
+        #: the plugin's QP solvers by complementarity tolerance (NLPData.qp_tol_comp)
+        self._qp_by_tol = {QP_TOL: self._qp}
         self._data = _Buffered(qp_data)
         self._w, self._p, self._lbx, self._ubx, self._lbg, self._ubg = self._data.inputs
         self._fg = _Buffered(eval_fg, inputs=[self._w, self._p])
@@ -326,10 +344,7 @@ class RTIBackend:
         self._qp_active = self._qp
         self._qp_rescue = self._qp
         if pp.rti_rescue_sqp > 0:
-            self._qp_rescue = ca.conic(
-                "rti_qp_rescue", "hpipm", {"h": hess.sparsity(), "a": jg.sparsity()},
-                {**structure, "error_on_fail": False,
-                 "hpipm": {**HPIPM_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX}})
+            self._qp_rescue = conic("rti_qp_rescue", iter_max=RESCUE_QP_ITER_MAX)
         self._qp_inputs = [qp_inputs[name] for name in self._qp.name_in()]
         self._qp_outputs = [np.zeros(self._qp.sparsity_out(i).nnz())
                             for i in range(self._qp.n_out())]
@@ -344,7 +359,7 @@ class RTIBackend:
             qp = self._native_qp
             if qp is None:
                 raise RuntimeError("no HPIPM instance bound for this solve")
-            ok = qp.solve(warm=self._native_warm) == 0
+            ok = qp.solve(warm=self._native_warm, tol_comp=self._tol_comp) == 0
             self._dx[self._step_to_w] = self._step
             if not ok:
                 # An interior-point method needs a feasible set with an interior, and the
@@ -389,6 +404,14 @@ class RTIBackend:
         if warm is None:
             warm = data.qp_warm[key] = qp.new_warm()
         return qp, warm
+
+    def _plugin_qp(self, tol_comp: float) -> ca.Function:
+        """The plugin's QP solver with this complementarity tolerance (made at first use)."""
+        qp = self._qp_by_tol.get(tol_comp)
+        if qp is None:
+            qp = self._qp_by_tol[tol_comp] = self._conic(f"rti_qp_{len(self._qp_by_tol)}",
+                                                          res_m_max=tol_comp)
+        return qp
 
     def _solve_qp(self) -> bool:
         # A fresh buffer per call: the HPIPM interface accumulates into its outputs and
@@ -486,6 +509,7 @@ class RTIBackend:
                 self._lay.n, self._lay.nx, NU, self._lay.n_path, self._records, self._step,
                 self._boxed(rescue), **{**NATIVE_QP_OPTIONS, "iter_max": RESCUE_QP_ITER_MAX})
             self._native_warm = None
+            self._tol_comp = QP_TOL
         else:
             self._qp_active = self._qp_rescue
         try:
@@ -505,9 +529,12 @@ class RTIBackend:
         return self._w.copy(), float(self._fg.outputs[0][0]), g, viol, steps
 
     def load(self, data: NLPData) -> None:
-        """Make ``data``'s initial guess the iterate and its parameters and bounds the
-        problem's (what a solve starts from; scripts/qp_bench.py and qp_floor.py replay
-        QPs from there)."""
+        """Make ``data``'s initial guess the iterate, its parameters and bounds the
+        problem's and its QP tolerance the QPs' (what a solve starts from;
+        scripts/qp_bench.py and qp_floor.py replay QPs from there)."""
+        self._tol_comp = data.qp_tol_comp
+        if self._native is None:
+            self._qp_active = self._plugin_qp(data.qp_tol_comp)
         self._w[:] = data.w0
         self._p[:] = data.p
         self._lbx[:] = data.lbx

@@ -113,7 +113,8 @@ def _library() -> ctypes.CDLL:
     lib.plc_qp_create.restype = ctypes.c_void_p
     lib.plc_qp_free.argtypes = [ctypes.c_void_p]
     lib.plc_qp_free.restype = None
-    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr, dptr]
+    lib.plc_qp_solve.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double, dptr, dptr, dptr,
+                                 ctypes.c_double]
     lib.plc_qp_solve.restype = ctypes.c_int
     lib.plc_qp_warm_size.argtypes = [ctypes.c_void_p]
     lib.plc_qp_warm_size.restype = ctypes.c_int
@@ -167,14 +168,17 @@ class OcpQP:
         self._args = (self._h, _ptr(self.blocks))
         self._out = (_ptr(self.step), _ptr(self.info))
 
-    def solve(self, widen: float = 0.0, warm: np.ndarray | None = None) -> int:
+    def solve(self, widen: float = 0.0, warm: np.ndarray | None = None,
+              tol_comp: float = 0.0) -> int:
         """Solve, with every box bound that is not an equality widened by ``widen``;
         returns HPIPM's status (0: converged). ``warm`` (from :meth:`new_warm`) warm-starts
         the interior-point method from the multipliers and slacks that the last converged
         solve with it left there, if any, and keeps this solve's (native/ocp_qp.c): one
-        buffer per stream of related QPs, such as one CAV's successive solves."""
+        buffer per stream of related QPs, such as one CAV's successive solves.
+        ``tol_comp`` > 0 is the complementarity tolerance of this solve and the later ones
+        (0: the last one set, at first the constructor's)."""
         return self._lib.plc_qp_solve(*self._args, widen, *self._out,
-                                      None if warm is None else _ptr(warm))
+                                      None if warm is None else _ptr(warm), tol_comp)
 
     def new_warm(self) -> np.ndarray:
         """An empty warm-start buffer for this instance (:meth:`solve`)."""

@@ -28,7 +28,7 @@ import numpy as np
 from platoonlc.config import PlannerParams
 from platoonlc.models.vehicle import VehicleParams, euler_kernel, steer_toward_kernel
 from platoonlc.numerics import np_max, np_min
-from platoonlc.planning.backends import NLPData, make_backend
+from platoonlc.planning.backends import QP_TOL, NLPData, make_backend
 from platoonlc.planning.problem import DDELTA_PREV, NU, NX, Layout
 
 #: An LC solve whose warm start ends farther than this from the TL centre starts from a
@@ -573,7 +573,9 @@ class MPCPlanner:
         data = NLPData(w0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        rescue_qp=self.pp.rti_rescue_qp and req.mode is not Mode.LC,
                        retry_w0=retry,
-                       qp_warm=self._qp_warm if commit and self.pp.qp_warm_start else None)
+                       qp_warm=self._qp_warm if commit and self.pp.qp_warm_start else None,
+                       # An LC QP's convergence is LC_feasible's answer: its tolerance stays.
+                       qp_tol_comp=QP_TOL if req.mode is Mode.LC else self.pp.qp_tol_comp)
         if self.recorder is not None:
             self.recorder(req.mode, data)
         out = self._backend.solve(data)

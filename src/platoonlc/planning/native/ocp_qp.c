@@ -33,6 +33,7 @@
 
 typedef struct {
     int N, nx, nu, ng, n2;
+    double tol_comp; /* the complementarity tolerance the IPM argument holds now */
     struct d_ocp_qp_dim dim, dim2;
     struct d_ocp_qp qp, qp2;
     struct d_ocp_qp_sol sol, sol2;
@@ -162,6 +163,7 @@ plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts,
     d_ocp_qp_ipm_arg_set_tol_eq(&t_eq, &h->arg);
     d_ocp_qp_ipm_arg_set_tol_ineq(&t_ineq, &h->arg);
     d_ocp_qp_ipm_arg_set_tol_comp(&t_comp, &h->arg);
+    h->tol_comp = t_comp;
     /* the workspace is sized from the arguments, so it comes after them */
     size_t s_ws = align64(d_ocp_qp_ipm_ws_memsize(sdim, &h->arg));
     size_t s_cws = h->n2 ? align64(d_part_cond_qp_ws_memsize(&h->dim, h->block_size, sdim,
@@ -255,11 +257,17 @@ static void warm_copy(plc_qp *h, double *warm, int to_sol)
  * box bound that is not an equality (lo < hi) is widened by `widen` (0: the QP as given).
  * `warm` (NULL: a cold start) is a warm-start buffer of plc_qp_warm_size doubles: used if
  * its flag is set, and left holding this solve's multipliers and slacks if it converges
- * (its flag cleared if not). Returns HPIPM's status (0: converged; 1: iteration limit;
- * 2: minimum step length; 3: NaN). */
+ * (its flag cleared if not). `tol_comp` > 0 is the complementarity tolerance of this
+ * solve and those after it (the other tolerances stay those of plc_qp_create); 0 keeps the
+ * last one. Returns HPIPM's status (0: converged; 1: iteration limit; 2: minimum step
+ * length; 3: NaN). */
 int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, double *out,
-                 double *warm)
+                 double *warm, double tol_comp)
 {
+    if (tol_comp > 0.0 && tol_comp != h->tol_comp) {
+        d_ocp_qp_ipm_arg_set_tol_comp(&tol_comp, &h->arg);
+        h->tol_comp = tol_comp;
+    }
     int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
     int rec = plc_qp_stage_size(nx, nu, ng);
     double *lo = h->scratch, *hi = lo + (nx + nu + ng + 1);
