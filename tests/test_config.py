@@ -42,6 +42,8 @@ def test_toml_overrides(tmp_path):
     ("[planner]\nresponse_time = 6\n", "planner.response_time"),
     ("[coordination]\nrear_accept_time = nan\n", "coordination.rear_accept_time"),
     ("[planner]\ntol = -1\n", "planner.tol"),
+    ("[planner]\nqp_tol_comp = 0.1\n", "planner.qp_tol_comp"),
+    ("[planner]\nqp_tol_comp = nan\n", "planner.qp_tol_comp"),
 ])
 def test_bad_fields_are_named(tmp_path, text, needle):
     p = tmp_path / "c.toml"

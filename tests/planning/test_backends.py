@@ -7,7 +7,7 @@ import pytest
 
 from platoonlc.config import Config, preset_config
 from platoonlc.models.vehicle import euler_step
-from platoonlc.planning.backends import NLPData, RTIBackend, make_backend
+from platoonlc.planning.backends import QP_TOL, NLPData, RTIBackend, make_backend
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
 
 CFG = Config()
@@ -89,13 +89,20 @@ def test_fast_results_do_not_depend_on_earlier_solves():
     np.testing.assert_allclose(shared.solve(b).w, fresh_b.w, rtol=0, atol=1e-12)
 
 
-def test_one_iteration_from_a_converged_plan_is_enough():
-    data = recorded(Mode.LK, 12.0)
+@pytest.mark.parametrize("tol", [QP_TOL, CFG.planner.qp_tol_comp], ids=["tight", "default"])
+def test_one_iteration_from_a_converged_plan_is_enough(tol):
+    data = dataclasses.replace(recorded(Mode.LK, 12.0), qp_tol_comp=tol)
     fast = make_backend(CFG.planner, "fast")
     sol = fast.solve(data)
     again = fast.solve(dataclasses.replace(data, w0=sol.w))
     assert again.converged and again.iterations == 1
-    np.testing.assert_allclose(again.w, sol.w, atol=1e-3)
+    if tol == QP_TOL:
+        np.testing.assert_allclose(again.w, sol.w, atol=1e-3)
+    else:
+        # A QP solved to a complementarity tolerance tol stops within the duality gap it
+        # allows: at most tol for each finite bound and row side.
+        sides = sum(int(np.isfinite(b).sum()) for b in (data.lbx, data.ubx, data.lbg, data.ubg))
+        assert abs(again.f - sol.f) <= tol * sides
 
 
 def test_the_rescues_sqp_finds_ipopts_plan():

@@ -7,6 +7,7 @@ import pytest
 
 from platoonlc.config import SOLVERS, Config
 from platoonlc.models.vehicle import euler_step
+from platoonlc.planning.backends import QP_TOL
 from platoonlc.planning.mpc import Mode, MPCPlanner, PlanRequest
 
 CFG = Config()
@@ -264,3 +265,16 @@ def test_lateral_funnel_cannot_be_ridden_out_of_the_lane(solver):
         worst = max(worst, z[1])
     assert unavoidable < 1.2
     assert worst <= unavoidable + 1e-6
+
+
+def test_lk_and_gr_qps_get_the_configured_tolerance_and_lc_qps_the_tight_one(solver):
+    """An LC QP's convergence is LC_feasible's answer, so its tolerance stays QP_TOL
+    whatever planner.qp_tol_comp says; LK and GR QPs get planner.qp_tol_comp."""
+    seen = {}
+    planner = make_planner(solver, qp_tol_comp=1e-4)
+    planner.recorder = lambda mode, data: seen.setdefault(mode, data.qp_tol_comp)
+    z = np.array([0.0, 0.0, 0.0, 12.0])
+    for mode, y_des in ((Mode.LK, 0.0), (Mode.GR, 0.0), (Mode.LC, 3.8)):
+        planner.solve(request(z, np.zeros(2), mode, y_des, 15.0,
+                              s_ref=np.arange(N + 1) * 0.6 + 30.0))
+    assert seen == {Mode.LK: 1e-4, Mode.GR: 1e-4, Mode.LC: QP_TOL}

@@ -8,13 +8,31 @@ import pytest
 
 from platoonlc.config import ConfigError, PlannerParams, preset_config
 from platoonlc.planning import hpipm
-from platoonlc.planning.backends import RTIBackend, resolve_qp_solver
+from platoonlc.planning.backends import QP_TOL, RTIBackend, resolve_qp_solver
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.simulation.simulator import simulate
 
 NATIVE = pytest.mark.skipif(not hpipm.available(),
                             reason=f"native QP path: {hpipm.unavailable_reason()}")
+
+
+#: The LK/GR QPs' complementarity tolerances the comparisons run at: every QP at QP_TOL, and
+#: the default's (planner.qp_tol_comp; LC QPs at QP_TOL). With the looser one two
+#: interior-point runs stop at two points of the QP's optimal face's neighbourhood, so their
+#: first inputs may part by up to about twice that tolerance more (m/s^2, rad: the
+#: acceleration's rows have multipliers of order one).
+TOLS = {"tight": QP_TOL, "default": PlannerParams().qp_tol_comp}
+
+
+def _at(data, tol: float):
+    """``data`` with its LK/GR QPs' tolerance ``tol`` (an LC problem's stays QP_TOL)."""
+    return data if data.qp_tol_comp == QP_TOL else dataclasses.replace(data, qp_tol_comp=tol)
+
+
+def _input_bound(tol: float) -> float:
+    """How far two plans' first inputs may part at that tolerance (m/s^2, rad)."""
+    return 1e-3 + 2 * (tol - QP_TOL)
 
 
 def _captured(seconds: float):
@@ -30,7 +48,8 @@ def _captured(seconds: float):
 
 
 @NATIVE
-def test_native_and_plugin_give_the_same_plans_within_the_solver_tolerance():
+@pytest.mark.parametrize("tol", TOLS.values(), ids=TOLS.keys())
+def test_native_and_plugin_give_the_same_plans_within_the_solver_tolerance(tol):
     cfg, records = _captured(7.0)  # the facilitator is in LC from 5.8 s
     accel = cfg.vehicle.steer_accel_limited
     plugin = RTIBackend(cfg.planner, accel)
@@ -40,19 +59,21 @@ def test_native_and_plugin_give_the_same_plans_within_the_solver_tolerance():
     xs, u0 = lay.x_rows(), lay.u_idx(0)
     modes = set()
     for mode, data in records:
+        data = _at(data, tol)
         a, b = plugin.solve(data), native.solve(data)
         assert a.accepted(plugin.feasibility_tol) and b.accepted(native.feasibility_tol)
         modes.add(mode)
-        # The first input, which the CAV applies, within 1e-3 (m/s^2, rad); the planned
-        # path within 5 cm.
-        assert np.max(np.abs(a.w[u0][:2] - b.w[u0][:2])) < 1e-3
+        # The first input, which the CAV applies, within 1e-3 (m/s^2, rad) at QP_TOL; the
+        # planned path within 5 cm.
+        assert np.max(np.abs(a.w[u0][:2] - b.w[u0][:2])) < _input_bound(tol)
         assert np.max(np.abs(a.w[xs[:, :2]] - b.w[xs[:, :2]])) < 0.05
         assert b.f == pytest.approx(a.f, rel=1e-3, abs=1e-3)
     assert len(records) > 100 and len(modes) >= 2
 
 
 @NATIVE
-def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations():
+@pytest.mark.parametrize("tol", TOLS.values(), ids=TOLS.keys())
+def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations(tol):
     cfg, records = _captured(7.0)
     accel = cfg.vehicle.steer_accel_limited
     native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
@@ -60,7 +81,7 @@ def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations():
     xs, u0 = lay.x_rows(), lay.u_idx(0)
     buffers: dict[int, dict] = {}  # one set of buffers per CAV, as each planner keeps
     iterations = {"cold": 0, "warm": 0}
-    committed = [data for _, data in records if data.qp_warm is not None]
+    committed = [_at(data, tol) for _, data in records if data.qp_warm is not None]
     for data in committed:
         cold = native.solve(dataclasses.replace(data, qp_warm=None))
         iterations["cold"] += native._native_qp.info[1]
@@ -68,12 +89,31 @@ def test_a_warm_started_qp_gives_the_cold_plans_in_fewer_iterations():
             data, qp_warm=buffers.setdefault(id(data.qp_warm), {})))
         iterations["warm"] += native._native_qp.info[1]
         assert warm.accepted(native.feasibility_tol) == cold.accepted(native.feasibility_tol)
-        assert np.max(np.abs(warm.w[u0][:2] - cold.w[u0][:2])) < 1e-3
+        assert np.max(np.abs(warm.w[u0][:2] - cold.w[u0][:2])) < _input_bound(tol)
         assert np.max(np.abs(warm.w[xs[:, :2]] - cold.w[xs[:, :2]])) < 0.05
     assert len(committed) > 100 and len(buffers) == 3
     # 14 % fewer on these first seconds of the built-in scene (30-40 % on cruising
     # synthetic scenes, docs/solver.md)
     assert iterations["warm"] < 0.9 * iterations["cold"]
+
+
+@NATIVE
+def test_the_complementarity_tolerance_is_set_per_solve_and_the_others_stay():
+    cfg, records = _captured(2.0)
+    accel = cfg.vehicle.steer_accel_limited
+    native = RTIBackend(dataclasses.replace(cfg.planner, qp_solver="native"), accel)
+    iterations = {QP_TOL: 0.0, 1e-3: 0.0, 0.0: 0.0}
+    for _, data in records[:60]:
+        native.load(data)
+        qp, _ = native._native_for(data)
+        native._blocks()
+        for tol in (QP_TOL, 1e-3, 0.0):  # 0: the last one set (1e-3) stays
+            assert qp.solve(tol_comp=tol) == 0
+            stat, eq, ineq, comp = qp.info[2:]
+            assert max(stat, eq, ineq) <= QP_TOL and comp <= max(tol, 1e-3)
+            iterations[tol] += qp.info[1]
+    assert iterations[1e-3] < 0.9 * iterations[QP_TOL]
+    assert iterations[0.0] == iterations[1e-3]
 
 
 @NATIVE
