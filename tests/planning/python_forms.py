@@ -8,6 +8,7 @@ import numpy as np
 
 from platoonlc.models.vehicle import euler_step, steer_toward
 from platoonlc.planning.mpc import DDELTA_PREV, NU, SIGMA, V_GUESS_MIN
+from tests import libm
 
 
 def rollout(planner, x0, kappa, t_return, settled, lat=None, a_lo=None):
@@ -59,19 +60,12 @@ def rollout(planner, x0, kappa, t_return, settled, lat=None, a_lo=None):
     return xs, us
 
 
-#: The C library's arctangent, element by element: what the compiled kernels call on every
-#: machine. numpy's ``arctan`` is the C library's where numpy has no SIMD loop of its own
-#: for it, but not on CPUs with AVX-512, where numpy runs its own: there it is one ulp away
-#: in 162 of 400,000 arguments (numpy 2.4, an AMD EPYC), which the kernels cannot match.
-_atan = np.vectorize(math.atan, otypes=[float])
-
-
 def steer_limits(vp, v, dt, delta_now=None, ddelta_now=None):
     """``VehicleParams.steer_limits`` as the numpy and the Python loop it was (with the C
-    library's arctangent, ``_atan``)."""
+    library's arctangent, tests/libm.py)."""
     v2 = np.maximum(np.asarray(v, float), vp.v_lat_floor) ** 2
     wb = vp.wheelbase
-    d_max = np.minimum(_atan(vp.lat_accel_max * wb / v2), min(-vp.delta_min, vp.delta_max))
+    d_max = np.minimum(libm.atan(vp.lat_accel_max * wb / v2), min(-vp.delta_min, vp.delta_max))
     _, _, dd_lo, dd_hi = vp.step_rate_bounds(dt)
     rate = np.minimum(dt * vp.lat_jerk_max * wb / v2, min(-dd_lo, dd_hi))
     if delta_now is None:

@@ -1,6 +1,6 @@
 """The drivers' arithmetic as numpy expressions over arrays: the forms the compiled code
 in ``platoonlc.traffic`` replaced, kept here so that the tests can check the two give the
-same numbers to the bit."""
+same numbers to the bit (with the C library's pow and exp, tests/libm.py)."""
 
 from collections import deque
 
@@ -9,12 +9,13 @@ import numpy as np
 from platoonlc.models import geometry
 from platoonlc.traffic.eidm import eidm_acceleration
 from platoonlc.traffic.human import HumanTraffic, mobil_neighbours, no_changes
+from tests import libm
 
 
 def idm(v, v_lead, gap, p):
     """IDM acceleration [m/s^2] (``gap`` inf: free road); ``p`` EIDMParams or Drivers."""
     v, v_lead, gap = (np.asarray(x, dtype=float) for x in (v, v_lead, gap))
-    free = 1.0 - (v / p.v0) ** p.delta
+    free = 1.0 - libm.pow(v / p.v0, p.delta)
     with np.errstate(divide="ignore", invalid="ignore"):
         s_star = p.s0 + np.maximum(0.0, v * p.T + v * (v - v_lead) / (2.0 * np.sqrt(p.a * p.b)))
         interaction = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 1e-6)) ** 2, 0.0)
@@ -79,7 +80,7 @@ class NumpyPerception(HumanTraffic):
         i, j = row[q], lead[q]
         s_j, v_j, a_j = (self._delayed(i, j, f) for f in range(3))
         g = s_j + dr.reaction[i] * v_j - z[0][i] - 0.5 * (sc.length[i] + sc.length[j])
-        g = (g - between[q]) * np.exp(self.p.distance_error * self.w[0, i])
+        g = (g - between[q]) * libm.exp(self.p.distance_error * self.w[0, i])
         gap[q] = g
         v_l[q] = v_j - self.p.speed_error * np.maximum(g, 0.0) * self.w[1, i]
         a_l[q] = a_j
