@@ -62,8 +62,8 @@ HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
 #: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
 #: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
-NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": QP_TOL, "mu0": 100.0,
-                     "cond_stages": 20}
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": QP_TOL,
+                                     "mu0": 100.0, "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
 #: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
