@@ -40,14 +40,16 @@ CASES = {
 }
 
 
-#: The fast backend iterated to convergence: it must find IPOPT's solution of the same NLP.
+#: The fast backend iterated to convergence: it must find IPOPT's solution of the same NLP
+#: (its QPs solved to QP_TOL too: at planner.qp_tol_comp a plan is optimal only within
+#: the duality gap that tolerance leaves).
 CONVERGED = dataclasses.replace(CFG.planner, rti_tol=1e-6, rti_max_iter=50)
 U0 = slice(6, 8)  # [a_0, delta_0] in w
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_fast_iterated_to_convergence_finds_the_ipopt_solution(case):
-    data = recorded(*CASES[case])
+    data = dataclasses.replace(recorded(*CASES[case]), qp_tol_comp=QP_TOL)
     ref = make_backend(CFG.planner, "ipopt").solve(data)
     fast = RTIBackend(CONVERGED).solve(data)
     assert ref.converged and fast.converged, fast.status
