@@ -146,9 +146,10 @@ class PlannerParams:
             multiplier and slack below it). Their stationarity, equality and inequality
             tolerances stay 1e-6, so a plan is as feasible as with 1e-6 throughout and
             only its optimality is looser (by at most the duality gap, the sum of those
-            products), far inside the SQP's own tolerance (rti_tol). LC QPs keep 1e-6:
-            whether one converges within its 30 iterations is LC_feasible's answer, and a
-            looser tolerance would move it (docs/solver.md, session 27).
+            products). At 1e-3 the QPs of a passive run take about a third fewer
+            interior-point iterations than at 1e-6. LC QPs keep 1e-6: whether one
+            converges within its 30 iterations is LC_feasible's answer, and a looser
+            tolerance would move it (docs/solver.md, session 27).
         max_iter: iteration limit of IPOPT [-].
         tol: convergence tolerance of IPOPT [-].
         rti_max_iter: most SQP steps of one ``fast`` solve [-]; a warm-started solve
