@@ -27,8 +27,9 @@ from platoonlc.simulation.simulator import simulate
 def _lq_records(full: np.ndarray, nx: int, nu: int) -> np.ndarray:
     """The stage records of the QP without its rows (native/ocp_qp.c's layout with ng =
     0): dynamics, cost and the box bounds' columns, which no variable uses here."""
-    dyn_cost = 2 * nx * nx + nx * nu + nx + nu * nx + nu * nu + nx + nu
-    return np.ascontiguousarray(np.hstack([full[:, :dyn_cost], full[:, -(2 * nx + 2 * nu):]]))
+    boxes = 2 * (nx + nu)  # the box bounds' columns, last in a record
+    dyn_cost = hpipm.stage_size(nx, nu, 0) - boxes
+    return np.ascontiguousarray(np.hstack([full[:, :dyn_cost], full[:, -boxes:]]))
 
 
 def main(preset: str, seconds: float) -> None:
