@@ -7,10 +7,15 @@
    and collisions are counted. Behaviour is compared too: how far the CAVs' applied inputs
    of the two closed loops are apart (RMS over the run of the difference of a and of delta)
    and the comfort figures of each (:mod:`platoonlc.simulation.comfort`).
-3. Replay: every recorded problem is solved by both backends, one right after the other (in
-   alternating order), so that both see the same machine load; per backend and mode: solves,
-   failures, median, p90 and p99 wall time; agreement of the first input and the objective
-   where both succeed. The speedup is the ratio of the medians of this same replay.
+3. Replay: every recorded problem is solved by both backends, the problems of one closed
+   loop by one backend and then by the other, which backend goes first alternating from
+   closed loop to closed loop, so that both see the same machine load over the replay; per
+   backend and mode: solves, failures, median, p90 and p99 wall time; agreement of the first
+   input and the objective where both succeed. The speedup is the ratio of the medians of
+   this same replay. Each backend solves a closed loop's problems in a row, as a planner
+   does: alternated problem by problem, each solve would start with caches that the other
+   backend has just filled, which costs the fast backend about twice its time
+   (docs/solver.md, session 28).
 """
 
 from __future__ import annotations
@@ -49,7 +54,9 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     ipopt_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="ipopt"))
     fast_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="fast"))
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
-    records = []
+    records: list[tuple[str, Any]] = []
+    #: where each closed loop's problems start in ``records`` (and, last, their end)
+    starts = [0]
     pairs = [(sc, st) for sc in scenes for st in STRATEGY_PAIR]
     outcomes: list[dict[str, Any]] = []
     bar = progress.bar(total=2 * len(pairs), desc="closed loops", unit="run",
@@ -57,6 +64,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     for sc, st in pairs:
         ref_run = simulate(sc, st, ipopt_cfg,
                            recorder=lambda mode, data: records.append((mode.value, data)))
+        starts.append(len(records))
         bar.update(1)
         fast_run = simulate(sc, st, fast_cfg)
         bar.update(1)
@@ -81,22 +89,29 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     gap: defaultdict[Any, list[float]] = defaultdict(list)
     both_failed: defaultdict[Any, int] = defaultdict(int)  # per mode: neither backend solved
     order = (("ipopt", "fast"), ("fast", "ipopt"))
-    for i, (mode, data) in enumerate(progress.bar(records, desc="replay", unit="problem",
-                                                  show=show_progress)):
-        out: dict[str, Any] = {}
-        for name in order[i % 2]:
-            be = backends[name]
-            res = be.solve(data)
-            out[name] = res
-            times[name][mode].append(res.solve_ms)
-            ok = res.accepted(be.feasibility_tol)
-            fails[name][mode] += 0 if ok else 1
-            out[name + "_ok"] = ok
-        if not (out["ipopt_ok"] or out["fast_ok"]):
-            both_failed[mode] += 1
-        if out["ipopt_ok"] and out["fast_ok"]:
-            du[mode].append(float(np.max(np.abs(out["fast"].w[u0][:2] - out["ipopt"].w[u0][:2]))))
-            gap[mode].append(abs(out["fast"].f - out["ipopt"].f) / max(abs(out["ipopt"].f), 1.0))
+    bar = progress.bar(total=2 * len(records), desc="replay", unit="solve", show=show_progress)
+
+    def solve(be, data):
+        res = be.solve(data)
+        bar.update(1)
+        return res
+
+    for j, (lo, hi) in enumerate(zip(starts[:-1], starts[1:], strict=True)):
+        out: dict[str, list] = {}
+        for name in order[j % 2]:
+            out[name] = [solve(backends[name], data) for _, data in records[lo:hi]]
+        for (mode, _), ref, res in zip(records[lo:hi], out["ipopt"], out["fast"], strict=True):
+            ok = {}
+            for name, r in (("ipopt", ref), ("fast", res)):
+                times[name][mode].append(r.solve_ms)
+                ok[name] = r.accepted(backends[name].feasibility_tol)
+                fails[name][mode] += 0 if ok[name] else 1
+            if not (ok["ipopt"] or ok["fast"]):
+                both_failed[mode] += 1
+            if ok["ipopt"] and ok["fast"]:
+                du[mode].append(float(np.max(np.abs(res.w[u0][:2] - ref.w[u0][:2]))))
+                gap[mode].append(abs(res.f - ref.f) / max(abs(ref.f), 1.0))
+    bar.close()
     report: dict = {}
     for name in backends:
         all_ms = [t for m in times[name].values() for t in m]
