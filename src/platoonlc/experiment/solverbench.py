@@ -7,15 +7,15 @@
    and collisions are counted. Behaviour is compared too: how far the CAVs' applied inputs
    of the two closed loops are apart (RMS over the run of the difference of a and of delta)
    and the comfort figures of each (:mod:`platoonlc.simulation.comfort`).
-3. Replay: every recorded problem is solved by both backends, the problems of one closed
-   loop by one backend and then by the other, which backend goes first alternating from
-   closed loop to closed loop, so that both see the same machine load over the replay; per
-   backend and mode: solves, failures, median, p90 and p99 wall time; agreement of the first
-   input and the objective where both succeed. The speedup is the ratio of the medians of
-   this same replay. Each backend solves a closed loop's problems in a row, as a planner
-   does: alternated problem by problem, each solve would start with caches that the other
-   backend has just filled, which costs the fast backend about twice its time
-   (docs/solver.md, session 28).
+3. Replay: every recorded problem is solved by both backends, in blocks of REPLAY_BLOCK
+   problems in their recorded order: a block by one backend, then by the other, which
+   backend goes first alternating from block to block, so that both see the same machine
+   load over the replay; per backend and mode: solves, failures, median, p90 and p99 wall
+   time; agreement of the first input and the objective where both succeed. The speedup is
+   the ratio of the medians of this same replay. Each backend solves problem after problem,
+   as a planner does: alternated problem by problem, each solve would start with caches
+   that the other backend has just filled, which costs the fast backend about twice its
+   time (docs/solver.md, session 28).
 """
 
 from __future__ import annotations
@@ -39,6 +39,11 @@ from platoonlc.simulation.simulator import simulate
 
 STRATEGY_PAIR = PAPER_STRATEGIES[::-1]  # the baseline first
 SCENE_SEED = 0  #: the fixed scenes of the solver benchmark
+#: Problems a backend solves in a row in the replay (about 1.5 s of a closed loop's
+#: problems): enough that the first solve of a block, whose caches the other backend has
+#: filled, does not move the figures; few enough that each backend's solves spread over
+#: the whole replay and its changes of machine load.
+REPLAY_BLOCK = 100
 
 
 def _stats(ms: list[float], failures: int) -> dict:
@@ -55,8 +60,6 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     fast_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="fast"))
     scenes = synthetic_scenes(k_scenes, SCENE_SEED, n_cavs=cfg.coordination.n_cavs)
     records: list[tuple[str, Any]] = []
-    #: where each closed loop's problems start in ``records`` (and, last, their end)
-    starts = [0]
     pairs = [(sc, st) for sc in scenes for st in STRATEGY_PAIR]
     outcomes: list[dict[str, Any]] = []
     bar = progress.bar(total=2 * len(pairs), desc="closed loops", unit="run",
@@ -64,7 +67,6 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     for sc, st in pairs:
         ref_run = simulate(sc, st, ipopt_cfg,
                            recorder=lambda mode, data: records.append((mode.value, data)))
-        starts.append(len(records))
         bar.update(1)
         fast_run = simulate(sc, st, fast_cfg)
         bar.update(1)
@@ -96,7 +98,8 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
         bar.update(1)
         return res
 
-    for j, (lo, hi) in enumerate(zip(starts[:-1], starts[1:], strict=True)):
+    for j, lo in enumerate(range(0, len(records), REPLAY_BLOCK)):
+        hi = min(lo + REPLAY_BLOCK, len(records))
         out: dict[str, list] = {}
         for name in order[j % 2]:
             out[name] = [solve(backends[name], data) for _, data in records[lo:hi]]
