@@ -39,11 +39,12 @@ from platoonlc.simulation.simulator import simulate
 
 STRATEGY_PAIR = PAPER_STRATEGIES[::-1]  # the baseline first
 SCENE_SEED = 0  #: the fixed scenes of the solver benchmark
-#: Problems a backend solves in a row in the replay (about 1.5 s of a closed loop's
+#: Problems a backend solves in a row in the replay (about 15 s of a closed loop's
 #: problems): enough that the first solve of a block, whose caches the other backend has
-#: filled, does not move the figures; few enough that each backend's solves spread over
-#: the whole replay and its changes of machine load.
-REPLAY_BLOCK = 100
+#: just filled (twice as slow), is one in a thousand, beyond the p99 (in blocks of 100
+#: it was the p99's one in a hundred); few enough that each backend's solves spread over
+#: the replay and its changes of machine load.
+REPLAY_BLOCK = 1000
 
 
 def _stats(ms: list[float], failures: int) -> dict:
