@@ -89,6 +89,35 @@ def test_scenes_from_a_malformed_ngsim_file(tmp_path):
     assert not (tmp_path / "s.jsonl").exists()
 
 
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_and_sigterm_end_a_run_inside_ipopt_within_seconds(tmp_path, sig):
+    # CasADi takes a KeyboardInterrupt raised while IPOPT runs for that solve's failure;
+    # a run with the IPOPT backend spends nearly all its time there, and went on to its
+    # end (platoonlc.interrupt).
+    import signal
+    import time
+
+    proc = subprocess.Popen([EXE, "simulate", "--strategy", "passive", "--solver", "ipopt",
+                             "--duration", "40", "--out", str(tmp_path / "run")],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PLATOONLC_LOG_INTERVAL": "0.5"})
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # the run's first progress line: it is solving
+    assert "step" in first, first
+    time.sleep(1.0)
+    sent = time.monotonic()
+    proc.send_signal(getattr(signal, sig))
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError(f"the run went on 30 s after {sig}") from None
+    took = time.monotonic() - sent
+    assert proc.returncode == 130 and "aborted" in err, err
+    assert took < 5.0, f"it took {took:.1f} s to stop"
+
+
 def test_bench_solver_smoke_run_works_and_agrees():
     """The CI smoke run: it works and the backends agree; its speed is never checked."""
     r = run("bench-solver", "--scenes", "1", "--duration", "1.5", "--json")

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 import sys
-import threading
 import warnings
 from pathlib import Path
 from typing import Any
 
 import click
 
-from platoonlc import __version__, progress
+from platoonlc import __version__, interrupt, progress
 from platoonlc.config import (
     MAX_DURATION_S,
     PRESETS,
@@ -742,20 +740,12 @@ def config_cmd(preset: str, config: Path | None) -> None:
 NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
 
-def _terminate(signum, frame) -> None:
-    """SIGTERM ends a command as Ctrl-C does: stored results stay, workers stop."""
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``platoonlc`` console script."""
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
-    try:
+    """Entry point of the ``platoonlc`` console script. SIGTERM ends a command as Ctrl-C
+    does (stored results stay, workers stop), and both do so inside IPOPT too
+    (:mod:`platoonlc.interrupt`)."""
+    with interrupt.installed():
         return _main(argv)
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
 
 
 def _main(argv: list[str] | None) -> int:

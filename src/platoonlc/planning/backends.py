@@ -37,6 +37,7 @@ import casadi as ca
 import numba
 import numpy as np
 
+from platoonlc import interrupt
 from platoonlc.config import PlannerParams
 from platoonlc.numerics import np_max, np_sum
 from platoonlc.planning import codegen, hpipm
@@ -200,6 +201,7 @@ class IpoptBackend:
         t0 = time.perf_counter()
         sol = self._solver(x0=data.w0, p=data.p, lbx=data.lbx, ubx=data.ubx,
                            lbg=data.lbg, ubg=data.ubg)
+        interrupt.check()  # a Ctrl-C or SIGTERM that IPOPT took for a failed solve
         w = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         f = float(sol["f"])
