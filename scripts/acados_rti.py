@@ -11,7 +11,9 @@ least-squares cost with the Gauss-Newton Hessian and its curvature term, the lin
 cost, the path rows; the first, middle and terminal ACC rows chosen per stage by three
 selector parameters), and then solves every recorded problem with the fast backend and with
 acados (SQP-RTI: one SQP step; SQP: steps until converged, at most the fast backend's
-``rti_max_iter``), one after the other, alternating which goes first. acados runs HPIPM
+``rti_max_iter``), each solving blocks of the problems in a row, which goes first rotating
+(``replay_blocks``: alternated problem by problem, each solve would start with the caches
+the others have just filled). acados runs HPIPM
 with partial condensing to the same number of stages, the same mode, tolerances and
 iteration limit as the native path (this acados has no option for HPIPM's ``mu0``).
 Prints, per solver, the median and p99 of the wall time numpy in to numpy out and of
@@ -52,6 +54,7 @@ for _lib in ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1", "libacados.s
     ctypes.CDLL(str(INSTALL / "lib" / _lib), mode=ctypes.RTLD_GLOBAL)
 
 from platoonlc.config import preset_config  # noqa: E402
+from platoonlc.experiment.solverbench import SHORT_REPLAY_BLOCK, replay_blocks  # noqa: E402
 from platoonlc.planning.backends import NATIVE_QP_OPTIONS, RTIBackend  # noqa: E402
 from platoonlc.planning.problem import NP_FIXED, NU, Layout, symbolic_problem  # noqa: E402
 from platoonlc.scenarios.builtin import builtin_scene  # noqa: E402
@@ -264,31 +267,34 @@ def main(preset: str, seconds: float) -> None:
     modes: dict[str, dict[str, list[float]]] = {k: {} for k in times}
     fast_steps = 0
     large: dict[str, list[tuple]] = {k: [] for k in solvers}
-    for i, (mode, d) in enumerate(records):
-        order = ["fast", *solvers] if i % 2 == 0 else [*solvers, "fast"]
-        ref = None
-        out = {}
-        for name in order:
+    fast_w: dict[int, np.ndarray | None] = {}
+    fast_info: dict[int, tuple] = {}
+    acados_w: dict[str, dict[int, np.ndarray]] = {k: {} for k in solvers}
+    for name, rows in replay_blocks(len(records), list(times), SHORT_REPLAY_BLOCK):
+        for i in rows:
+            mode, d = records[i]
             if name == "fast":
                 r = fast.solve(d)
                 times["fast"].append(r.solve_ms)
                 modes["fast"].setdefault(mode, []).append(r.solve_ms)
                 failed["fast"] += not r.converged
                 fast_steps += r.iterations
-                ref = r.w if r.converged else None
-                ref_info = (mode, r.iterations, r.status)
+                fast_w[i] = r.w if r.converged else None
+                fast_info[i] = (mode, r.iterations, r.status)
             else:
                 wall, tot, status, w = acados_solve(solvers[name], lay, pp, d, idxbx, idxbu)
                 times[name].append(wall)
                 core[name].append(tot)
                 modes[name].setdefault(mode, []).append(wall)
                 failed[name] += status not in (0, 2) if name == "acados SQP" else status != 0
-                out[name] = w
-        if ref is not None:
-            for name, w in out.items():
-                diff[name].append(float(np.max(np.abs(w[iu] - ref[iu]))))
-                if diff[name][-1] > LARGE_DIFF:
-                    large[name].append((*ref_info, round(diff[name][-1], 4)))
+                acados_w[name][i] = w
+    for i, ref in fast_w.items():
+        if ref is None:
+            continue
+        for name, ws in acados_w.items():
+            diff[name].append(float(np.max(np.abs(ws[i][iu] - ref[iu]))))
+            if diff[name][-1] > LARGE_DIFF:
+                large[name].append((*fast_info[i], round(diff[name][-1], 4)))
     print(f"{len(records)} problems, preset {preset}, N = {pp.horizon}, "
           f"{len(idxbx)} boxed states, {len(idxbu)} boxed inputs")
     print("| solver | wall median / p99 [ms] | acados time_tot median / p99 [ms] "

@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """QP-only and whole-solve times of the fast backend, the native QP path (started cold, and
 warm-started as each CAV's planner does, planner.qp_warm_start) against CasADi's HPIPM
-plugin, on the problems recorded from the built-in scene (facilitator), the three
-alternated problem by problem in one process; thread CPU time.
+plugin, on the problems recorded from the built-in scene (facilitator), in one process,
+each path solving blocks of the problems in a row (``replay_blocks``: alternated problem
+by problem, each solve would start with the caches the others have just filled); thread
+CPU time.
 
     python scripts/qp_bench.py PRESET SECONDS     # e.g. default 12, per-step 12
 """
@@ -14,6 +16,7 @@ import time
 import numpy as np
 
 from platoonlc.config import preset_config
+from platoonlc.experiment.solverbench import SHORT_REPLAY_BLOCK, replay_blocks
 from platoonlc.planning.backends import RTIBackend
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.simulation.simulator import simulate
@@ -52,9 +55,9 @@ def main(preset: str, seconds: float) -> None:
     solve = {k: [] for k in bes}
     qp = {k: [] for k in bes}
     modes = {k: {} for k in bes}
-    for i, (mode, d) in enumerate(records):
-        order = list(bes)
-        for k in order[i % 3:] + order[:i % 3]:
+    for k, rows in replay_blocks(len(records), list(bes), SHORT_REPLAY_BLOCK):
+        for i in rows:
+            mode, d = records[i]
             warm = None
             if k.endswith("warm-started") and d.qp_warm is not None:
                 warm = buffers.setdefault(id(d.qp_warm), {})
@@ -67,7 +70,7 @@ def main(preset: str, seconds: float) -> None:
             modes[k].setdefault(mode, []).append(t)
     names = sorted(modes["native"])
     print(f"{preset}: N = {cfg.planner.horizon}, {len(records)} problems of the built-in "
-          f"scene ({seconds:g} s, facilitator)")
+          f"scene ({seconds:g} s, facilitator), in blocks of {SHORT_REPLAY_BLOCK}")
     print("| QP path | QP alone median / p99 [ms] | solve median / p90 / p99 [ms] | "
           + " | ".join(f"{m} median [ms]" for m in names) + " |")
     for k in bes:

@@ -3,7 +3,9 @@
 (facilitator), each solved cold as the fast backend solves it, against the same QP without
 a single inequality (its dynamics and cost only: an LQ problem, which the interior-point
 method solves with one Riccati recursion), with the backend's partial condensing and
-without; thread CPU time, the variants alternated problem by problem in one process.
+without; thread CPU time, in one process, each variant solving blocks of the problems in
+a row (``replay_blocks``: alternated problem by problem, each solve would start with the
+caches the others have just filled).
 
     python scripts/qp_floor.py PRESET SECONDS     # e.g. default 12, per-step 12
 
@@ -18,6 +20,7 @@ import time
 import numpy as np
 
 from platoonlc.config import preset_config
+from platoonlc.experiment.solverbench import SHORT_REPLAY_BLOCK, replay_blocks
 from platoonlc.planning import hpipm
 from platoonlc.planning.backends import NATIVE_QP_OPTIONS, NU, RTIBackend
 from platoonlc.scenarios.builtin import builtin_scene
@@ -51,16 +54,16 @@ def main(preset: str, seconds: float) -> None:
           for label, c in (("condensed", cond), ("not condensed", 0))}
     times: dict[str, list[float]] = {"QP": [], **{f"LQ, {k}": [] for k in lq}}
     iters = []
-    for i, d in enumerate(records):
-        be.load(d)
-        qp, _ = be._native_for(d)
-        be._blocks()
-        lq_records = _lq_records(be._records, lay.nx, NU)
-        for q in lq.values():
-            q.blocks[:] = lq_records
-        order = ["QP", *(f"LQ, {k}" for k in lq)]
-        for k in order[i % 3:] + order[:i % 3]:
-            solver = qp if k == "QP" else lq[k.split(", ", 1)[1]]
+    for k, rows in replay_blocks(len(records), list(times), SHORT_REPLAY_BLOCK):
+        for i in rows:
+            d = records[i]
+            be.load(d)
+            qp, _ = be._native_for(d)
+            be._blocks()
+            solver = qp
+            if k != "QP":
+                solver = lq[k.split(", ", 1)[1]]
+                solver.blocks[:] = _lq_records(be._records, lay.nx, NU)
             c = time.thread_time()
             solver.solve(tol_comp=d.qp_tol_comp)
             times[k].append(1e6 * (time.thread_time() - c))
@@ -69,7 +72,8 @@ def main(preset: str, seconds: float) -> None:
     it = np.array(iters)
     qp_t = np.array(times["QP"])
     print(f"{preset}: N = {n}, {len(records)} QPs of the built-in scene ({seconds:g} s, "
-          f"facilitator), partial condensing to {cond} stages, cold starts")
+          f"facilitator), partial condensing to {cond} stages, cold starts, in blocks of "
+          f"{SHORT_REPLAY_BLOCK}")
     print("| problem | median [us] | p90 [us] | IPM iterations, median | per iteration, "
           "median [us] |")
     print("|---|---|---|---|---|")

@@ -2,6 +2,8 @@
 
 import dataclasses
 
+import pytest
+
 from platoonlc.config import preset_config
 from platoonlc.experiment import solverbench
 
@@ -40,3 +42,18 @@ def test_each_backend_replays_a_block_of_problems_in_a_row_the_first_alternating
         first, second = ("ipopt", "fast") if j % 2 == 0 else ("fast", "ipopt")
         expected += [first] * size + [second] * size
     assert calls == expected
+
+
+def test_replay_blocks_rotate_which_variant_goes_first():
+    order = [(v, list(rows)) for v, rows in solverbench.replay_blocks(10, ("a", "b", "c"), 4)]
+    assert order == [("a", [0, 1, 2, 3]), ("b", [0, 1, 2, 3]), ("c", [0, 1, 2, 3]),
+                     ("b", [4, 5, 6, 7]), ("c", [4, 5, 6, 7]), ("a", [4, 5, 6, 7]),
+                     ("c", [8, 9]), ("a", [8, 9]), ("b", [8, 9])]
+    # every variant solves every problem once, in the recorded order
+    for v in "abc":
+        assert [i for w, rows in order if w == v for i in rows] == list(range(10))
+
+
+def test_replay_blocks_refuse_an_empty_block():
+    with pytest.raises(ValueError, match="block"):
+        list(solverbench.replay_blocks(3, ("a",), 0))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import defaultdict
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,26 @@ SCENE_SEED = 0  #: the fixed scenes of the solver benchmark
 #: it was the p99's one in a hundred); few enough that each backend's solves spread over
 #: the replay and its changes of machine load.
 REPLAY_BLOCK = 1000
+#: The same for the replays of scripts/qp_bench.py, qp_floor.py and acados_rti.py, whose
+#: 700-odd problems of the built-in scene would be one block of REPLAY_BLOCK: a block's
+#: cold first solve is one in 250, beyond the p99, and every variant goes first once.
+SHORT_REPLAY_BLOCK = 250
+
+
+def replay_blocks(n: int, variants: Sequence[str], block: int
+                  ) -> Iterator[tuple[str, range]]:
+    """The order of a replay of ``n`` problems by several ``variants`` (backends, QP paths):
+    (variant, the indices of its problems) in blocks of ``block`` problems, each block by
+    every variant in turn, in their recorded order; which variant goes first rotates from
+    block to block. Each variant thus solves problem after problem, as a planner does,
+    and all of them see the same machine load over the replay."""
+    if block < 1:
+        raise ValueError(f"block must be >= 1, got {block}")
+    k = len(variants)
+    for j, lo in enumerate(range(0, n, block)):
+        rows = range(lo, min(lo + block, n))
+        for i in range(k):
+            yield variants[(j + i) % k], rows
 
 
 def _stats(ms: list[float], failures: int) -> dict:
@@ -91,7 +112,6 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     du: defaultdict[Any, list[float]] = defaultdict(list)
     gap: defaultdict[Any, list[float]] = defaultdict(list)
     both_failed: defaultdict[Any, int] = defaultdict(int)  # per mode: neither backend solved
-    order = (("ipopt", "fast"), ("fast", "ipopt"))
     bar = progress.bar(total=2 * len(records), desc="replay", unit="solve", show=show_progress)
 
     def solve(be, data):
@@ -99,17 +119,18 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
         bar.update(1)
         return res
 
-    for j, lo in enumerate(range(0, len(records), REPLAY_BLOCK)):
-        hi = min(lo + REPLAY_BLOCK, len(records))
-        out: dict[str, list] = {}
-        for name in order[j % 2]:
-            out[name] = [solve(backends[name], data) for _, data in records[lo:hi]]
-        for (mode, _), ref, res in zip(records[lo:hi], out["ipopt"], out["fast"], strict=True):
+    out: dict[str, list] = {}
+    for name, rows in replay_blocks(len(records), ("ipopt", "fast"), REPLAY_BLOCK):
+        out[name] = [solve(backends[name], records[i][1]) for i in rows]
+        if len(out) < len(backends):
+            continue
+        for (mode, _), ref, res in zip(records[rows.start:rows.stop], out.pop("ipopt"),
+                                       out.pop("fast"), strict=True):
             ok = {}
-            for name, r in (("ipopt", ref), ("fast", res)):
-                times[name][mode].append(r.solve_ms)
-                ok[name] = r.accepted(backends[name].feasibility_tol)
-                fails[name][mode] += 0 if ok[name] else 1
+            for who, r in (("ipopt", ref), ("fast", res)):
+                times[who][mode].append(r.solve_ms)
+                ok[who] = r.accepted(backends[who].feasibility_tol)
+                fails[who][mode] += 0 if ok[who] else 1
             if not (ok["ipopt"] or ok["fast"]):
                 both_failed[mode] += 1
             if ok["ipopt"] and ok["fast"]:
