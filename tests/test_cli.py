@@ -118,6 +118,15 @@ def test_ctrl_c_and_sigterm_end_a_run_inside_ipopt_within_seconds(tmp_path, sig)
     assert took < 5.0, f"it took {took:.1f} s to stop"
 
 
+@pytest.mark.parametrize("args, says", [(["--scenes", "0"], "--scenes must be >= 1"),
+                                        (["--rounds", "0"], "--rounds must be >= 1"),
+                                        (["--rounds", "x"], "--rounds")])
+def test_bench_solver_refuses_bad_counts_in_one_line(args, says):
+    r = run("bench-solver", *args)
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_bench_solver_smoke_run_works_and_agrees():
     """The CI smoke run: it works and the backends agree; its speed is never checked."""
     r = run("bench-solver", "--scenes", "1", "--duration", "1.5", "--json")

@@ -581,18 +581,23 @@ def compare_cmd(ref, other, as_json) -> None:
 @cli.command("bench-solver")
 @click.option("--scenes", "k", type=int, default=5, show_default=True,
               help="Number of fixed synthetic scenes (both strategies each).")
+@click.option("--rounds", type=int, default=1, show_default=True,
+              help="Replays of the recorded problems, each from the same state; the solve "
+                   "times pool them, and each round's are listed.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 @_duration_option
 @_config_options
-def bench_solver_cmd(k: int, as_json: bool, duration: float | None, preset: str,
+def bench_solver_cmd(k: int, rounds: int, as_json: bool, duration: float | None, preset: str,
                      config: Path | None) -> None:
     """Replay the planner problems of K scenes through both backends; compare them."""
     from platoonlc.experiment.solverbench import bench_solver, report_markdown
 
     if k < 1:
         raise ConfigError(f"--scenes must be >= 1, got {k}")
+    if rounds < 1:
+        raise ConfigError(f"--rounds must be >= 1, got {rounds}")
     cfg = _with_options(_load(preset, config), duration)
-    report = bench_solver(k, cfg)
+    report = bench_solver(k, cfg, rounds=rounds)
     if as_json:
         click.echo(json.dumps(report, indent=2))
     else:

@@ -57,3 +57,38 @@ def test_replay_blocks_rotate_which_variant_goes_first():
 def test_replay_blocks_refuse_an_empty_block():
     with pytest.raises(ValueError, match="block"):
         list(solverbench.replay_blocks(3, ("a",), 0))
+
+
+def test_rounds_replay_the_same_problems_from_the_same_state(monkeypatch):
+    # Each round starts from the warm-start buffers the recording left (empty), so the fast
+    # backend's plans of round 2 are round 1's to the bit; the times pool both rounds.
+    plans: list[tuple[str, object]] = []
+    make = solverbench.make_backend
+
+    def logged(pp, solver, accel):
+        be = make(pp, solver, accel)
+        solve = be.solve
+
+        def log_solve(data):
+            res = solve(data)
+            plans.append((solver, res.w.copy()))
+            return res
+
+        be.solve = log_solve
+        return be
+
+    monkeypatch.setattr(solverbench, "make_backend", logged)
+    cfg = preset_config()
+    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=0.5),
+                      planner=dataclasses.replace(cfg.planner, qp_warm_start=True))
+    rep = solverbench.bench_solver(1, cfg, show_progress=False, rounds=2)
+    n = rep["problems"]
+    assert rep["fast"]["solves"] == rep["ipopt"]["solves"] == 2 * n
+    assert len(rep["rounds"]) == 2
+    for r in rep["rounds"]:
+        assert r["fast"]["solves"] == n
+    assert rep["rounds"][0]["fast"]["failures"] == rep["rounds"][1]["fast"]["failures"]
+    fast = [w for who, w in plans if who == "fast"]
+    assert len(fast) == 2 * n
+    for a, b in zip(fast[:n], fast[n:], strict=True):
+        assert a.tobytes() == b.tobytes()

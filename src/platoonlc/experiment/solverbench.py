@@ -12,7 +12,9 @@
    backend goes first alternating from block to block, so that both see the same machine
    load over the replay; per backend and mode: solves, failures, median, p90 and p99 wall
    time; agreement of the first input and the objective where both succeed. The speedup is
-   the ratio of the medians of this same replay. Each backend solves problem after problem,
+   the ratio of the medians of this same replay. ``rounds`` > 1 replays the problems that
+   many times, each round from the same state, and pools the times (the machine's speed
+   varies from minute to minute). Each backend solves problem after problem,
    as a planner does: alternated problem by problem, each solve would start with caches
    that the other backend has just filled, which costs the fast backend about twice its
    time (docs/solver.md, session 28).
@@ -75,8 +77,16 @@ def _stats(ms: list[float], failures: int) -> dict:
             "p90_ms": reported_percentile(a, 90), "p99_ms": reported_percentile(a, 99)}
 
 
-def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool = True) -> dict:
-    """Run the three parts of the module docstring; returns the report as a dict."""
+def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool = True,
+                 rounds: int = 1) -> dict:
+    """Run the three parts of the module docstring; returns the report as a dict. With
+    ``rounds`` > 1 the replay runs that many times over the same recorded problems, each
+    round from the same state (the warm-start buffers emptied), so that one command gives
+    the solve times of several runs: the report's solves, failures and times pool all
+    rounds, ``rounds`` lists each round's; the agreement is the first round's (the later
+    rounds solve the same problems the same way)."""
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     cfg = cfg or preset_config()
     ipopt_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="ipopt"))
     fast_cfg = cfg.replace(planner=dataclasses.replace(cfg.planner, solver="fast"))
@@ -112,30 +122,45 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     du: defaultdict[Any, list[float]] = defaultdict(list)
     gap: defaultdict[Any, list[float]] = defaultdict(list)
     both_failed: defaultdict[Any, int] = defaultdict(int)  # per mode: neither backend solved
-    bar = progress.bar(total=2 * len(records), desc="replay", unit="solve", show=show_progress)
+    bar = progress.bar(total=2 * len(records) * rounds, desc="replay", unit="solve",
+                       show=show_progress)
+    # Each CAV's warm-start buffers, which the fast replay fills as the planner would: the
+    # IPOPT closed loop that recorded the problems left them empty.
+    warm = {id(d.qp_warm): d.qp_warm for _, d in records if d.qp_warm is not None}
 
     def solve(be, data):
         res = be.solve(data)
         bar.update(1)
         return res
 
-    out: dict[str, list] = {}
-    for name, rows in replay_blocks(len(records), ("ipopt", "fast"), REPLAY_BLOCK):
-        out[name] = [solve(backends[name], records[i][1]) for i in rows]
-        if len(out) < len(backends):
-            continue
-        for (mode, _), ref, res in zip(records[rows.start:rows.stop], out.pop("ipopt"),
-                                       out.pop("fast"), strict=True):
-            ok = {}
-            for who, r in (("ipopt", ref), ("fast", res)):
-                times[who][mode].append(r.solve_ms)
-                ok[who] = r.accepted(backends[who].feasibility_tol)
-                fails[who][mode] += 0 if ok[who] else 1
-            if not (ok["ipopt"] or ok["fast"]):
-                both_failed[mode] += 1
-            if ok["ipopt"] and ok["fast"]:
-                du[mode].append(float(np.max(np.abs(res.w[u0][:2] - ref.w[u0][:2]))))
-                gap[mode].append(abs(res.f - ref.f) / max(abs(ref.f), 1.0))
+    per_round: list[dict] = []
+    for rnd in range(rounds):
+        for buffers in warm.values():
+            buffers.clear()
+        round_ms: dict[str, list[float]] = {b: [] for b in backends}
+        round_fails = dict.fromkeys(backends, 0)
+        out: dict[str, list] = {}
+        for name, rows in replay_blocks(len(records), ("ipopt", "fast"), REPLAY_BLOCK):
+            out[name] = [solve(backends[name], records[i][1]) for i in rows]
+            if len(out) < len(backends):
+                continue
+            for (mode, _), ref, res in zip(records[rows.start:rows.stop], out.pop("ipopt"),
+                                           out.pop("fast"), strict=True):
+                ok = {}
+                for who, r in (("ipopt", ref), ("fast", res)):
+                    times[who][mode].append(r.solve_ms)
+                    round_ms[who].append(r.solve_ms)
+                    ok[who] = r.accepted(backends[who].feasibility_tol)
+                    round_fails[who] += 0 if ok[who] else 1
+                    fails[who][mode] += 0 if ok[who] else 1
+                if rnd > 0:
+                    continue
+                if not (ok["ipopt"] or ok["fast"]):
+                    both_failed[mode] += 1
+                if ok["ipopt"] and ok["fast"]:
+                    du[mode].append(float(np.max(np.abs(res.w[u0][:2] - ref.w[u0][:2]))))
+                    gap[mode].append(abs(res.f - ref.f) / max(abs(ref.f), 1.0))
+        per_round.append({b: _stats(round_ms[b], round_fails[b]) for b in backends})
     bar.close()
     report: dict = {}
     for name in backends:
@@ -162,6 +187,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
                                        for o in outcomes))
     report["behaviour"] = _behaviour(outcomes)
     report["both_failed"] = {m: int(both_failed[m]) for m in sorted(times["fast"])}
+    report["rounds"] = per_round
     report["scenes"] = k_scenes
     report["problems"] = len(records)
     report["horizon"] = cfg.planner.horizon
@@ -205,6 +231,15 @@ def report_markdown(r: dict) -> str:
               "that cannot be made at that step has no feasible plan, in either backend. "
               "Problems neither backend solved, by mode: "
               + (", ".join(f"{m} {n}" for m, n in both.items()) or "none") + "."]
+    rounds = r.get("rounds") or []
+    if len(rounds) > 1:
+        lines += ["", f"The replay's {len(rounds)} rounds (the table above pools them):", "",
+                  "| round | fast median / p99 [ms] | ipopt median / p99 [ms] | speedup |",
+                  "|---|---|---|---|"]
+        lines += [f"| {i + 1} | {x['fast']['median_ms']:.3f} / {x['fast']['p99_ms']:.3f} | "
+                  f"{x['ipopt']['median_ms']:.3f} / {x['ipopt']['p99_ms']:.3f} | "
+                  f"{x['ipopt']['median_ms'] / x['fast']['median_ms']:.2f} |"
+                  for i, x in enumerate(rounds)]
     a = r["agreement"]
     lines += ["", f"speedup (IPOPT median / fast median, same replay): {r['speedup']}",
               f"first input, largest difference where both succeed: "
