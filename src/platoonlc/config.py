@@ -134,7 +134,8 @@ class PlannerParams:
             solver tolerance.
         codegen: the native QP path's data Functions generated as C and compiled
             (:mod:`platoonlc.planning.codegen`; cached per machine, a few seconds the first
-            time); False: interpreted. The same numbers either way.
+            time); False: interpreted. The same numbers either way (the same bytes of
+            every preset's runs), so it is on in every preset.
         qp_warm_start: the native QP path starts each CAV's QP from the multipliers and
             slacks of its last converged QP (its committed solves; trials start cold): 16 %
             fewer interior-point iterations on the built-in scene, 30-40 % on cruising
@@ -228,7 +229,7 @@ class PlannerParams:
     r_ddelta: float = 50.0
     solver: str = "fast"
     qp_solver: str = "auto"
-    codegen: bool = False
+    codegen: bool = True
     qp_warm_start: bool = False
     qp_tol_comp: float = 1e-3
     max_iter: int = 100
