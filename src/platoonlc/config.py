@@ -134,8 +134,8 @@ class PlannerParams:
             solver tolerance.
         codegen: the native QP path's data Functions generated as C and compiled
             (:mod:`platoonlc.planning.codegen`; cached per machine, a few seconds the first
-            time); False: interpreted. The same numbers either way (the same bytes of
-            every preset's runs), so it is on in every preset.
+            time); False: interpreted. The same numbers either way (runs of every preset
+            checked to the byte, docs/solver.md), so it is on in every preset.
         qp_warm_start: the native QP path starts each CAV's QP from the multipliers and
             slacks of its last converged QP (its committed solves; trials start cold): 16 %
             fewer interior-point iterations on the built-in scene, 30-40 % on cruising
