@@ -92,3 +92,7 @@ def test_rounds_replay_the_same_problems_from_the_same_state(monkeypatch):
     assert len(fast) == 2 * n
     for a, b in zip(fast[:n], fast[n:], strict=True):
         assert a.tobytes() == b.tobytes()
+    md = solverbench.report_markdown(rep)
+    assert "The replay's 2 rounds" in md
+    assert [ln.split(" | ")[0] for ln in md.splitlines() if ln.startswith("| 1 |")
+            or ln.startswith("| 2 |")] == ["| 1", "| 2"]
