@@ -19,6 +19,7 @@ import sys
 import numpy as np
 
 from platoonlc.config import preset_config
+from platoonlc.experiment.solverbench import empty_warm_buffers
 from platoonlc.planning.backends import make_backend
 from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.simulator import simulate
@@ -44,9 +45,7 @@ def main(preset: str = "per-step", k: int = 1, rounds: int = 2) -> None:
     print(f"{len(records)} problems, N = {cfg.planner.horizon}")
     for r in range(rounds):
         for name, other in between.items():
-            for data in records:
-                if data.qp_warm is not None:
-                    data.qp_warm.clear()
+            empty_warm_buffers(records)
             ms, plans = [], []
             for data in records:
                 if other is not None:

@@ -8,11 +8,8 @@ from platoonlc.config import preset_config
 from platoonlc.experiment import solverbench
 
 
-def test_each_backend_replays_a_block_of_problems_in_a_row_the_first_alternating(
-        monkeypatch):
-    # Alternated problem by problem, each solve starts with the caches the other backend
-    # has just filled, which doubles the fast backend's time (docs/solver.md, session 28).
-    calls: list[str] = []
+def _log_solves(monkeypatch, log):
+    """Make bench-solver's backends call ``log(backend name, result)`` after each solve."""
     make = solverbench.make_backend
 
     def logged(pp, solver, accel):
@@ -20,14 +17,23 @@ def test_each_backend_replays_a_block_of_problems_in_a_row_the_first_alternating
         solve = be.solve
 
         def log_solve(data):
-            calls.append(solver)
-            return solve(data)
+            res = solve(data)
+            log(solver, res)
+            return res
 
         be.solve = log_solve
         return be
 
-    block = 7
     monkeypatch.setattr(solverbench, "make_backend", logged)
+
+
+def test_each_backend_replays_a_block_of_problems_in_a_row_the_first_alternating(
+        monkeypatch):
+    # Alternated problem by problem, each solve starts with the caches the other backend
+    # has just filled, which doubles the fast backend's time (docs/solver.md, session 28).
+    calls: list[str] = []
+    _log_solves(monkeypatch, lambda solver, res: calls.append(solver))
+    block = 7
     monkeypatch.setattr(solverbench, "REPLAY_BLOCK", block)
     cfg = preset_config()
     cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=0.5))
@@ -63,21 +69,7 @@ def test_rounds_replay_the_same_problems_from_the_same_state(monkeypatch):
     # Each round starts from the warm-start buffers the recording left (empty), so the fast
     # backend's plans of round 2 are round 1's to the bit; the times pool both rounds.
     plans: list[tuple[str, object]] = []
-    make = solverbench.make_backend
-
-    def logged(pp, solver, accel):
-        be = make(pp, solver, accel)
-        solve = be.solve
-
-        def log_solve(data):
-            res = solve(data)
-            plans.append((solver, res.w.copy()))
-            return res
-
-        be.solve = log_solve
-        return be
-
-    monkeypatch.setattr(solverbench, "make_backend", logged)
+    _log_solves(monkeypatch, lambda solver, res: plans.append((solver, res.w.copy())))
     cfg = preset_config()
     cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=0.5),
                       planner=dataclasses.replace(cfg.planner, qp_warm_start=True))

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -33,7 +33,7 @@ from platoonlc import progress
 from platoonlc.config import Config, preset_config
 from platoonlc.coordination.strategies import PAPER_STRATEGIES
 from platoonlc.experiment.report import COMFORT_FIGURES
-from platoonlc.planning.backends import make_backend
+from platoonlc.planning.backends import NLPData, make_backend
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.comfort import input_difference
@@ -68,6 +68,15 @@ def replay_blocks(n: int, variants: Sequence[str], block: int
         rows = range(lo, min(lo + block, n))
         for i in range(k):
             yield variants[(j + i) % k], rows
+
+
+def empty_warm_buffers(problems: Iterable[NLPData]) -> None:
+    """Empty the CAVs' warm-start buffers that recorded ``problems`` carry
+    (``NLPData.qp_warm``), which a fast replay fills as the planner would: a replay started
+    after this starts from where the recording, an IPOPT closed loop, left them."""
+    for data in problems:
+        if data.qp_warm is not None:
+            data.qp_warm.clear()
 
 
 def _stats(ms: list[float], failures: int) -> dict:
@@ -124,9 +133,6 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
     both_failed: defaultdict[Any, int] = defaultdict(int)  # per mode: neither backend solved
     bar = progress.bar(total=2 * len(records) * rounds, desc="replay", unit="solve",
                        show=show_progress)
-    # Each CAV's warm-start buffers, which the fast replay fills as the planner would: the
-    # IPOPT closed loop that recorded the problems left them empty.
-    warm = {id(d.qp_warm): d.qp_warm for _, d in records if d.qp_warm is not None}
 
     def solve(be, data):
         res = be.solve(data)
@@ -135,8 +141,7 @@ def bench_solver(k_scenes: int, cfg: Config | None = None, show_progress: bool =
 
     per_round: list[dict] = []
     for rnd in range(rounds):
-        for buffers in warm.values():
-            buffers.clear()
+        empty_warm_buffers(data for _, data in records)
         round_ms: dict[str, list[float]] = {b: [] for b in backends}
         round_fails = dict.fromkeys(backends, 0)
         out: dict[str, list] = {}
