@@ -172,12 +172,14 @@ def solve_with_retry(solve_once: Callable[[NLPData], BackendResult], data: NLPDa
 
 
 class IpoptBackend:
-    """IPOPT through a prebuilt ``nlpsol`` with ``expand=True`` (the reference)."""
+    """IPOPT through a prebuilt ``nlpsol`` with ``expand=True`` (the reference);
+    ``max_iter``: its iteration limit, if not planner.max_iter (the fast backend's rescue)."""
 
     name = "ipopt"
     feasibility_tol = IPOPT_FEASIBILITY_TOL
 
-    def __init__(self, pp: PlannerParams, steer_accel: bool = False):
+    def __init__(self, pp: PlannerParams, steer_accel: bool = False,
+                 max_iter: int | None = None):
         prob = symbolic_problem(pp, steer_accel)
         opts: dict[str, Any] = {
             "expand": True,
@@ -185,7 +187,7 @@ class IpoptBackend:
             "error_on_fail": False,
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
-            "ipopt.max_iter": pp.max_iter,
+            "ipopt.max_iter": pp.max_iter if max_iter is None else max_iter,
             "ipopt.tol": pp.tol,
             "ipopt.acceptable_tol": 1e-4,
             "ipopt.acceptable_iter": 5,
@@ -271,9 +273,8 @@ class RTIBackend:
         self.max_iter = pp.rti_max_iter
         self._pp = pp
         self._steer_accel = steer_accel
-        #: the planner parameters of the IPOPT rescue (its iteration limit)
-        self._rescue_ipopt_pp = pp if pp.rti_rescue_ipopt_iter == 0 else \
-            dataclasses.replace(pp, max_iter=pp.rti_rescue_ipopt_iter)
+        #: the IPOPT rescue's iteration limit
+        self._rescue_ipopt_iter = pp.rti_rescue_ipopt_iter or pp.max_iter
         n = pp.horizon
         q = _QPSymbols.of(pp, steer_accel)
         lay, prob, w, p, g = q.lay, q.prob, q.w, q.p, q.g
@@ -566,8 +567,8 @@ class RTIBackend:
                 iterations += steps
                 converged, status = True, "rescued_sqp"
             else:
-                ref = make_backend(self._rescue_ipopt_pp, "ipopt",
-                                   self._steer_accel).solve(rescue)
+                ref = rescue_backend(self._pp, self._steer_accel,
+                                     self._rescue_ipopt_iter).solve(rescue)
                 if lbx is not data.lbx:  # judged by the problem's own bounds
                     ref = dataclasses.replace(
                         ref, violation=constraint_violation(ref.w, ref.g, data))
@@ -701,3 +702,11 @@ def make_backend(pp: PlannerParams, name: str | None = None,
     their vehicles: the axle distances are parameters of the problem.
     """
     return BACKENDS[name or pp.solver](pp, steer_accel)
+
+
+@lru_cache(maxsize=8)
+def rescue_backend(pp: PlannerParams, steer_accel: bool, max_iter: int) -> IpoptBackend:
+    """The fast backend's IPOPT rescue: IPOPT with ``max_iter`` iterations, built once per
+    parameter set, layout and limit, on the same symbolic problem as the fast backend
+    (:func:`~platoonlc.planning.problem.symbolic_problem` is built once per parameter set)."""
+    return IpoptBackend(pp, steer_accel, max_iter)

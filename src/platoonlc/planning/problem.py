@@ -40,6 +40,7 @@ is the lane whose length sigma measures.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -137,9 +138,12 @@ class SymbolicProblem:
         return ca.dot(self.residual, self.residual) + self.linear_cost
 
 
+@lru_cache(maxsize=8)
 def symbolic_problem(pp: PlannerParams, steer_accel: bool = False) -> SymbolicProblem:
     """Build eq. (6) for the planner parameters (the vehicle's axles are in ``p``); with
-    ``steer_accel`` the rows of a steering-acceleration bound (:class:`Layout`)."""
+    ``steer_accel`` the rows of a steering-acceleration bound (:class:`Layout`). Built
+    once per parameter set and layout (about 0.2 s at N = 80): the fast backend and its
+    IPOPT rescue share it (CasADi's expressions are immutable)."""
     n = pp.horizon
     lay = Layout(n, steer_accel)
     w = ca.SX.sym("w", lay.nw)
