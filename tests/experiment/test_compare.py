@@ -41,15 +41,20 @@ def test_known_answer():
     assert g["all"]["outcome_agreement"] == 0.5
     assert g["passive"] == {"pairs": 2, "same_outcome": 2, "outcome_agreement": 1.0,
                             "completed_ref": 1, "completed_other": 1, "completed_both": 1,
+                            "gained": 0, "lost": 0, "mcnemar_p": 1.0,
                             "mean_time_both_ref_s": 10.0, "mean_time_both_other_s": 11.0,
                             "collision_runs_ref": 1, "collision_runs_other": 0,
                             "new_collision_runs": 0}
     assert g["facilitator"]["new_collision_runs"] == 1
+    # a/facilitator lost, b/facilitator gained: one each way.
+    assert (g["facilitator"]["gained"], g["facilitator"]["lost"]) == (1, 1)
+    assert g["facilitator"]["mcnemar_p"] == 1.0
     assert g["facilitator"]["mean_time_both_ref_s"] is None
     assert {(r["scene_id"], r["strategy"]) for r in res["differing"]} == {
         ("a", "facilitator"), ("b", "facilitator")}
     md = compare_markdown(res, "ref", "other")
     assert "| runs that collide with other only | 1 | 0 | 1 |" in md
+    assert "| completed by other only / by ref only (exact McNemar p) | 1 / 1 (1) |" in md
 
 
 def test_cli_compares_two_benchmark_folders(tmp_path):

@@ -78,3 +78,24 @@ def test_the_benchmark_line_counts_its_workers_in_good_english(tmp_path):
             "--workers", "1", "--preset", "per-step", "--out", str(tmp_path / "b"))
     assert r.returncode == 0, r.stderr
     assert "(1 local worker)" in r.stdout
+
+
+def test_the_report_pairs_the_strategies_scene_by_scene():
+    from platoonlc.experiment.report import results_frame, summarise_results, summary_markdown
+
+    def summary(done):
+        return {"completed": done, "completion_time_s": 10.0 if done else None,
+                "collisions": 0, "collisions_cav_at_fault": 0, "first_collision": None,
+                "solver": {"failures": 0, "solves": 10, "median_ms": 1.0}}
+    # (facilitator, passive) per scene: 4 by the facilitator only, 1 by the baseline only.
+    outcomes = [(True, False)] * 4 + [(False, True), (True, True), (False, False)]
+    rows = []
+    for i, (fac, pas) in enumerate(outcomes):
+        rows += [(i, f"s{i}", "facilitator", summary(fac)), (i, f"s{i}", "passive", summary(pas))]
+    s = summarise_results(results_frame(rows), ["passive", "facilitator"])
+    assert s["facilitator_only_completions"] == 4 and s["passive_only_scenes"] == ["s4"]
+    assert not s["facilitator_superset"]
+    assert s["mcnemar_p"] == 2 * (1 + 5) / 32
+    md = summary_markdown(s, "t", "synthetic")
+    assert ("the facilitator completes 4 scenes the baseline does not, the baseline 1 the "
+            "facilitator does not (exact McNemar test: p = 0.375)") in md

@@ -20,6 +20,7 @@ import pandas as pd
 
 from platoonlc.errors import DataError
 from platoonlc.experiment.report import COMFORT_FIGURES, fmt, results_frame
+from platoonlc.experiment.stats import mcnemar_exact
 from platoonlc.experiment.store import ResultStore
 from platoonlc.simulation.comfort import input_difference
 
@@ -122,7 +123,9 @@ def compare_runs(ref: pd.DataFrame, other: pd.DataFrame, ref_inputs: dict | None
     """Pairwise agreement of ``other`` with ``ref``, per strategy and over all pairs.
 
     Per group: ``pairs``; ``same_outcome`` and ``outcome_agreement`` (fraction of pairs that
-    both complete or both do not); completions of each side and of both; the mean completion
+    both complete or both do not); completions of each side and of both; ``gained`` and
+    ``lost`` (the pairs only ``other`` completes, only ``ref``) with ``mcnemar_p``, the
+    exact two-sided p-value of McNemar's test on them (:func:`mcnemar_exact`); the mean completion
     time of each side over the pairs both complete [s]; runs with a collision on each side;
     ``new_collision_runs`` (other collides, ref does not). ``differing`` and ``collisions``
     list those pairs. ``behaviour`` holds, per group, how far the CAVs' inputs of the two
@@ -144,6 +147,8 @@ def compare_runs(ref: pd.DataFrame, other: pd.DataFrame, ref_inputs: dict | None
             ("all", m.strategy == m.strategy)]:
         g = m[idx]
         both = g[g.completed_ref & g.completed_other]
+        gained = int((g.completed_other & ~g.completed_ref).sum())
+        lost = int((g.completed_ref & ~g.completed_other).sum())
         groups[name] = {
             "pairs": len(g),
             "same_outcome": int(g.same.sum()),
@@ -151,6 +156,9 @@ def compare_runs(ref: pd.DataFrame, other: pd.DataFrame, ref_inputs: dict | None
             "completed_ref": int(g.completed_ref.sum()),
             "completed_other": int(g.completed_other.sum()),
             "completed_both": len(both),
+            "gained": gained,
+            "lost": lost,
+            "mcnemar_p": mcnemar_exact(gained, lost),
             "mean_time_both_ref_s": _mean(both.completion_time_s_ref),
             "mean_time_both_other_s": _mean(both.completion_time_s_other),
             "collision_runs_ref": int(coll_ref[idx].sum()),
@@ -208,6 +216,8 @@ def compare_markdown(result: dict, ref_name: str, other_name: str) -> str:
         (f"completed: {ref_name} / {other_name} / both",
          lambda n: f"{g[n]['completed_ref']} / {g[n]['completed_other']} / "
                    f"{g[n]['completed_both']}"),
+        (f"completed by {other_name} only / by {ref_name} only (exact McNemar p)",
+         lambda n: f"{g[n]['gained']} / {g[n]['lost']} ({g[n]['mcnemar_p']:.3g})"),
         (f"mean completion time where both completed, {ref_name} / {other_name} [s]",
          lambda n: f"{fmt(g[n]['mean_time_both_ref_s'])} / "
                    f"{fmt(g[n]['mean_time_both_other_s'])}"),

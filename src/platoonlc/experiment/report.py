@@ -22,6 +22,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from platoonlc.coordination.strategies import PAPER_STRATEGIES  # noqa: E402
+from platoonlc.experiment.stats import mcnemar_exact  # noqa: E402
 from platoonlc.fileio import savefig_atomic, write_text_atomic  # noqa: E402
 
 #: Comfort figures of a run (results.csv columns ``comfort_<name>``) with their units, as
@@ -127,8 +128,12 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
         if set(PAPER_STRATEGIES) <= set(comp.columns):
             only_passive = comp.index[comp["passive"].astype(bool)
                                       & ~comp["facilitator"].astype(bool)]
+            only_facilitator = comp.index[comp["facilitator"].astype(bool)
+                                          & ~comp["passive"].astype(bool)]
             out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
             out["facilitator_superset"] = len(only_passive) == 0
+            out["facilitator_only_completions"] = len(only_facilitator)
+            out["mcnemar_p"] = mcnemar_exact(len(only_facilitator), len(only_passive))
     return out
 
 
@@ -320,6 +325,12 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
         if summary["passive_only_scenes"]:
             lines.append("Scenes completed by the baseline only: "
                          + ", ".join(summary["passive_only_scenes"]))
+        if "mcnemar_p" in summary:
+            lines += ["", f"Paired on the same scenes: the facilitator completes "
+                      f"{summary['facilitator_only_completions']} scenes the baseline does "
+                      f"not, the baseline {len(summary['passive_only_scenes'])} the "
+                      f"facilitator does not (exact McNemar test: p = "
+                      f"{summary['mcnemar_p']:.3g})."]
     return "\n".join(lines) + "\n"
 
 
