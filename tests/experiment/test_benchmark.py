@@ -410,3 +410,16 @@ def test_sigterm_stops_a_benchmark_mid_run_within_seconds(tmp_path):
     left = [names[c] for c in children if _alive(c)]
     assert not left, f"processes left behind 5 s after SIGTERM: {left}"
     assert not (out / "results.csv").exists()  # nothing of the unfinished run
+
+
+def test_the_workers_get_one_blas_thread_unless_the_user_chose(monkeypatch):
+    from platoonlc.experiment import runner
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    with runner._worker_env():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "1"
+    assert "OPENBLAS_NUM_THREADS" not in os.environ
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    with runner._worker_env():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "2"

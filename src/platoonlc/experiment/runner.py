@@ -9,6 +9,7 @@ benchmark goes on; ``resume`` runs it again.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -17,7 +18,7 @@ import socket
 import sys
 import warnings
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -138,6 +139,26 @@ def _die_with_parent(parent: int) -> None:
         threading.Thread(target=watch, daemon=True).start()
 
 
+#: Environment of the worker processes: one thread for the BLAS libraries (numpy's
+#: OpenBLAS and CasADi's, which IPOPT's MUMPS uses) unless the user set it. The workers
+#: are the parallelism; a BLAS thread per core beside each of them only spins (about 1 %
+#: of a run's CPU here, 3-5 % of an IPOPT rescue's) on the problem sizes of the planner.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _worker_env() -> Iterator[None]:
+    """Set WORKER_ENV (where the user has not) while the workers are started: a spawned
+    process takes the environment of its parent at its start, before it loads numpy."""
+    added = [k for k in WORKER_ENV if k not in os.environ]
+    os.environ.update({k: WORKER_ENV[k] for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
 def _local(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
            on_done: Callable[[Job, tuple], None],
            on_error: Callable[[Job, str], None], save: bool = False) -> None:
@@ -158,7 +179,8 @@ def _pool_round(todo: deque, scenes: list[Scene], cfg: Config, workers: int, on_
                                mp_context=get_context("spawn"),
                                initializer=_die_with_parent, initargs=(os.getpid(),))
     try:
-        broken = _drain(pool, todo, scenes, cfg, workers, on_done, on_error, save)
+        with _worker_env():  # the pool starts its workers on the first jobs
+            broken = _drain(pool, todo, scenes, cfg, workers, on_done, on_error, save)
     except BaseException:  # Ctrl-C, SIGTERM, a store that cannot take a run: stop now
         _stop_now(pool)
         raise
