@@ -141,8 +141,9 @@ def _die_with_parent(parent: int) -> None:
 
 #: Environment of the worker processes: one thread for the BLAS libraries (numpy's
 #: OpenBLAS and CasADi's, which IPOPT's MUMPS uses) unless the user set it. The workers
-#: are the parallelism; a BLAS thread per core beside each of them only spins (about 1 %
-#: of a run's CPU here, 3-5 % of an IPOPT rescue's) on the problem sizes of the planner.
+#: are the parallelism; on the planner's problem sizes a second BLAS thread beside each
+#: computes nothing and only spins (numpy's: about 1 % of a run's CPU on top of its wall
+#: time; CasADi's: no difference in IPOPT's time, measured in one process).
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1"}
 
 
