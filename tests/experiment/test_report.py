@@ -96,6 +96,10 @@ def test_the_report_pairs_the_strategies_scene_by_scene():
     assert s["facilitator_only_completions"] == 4 and s["passive_only_scenes"] == ["s4"]
     assert not s["facilitator_superset"]
     assert s["mcnemar_p"] == 2 * (1 + 5) / 32
+    assert s["dominance"] == {"passive": {"facilitator": 1}, "facilitator": {"passive": 4}}
+    assert s["dominance_p"]["passive"]["facilitator"] == s["mcnemar_p"]
+    assert s["dominance_p"]["facilitator"]["passive"] == s["mcnemar_p"]
     md = summary_markdown(s, "t", "synthetic")
+    assert "| passive | - | 1 (0.38) |" in md and "| facilitator | 4 (0.38) | - |" in md
     assert ("the facilitator completes 4 scenes the baseline does not, the baseline 1 the "
             "facilitator does not (exact McNemar test: p = 0.375)") in md

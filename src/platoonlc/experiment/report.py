@@ -168,8 +168,9 @@ def traffic_figures(runs: pd.DataFrame) -> dict:
 
 
 def _paired_figures(df: pd.DataFrame, strategies: list[str], out: dict) -> None:
-    """Pairwise dominance (scenes one strategy completes that another does not) and the NPC
-    delay each strategy adds to the passive baseline's on the same scenes."""
+    """Pairwise dominance (scenes one strategy completes that another does not), with the
+    exact McNemar p-value of each pair, and the NPC delay each strategy adds to the passive
+    baseline's on the same scenes."""
     if len(strategies) < 2 or df.empty:
         return
     comp = df.pivot_table(index="scene_id", columns="strategy", values="completed",
@@ -177,6 +178,9 @@ def _paired_figures(df: pd.DataFrame, strategies: list[str], out: dict) -> None:
     names = [s for s in strategies if s in comp.columns]
     out["dominance"] = {a: {b: int((comp[a] & ~comp[b]).sum()) for b in names if b != a}
                         for a in names}
+    dom = out["dominance"]
+    out["dominance_p"] = {a: {b: mcnemar_exact(dom[a][b], dom[b][a]) for b in dom[a]}
+                          for a in names}
     if "passive" in names and "traffic_npc_delay_s" in df:
         delay = df.pivot_table(index="scene_id", columns="strategy",
                                values="traffic_npc_delay_s", aggfunc="first")
@@ -284,10 +288,14 @@ def summary_markdown(summary: dict, title: str, source: str) -> str:
     dom = summary.get("dominance")
     if dom:
         names = list(dom)
+        dom_p = summary.get("dominance_p", {})
         lines += ["", "Dominance: scenes the row's strategy completes and the column's does "
-                  "not:", "", "| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
-        lines += [f"| {a} | " + " | ".join("-" if a == b else str(dom[a][b]) for b in names)
-                  + " |" for a in names]
+                  "not (in brackets the exact McNemar p of the pair, each pair tested on its "
+                  "own):", "", "| | " + " | ".join(names) + " |",
+                  "|---" * (len(names) + 1) + "|"]
+        lines += [f"| {a} | " + " | ".join(
+            "-" if a == b else f"{dom[a][b]}" + (f" ({dom_p[a][b]:.2g})" if a in dom_p else "")
+            for b in names) + " |" for a in names]
     comfort = {s: r.get("comfort", {}) for s, r in summary["strategies"].items()}
     if any(comfort.values()):
         lines += ["", "Comfort of the CAVs over the runs of each strategy (median / p90 / max):",
