@@ -423,3 +423,16 @@ def test_the_workers_get_one_blas_thread_unless_the_user_chose(monkeypatch):
     with runner._worker_env():
         assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
     assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
+
+
+def test_the_cpu_ratio_script_names_a_bad_revision_in_one_line(tmp_path):
+    """scripts/cpu_ratio.py (issue 20's alternated CPU measurement): bad input is one line
+    and exit status 2, before any worktree or benchmark."""
+    script = Path(__file__).parents[2] / "scripts" / "cpu_ratio.py"
+    for extra, word in ((["--ref", "no-such-revision"], "not a commit"),
+                        (["--rounds", "0"], "at least 1")):
+        r = subprocess.run([sys.executable, str(script), *extra, "--out", str(tmp_path)],
+                           capture_output=True, text=True)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.count("\n") == 1 and word in r.stderr
+    assert not (tmp_path / "trees").exists()
