@@ -32,9 +32,8 @@ from pathlib import Path
 import pandas as pd
 
 from platoonlc import progress
+from platoonlc.experiment.report import TIME_COLUMNS
 
-#: Columns of results.csv that measure the machine, not the run.
-TIME_COLUMNS = ("wall_s", "solver_median_ms", "solver_p99_ms")
 #: The warm-up benchmark's scene count (both strategies: most kernels compiled).
 WARM_UP_COUNT = 2
 #: The console script, as a user runs it (its workers import it as spawn's main module,

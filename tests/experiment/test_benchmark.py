@@ -17,12 +17,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from platoonlc.experiment.report import TIME_COLUMNS
 from tests.test_cli import EXE, run
 
 #: A tiny benchmark: 3 synthetic scenes x 2 strategies, 2 s each.
 ARGS = ["benchmark", "--source", "synthetic", "--count", "3", "--seed", "4", "--duration", "2"]
-#: Columns that measure time and so differ between two runs of the same job.
-TIMING = ("wall_s", "solver_median_ms", "solver_p99_ms")
 
 
 def stored(out) -> int:
@@ -37,7 +36,7 @@ def stored(out) -> int:
 
 
 def results(out) -> pd.DataFrame:
-    return pd.read_csv(out / "results.csv").drop(columns=list(TIMING))
+    return pd.read_csv(out / "results.csv").drop(columns=list(TIME_COLUMNS))
 
 
 @pytest.fixture(scope="module")

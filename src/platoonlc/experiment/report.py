@@ -84,6 +84,11 @@ EMPTY_COLUMNS = ["scene_index", "scene_id", "strategy", "completed", "completion
                  "solver_median_ms"]
 
 
+#: The columns of a results frame (results.csv) that measure the machine, not the run:
+#: they differ between two runs of the same job.
+TIME_COLUMNS = ("wall_s", "solver_median_ms", "solver_p99_ms")
+
+
 def results_frame(rows: list[tuple[int, str, str, dict]]) -> pd.DataFrame:
     """One row per (scene, strategy): the scene index and id plus every summary metric."""
     recs = []
