@@ -133,12 +133,11 @@ def summarise_results(df: pd.DataFrame, strategies: list[str]) -> dict:
         if set(PAPER_STRATEGIES) <= set(comp.columns):
             only_passive = comp.index[comp["passive"].astype(bool)
                                       & ~comp["facilitator"].astype(bool)]
-            only_facilitator = comp.index[comp["facilitator"].astype(bool)
-                                          & ~comp["passive"].astype(bool)]
             out["passive_only_scenes"] = sorted(str(x) for x in only_passive)
             out["facilitator_superset"] = len(only_passive) == 0
-            out["facilitator_only_completions"] = len(only_facilitator)
-            out["mcnemar_p"] = mcnemar_exact(len(only_facilitator), len(only_passive))
+            # The paper's pair of the dominance table, named for Table 3's line.
+            out["facilitator_only_completions"] = out["dominance"]["facilitator"]["passive"]
+            out["mcnemar_p"] = out["dominance_p"]["facilitator"]["passive"]
     return out
 
 
