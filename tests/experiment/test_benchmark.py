@@ -424,35 +424,6 @@ def test_the_workers_get_one_blas_thread_unless_the_user_chose(monkeypatch):
     assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
 
 
-def test_a_local_worker_freezes_what_its_runs_leave_and_gives_the_same_result():
-    """A local worker collects a run's garbage after it and freezes the rest (the modules,
-    solvers and caches), so that Python's full collections no longer traverse them; the
-    run's result is the one the benchmark's own process computes."""
-    import dataclasses
-    import gc
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    from platoonlc.config import preset_config
-    from platoonlc.experiment import runner
-    from platoonlc.experiment.report import results_frame
-    from platoonlc.scenarios.synthetic import synthetic_scenes
-
-    cfg = preset_config()
-    cfg = cfg.replace(simulation=dataclasses.replace(cfg.simulation, duration=1.0))
-    scene = synthetic_scenes(1, 4, n_cavs=cfg.coordination.n_cavs)[0].to_dict()
-    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
-        assert pool.submit(gc.get_freeze_count).result() == 0
-        pooled = pool.submit(runner._worker_job, scene, "facilitator", cfg).result()
-        frozen = pool.submit(gc.get_freeze_count).result()
-        assert frozen > 50_000, frozen  # the modules alone are about 96,000 objects
-    summary, inputs, _ = runner.run_job(scene, "facilitator", cfg)
-    assert inputs == pooled[1]
-    rows = [results_frame([(0, scene["id"], "facilitator", d)]).drop(columns=list(TIME_COLUMNS))
-            for d in (summary, pooled[0])]
-    pd.testing.assert_frame_equal(*rows)
-
-
 def test_the_cpu_ratio_script_names_a_bad_revision_in_one_line(tmp_path):
     """scripts/cpu_ratio.py (issue 20's alternated CPU measurement): bad input is one line
     and exit status 2, before any worktree or benchmark."""

@@ -10,7 +10,6 @@ benchmark goes on; ``resume`` runs it again.
 from __future__ import annotations
 
 import contextlib
-import gc
 import hashlib
 import json
 import os
@@ -140,20 +139,6 @@ def _die_with_parent(parent: int) -> None:
         threading.Thread(target=watch, daemon=True).start()
 
 
-def _worker_job(scene_dict: dict, strategy: str, cfg: Config,
-                save_trajectories: bool = False) -> tuple[dict, bytes, bytes | None]:
-    """:func:`run_job` as a local worker runs it: afterwards the run's garbage is collected
-    and what is left (the modules, and the solvers, compiled kernels and caches that the
-    first run builds: about 170,000 objects) is frozen out of the collector's reach
-    (``gc.freeze``). Python's full collections otherwise traverse all of it, about 0.1 s
-    each, one or two in every run. Collection frees memory only; no result depends on it."""
-    try:
-        return run_job(scene_dict, strategy, cfg, save_trajectories)
-    finally:
-        gc.collect()
-        gc.freeze()
-
-
 #: Environment of the worker processes: one thread for the BLAS libraries (numpy's
 #: OpenBLAS and CasADi's, which IPOPT's MUMPS uses) unless the user set it. The workers
 #: are the parallelism; on the planner's problem sizes a second BLAS thread beside each
@@ -231,7 +216,7 @@ def _drain(pool: ProcessPoolExecutor, todo: deque, scenes: list[Scene], cfg: Con
             return True
         job = todo.popleft()
         try:
-            running[pool.submit(_worker_job, scenes[job.index].to_dict(), job.strategy,
+            running[pool.submit(run_job, scenes[job.index].to_dict(), job.strategy,
                                 cfg, save)] = job
         except BrokenProcessPool:  # a worker died since the last result came in
             todo.appendleft(job)
