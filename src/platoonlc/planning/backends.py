@@ -52,19 +52,26 @@ IPOPT_FEASIBILITY_TOL = 1e-4
 #: since whether it converges is LC_feasible's answer.
 QP_TOL = 1e-6
 
+#: HPIPM's initial barrier parameter on both QP paths (tuned on the QPs of the built-in
+#: scene, docs/solver.md). Whether an LC QP converges within its iterations is
+#: LC_feasible's answer, and the barrier's start moves that answer: with HPIPM's default
+#: the plugin found 7 of 1,626 LC problems infeasible that the native path solves, and 1
+#: the other way; with this one, 2 and 2 (session 31).
+QP_MU0 = 100.0
+
 #: HPIPM settings of the fast backend: ``speed_abs`` (absolute residual tests, no
 #: predictor-corrector safeguards) with residual tolerances 1e-6 converges in 6-10
 #: interior-point iterations on this problem; 30 iterations bound the time spent on an
 #: infeasible QP (which is how an infeasible lane change shows up).
-HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "res_g_max": QP_TOL,
-                 "res_b_max": QP_TOL, "res_d_max": QP_TOL, "res_m_max": QP_TOL}
+HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "mu0": QP_MU0,
+                                 "res_g_max": QP_TOL, "res_b_max": QP_TOL,
+                                 "res_d_max": QP_TOL, "res_m_max": QP_TOL}
 
 
-#: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the same mode,
-#: iteration limit and tolerance as the plugin's, a larger initial barrier parameter (tuned
-#: on the QPs of the built-in scene, docs/solver.md) and partial condensing to 20 stages.
+#: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the plugin's mode,
+#: iteration limit, tolerance and barrier start, and partial condensing to 20 stages.
 NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": QP_TOL,
-                                     "mu0": 100.0, "cond_stages": 20}
+                                     "mu0": QP_MU0, "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
 #: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
