@@ -138,6 +138,19 @@ def test_the_native_qp_reports_an_infeasible_qp():
     assert warm[0] == 0.0  # and the next solve starts cold
 
 
+def test_both_qp_paths_start_from_the_same_barrier_parameter():
+    """LC_feasible's answer is whether an LC QP converges within its iterations, and the
+    barrier parameter's start moves it: the plugin with HPIPM's default answered 7 of
+    1,626 LC problems of synthetic-0000 to -0007 "no" where the native path says "yes",
+    and 1 the other way (docs/solver.md, session 31). The fallback takes the native
+    path's start."""
+    from platoonlc.planning.backends import HPIPM_OPTIONS, NATIVE_QP_OPTIONS, QP_MU0
+
+    assert HPIPM_OPTIONS["mu0"] == NATIVE_QP_OPTIONS["mu0"] == QP_MU0
+    assert HPIPM_OPTIONS["iter_max"] == NATIVE_QP_OPTIONS["iter_max"]
+    assert HPIPM_OPTIONS["mode"] == NATIVE_QP_OPTIONS["mode"]
+
+
 def test_auto_falls_back_to_the_plugin_where_the_native_path_is_off(monkeypatch):
     monkeypatch.setenv("PLATOONLC_NATIVE_QP", "0")
     assert hpipm.unavailable_reason() == "turned off (PLATOONLC_NATIVE_QP=0)"
