@@ -482,7 +482,11 @@ def test_upper_bounds_on_counts_and_workers(tmp_path):
             "--strategies", "passive", "--workers", str(many), "--out", str(tmp_path / "b"))
     assert r.returncode == 0, r.stderr
     warning = [ln for ln in r.stderr.splitlines() if ln.startswith("platoonlc: warning:")]
-    assert len(warning) == 1 and f"--workers {many} on" in warning[0], r.stderr
+    from platoonlc.planning import hpipm
+
+    # (and, where the native QP path is off, the line that says so: the benchmark's own)
+    fallback = hpipm.unavailable_reason() is not None
+    assert len(warning) == 1 + fallback and f"--workers {many} on" in warning[0], r.stderr
 
 
 def test_faults_in_the_config_are_named_in_every_report(tmp_path):

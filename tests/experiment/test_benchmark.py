@@ -424,6 +424,23 @@ def test_the_workers_get_one_blas_thread_unless_the_user_chose(monkeypatch):
     assert os.environ["OPENBLAS_NUM_THREADS"] == "2"
 
 
+def test_a_benchmark_on_the_fallback_qp_path_says_so(tmp_path):
+    """Where the native QP path is off, the benchmark warns that its results are the
+    plugin's (LC_feasible admits fewer lane changes with it, docs/results.md); with the
+    plugin chosen in the config it does not."""
+    short = ["benchmark", "--source", "synthetic", "--count", "1", "--duration", "0.5",
+             "--strategies", "passive"]
+    env = {**os.environ, "PLATOONLC_NATIVE_QP": "0"}
+    r = run(*short, "--out", str(tmp_path / "auto"), env=env)
+    assert r.returncode == 0, r.stderr
+    assert "warning: the native QP path is turned off (PLATOONLC_NATIVE_QP=0)" in r.stderr
+    cfg = tmp_path / "plugin.toml"
+    cfg.write_text('[planner]\nqp_solver = "casadi"\n')
+    r = run(*short, "--config", str(cfg), "--out", str(tmp_path / "plugin"), env=env)
+    assert r.returncode == 0, r.stderr
+    assert "native QP path" not in r.stderr
+
+
 def test_the_cpu_ratio_script_names_a_bad_revision_in_one_line(tmp_path):
     """scripts/cpu_ratio.py (issue 20's alternated CPU measurement): bad input is one line
     and exit status 2, before any worktree or benchmark."""

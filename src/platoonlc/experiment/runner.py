@@ -305,6 +305,22 @@ def _ray(jobs: list[Job], scenes: list[Scene], cfg: Config, workers: int,
             ray.shutdown()
 
 
+def _warn_if_fallback(cfg: Config) -> None:
+    """Warn where the fast backend's QPs will go to CasADi's HPIPM plugin because the native
+    QP path cannot be used here (planner.qp_solver ``auto``): LC_feasible admits fewer lane
+    changes with the plugin, so the results are not the native path's (docs/results.md)."""
+    if cfg.planner.solver != "fast" or cfg.planner.qp_solver != "auto":
+        return
+    from platoonlc.planning import hpipm
+
+    reason = hpipm.unavailable_reason()
+    if reason is not None:
+        warnings.warn(f"the native QP path is {reason}: CasADi's HPIPM plugin solves the "
+                      f"QPs, and LC_feasible admits fewer lane changes with it "
+                      f"(docs/results.md, 'Known, left open')", PlatoonLCWarning,
+                      stacklevel=3)
+
+
 def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, out: Path,
                   workers: int = 1, backend: str = "local", resume: bool = False,
                   ray_address: str | None = None, show_progress: bool = True,
@@ -360,6 +376,7 @@ def run_benchmark(scenes: list[Scene], strategies: Iterable[str], cfg: Config, o
     try:
         if jobs:
             if backend == "local":
+                _warn_if_fallback(cfg)
                 _local(jobs, scenes, cfg, workers, on_done, on_error, save_trajectories)
             else:
                 _ray(jobs, scenes, cfg, workers, ray_address, on_done, on_error,
