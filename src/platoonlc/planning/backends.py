@@ -69,8 +69,10 @@ HPIPM_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "mu0": QP_
 
 
 #: HPIPM settings of the native QP path (platoonlc.planning.hpipm): the plugin's mode,
-#: iteration limit, tolerance and barrier start, and partial condensing to 20 stages.
-NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": "speed_abs", "iter_max": 30, "tol": QP_TOL,
+#: iteration limit (LC_feasible's), tolerance and barrier start, and partial condensing to
+#: 20 stages.
+NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": HPIPM_OPTIONS["mode"],
+                                     "iter_max": HPIPM_OPTIONS["iter_max"], "tol": QP_TOL,
                                      "mu0": QP_MU0, "cond_stages": 20}
 
 #: How far the native path widens the box bounds of a QP that failed, for a second try [m,
