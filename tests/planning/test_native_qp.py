@@ -8,9 +8,11 @@ import pytest
 
 from platoonlc.config import ConfigError, PlannerParams, preset_config
 from platoonlc.planning import hpipm
-from platoonlc.planning.backends import QP_TOL, RTIBackend, resolve_qp_solver
+from platoonlc.planning.backends import (NATIVE_QP_INFEASIBLE_MARGIN, NATIVE_QP_WIDEN, QP_TOL,
+                                         RTIBackend, resolve_qp_solver)
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.builtin import builtin_scene
+from platoonlc.scenarios.synthetic import synthetic_scenes
 from platoonlc.simulation.simulator import simulate
 
 NATIVE = pytest.mark.skipif(not hpipm.available(),
@@ -199,3 +201,90 @@ def test_the_bundled_libraries_licences_are_shipped_beside_them():
         text = (d / f"{name}-LICENSE.txt").read_text()
         assert text.startswith(f"{name} -- ") and "2-Clause BSD License" in text
         assert f"{name}-LICENSE.txt" in notice
+
+
+def _reach_qp(x_lo: float, x_hi: float, iter_max: int = 30, n: int = 4) -> hpipm.OcpQP:
+    """x_{k+1} = x_k + u_k from x_0 = 0 with |u_k| <= 1 and x_n in [x_lo, x_hi]: feasible
+    exactly when x_lo <= n (and x_hi >= -n)."""
+    rec = hpipm.stage_size(1, 1, 0)
+    blocks, step = np.zeros((n + 1, rec)), np.zeros(2 * n)
+    # A, B, b, Q, S, R, q, r, then lbx, ubx, lbu, ubu
+    blocks[:, :8] = [1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0]
+    blocks[:, 8:] = [-1e10, 1e10, -1.0, 1.0]  # x free (masked out) but at stage n
+    blocks[n, 8:10] = [x_lo, x_hi]
+    return hpipm.OcpQP(n, 1, 1, 0, blocks, step, iter_max=iter_max, mu0=100.0, tol=QP_TOL)
+
+
+@NATIVE
+def test_a_certificate_proves_an_infeasible_qp_and_never_a_feasible_one():
+    def certificate(x_lo, iter_max=30):
+        qp = _reach_qp(x_lo, x_lo + 1.0, iter_max)
+        status = qp.solve()
+        return status, qp.infeasibility(NATIVE_QP_WIDEN, NATIVE_QP_INFEASIBLE_MARGIN)
+
+    # Out of reach by 1 and by 1e-3: HPIPM fails, and the certificate proves why.
+    for x_lo in (5.0, 4.0 + 1e-3):
+        status, value = certificate(x_lo)
+        assert status != 0 and value < 0
+    # Feasible, stopped at the iteration limit before it converged: not proven.
+    status, value = certificate(2.0, iter_max=2)
+    assert status == 1 and value >= 0
+    # Out of reach by less than the QP's tolerance: HPIPM converges (a step that misses
+    # the dynamics by that much), so the margin must not prove it infeasible.
+    qp = _reach_qp(4.0 + 1e-7, 5.0)
+    assert qp.solve() == 0
+    assert qp.infeasibility(NATIVE_QP_WIDEN, NATIVE_QP_INFEASIBLE_MARGIN) >= 0
+    assert qp.infeasibility(0.0, 0.0) < 0  # without the margin it is infeasible
+    # Out of reach by less than the widening: feasible once widened.
+    qp = _reach_qp(4.0 + 1e-9, 5.0)
+    qp.solve()
+    assert qp.infeasibility(NATIVE_QP_WIDEN, 0.0) >= 0
+
+
+def _failing_lc_run():
+    """The per-step preset's facilitator run on synthetic-0000, whose lane-change trials
+    fail by the hundred, and that config."""
+    cfg = preset_config("per-step")
+    return cfg, synthetic_scenes(1, 0, n_cavs=cfg.coordination.n_cavs)[0]
+
+
+@NATIVE
+def test_a_qp_proven_infeasible_is_not_tried_again_and_the_plans_stay(monkeypatch):
+    cfg, scene = _failing_lc_run()
+    solves = {"proven": 0, "retried": 0, "retry converged": 0}
+    real_solve, real_certificate = hpipm.OcpQP.solve, hpipm.OcpQP.infeasibility
+
+    def solve(qp, widen=0.0, *args, **kwargs):
+        status = real_solve(qp, widen, *args, **kwargs)
+        if widen:
+            solves["retried"] += 1
+            solves["retry converged"] += status == 0
+        return status
+
+    def certificate(qp, *args):
+        value = real_certificate(qp, *args)
+        solves["proven"] += value < 0
+        return value
+
+    monkeypatch.setattr(hpipm.OcpQP, "solve", solve)
+    monkeypatch.setattr(hpipm.OcpQP, "infeasibility", certificate)
+    skipping = simulate(scene, "facilitator", cfg)
+    counts = dict(solves)
+    assert counts["proven"] > 50 and counts["retried"] < counts["proven"]
+    # Every QP tried again, as before the certificate: the same plans, and no retry of a
+    # QP proven infeasible converges.
+    proven_retries = {"n": 0}
+
+    def retry_all(qp, *args):
+        value = real_certificate(qp, *args)
+        if value < 0:
+            proven_retries["n"] += 1
+        return 1.0
+
+    monkeypatch.setattr(hpipm.OcpQP, "infeasibility", retry_all)
+    solves.update(dict.fromkeys(solves, 0))
+    every = simulate(scene, "facilitator", cfg)
+    assert proven_retries["n"] == counts["proven"]
+    assert solves["retried"] == counts["retried"] + counts["proven"]
+    assert solves["retry converged"] == counts["retry converged"]
+    assert skipping.log.to_csv() == every.log.to_csv()

@@ -79,6 +79,16 @@ NATIVE_QP_OPTIONS: dict[str, Any] = {"mode": HPIPM_OPTIONS["mode"],
 #: rad, m/s]: nine orders of magnitude below the SQP's feasibility tolerance.
 NATIVE_QP_WIDEN = 1e-8
 
+#: How far beyond the widening a failed QP must be infeasible for its second try to be
+#: skipped, per unit of the certificate's multipliers (``OcpQP.infeasibility``): every box
+#: bound, row and dynamics equation relaxed by ten times the QP's tolerance. HPIPM's
+#: ``speed_abs`` mode stops on the complementarity alone, and it does converge on a QP
+#: that is infeasible by less than its tolerance (a step that misses a constraint by that
+#: much; tests/planning/test_native_qp.py). A QP with no solution so relaxed has none
+#: with its bounds widened by NATIVE_QP_WIDEN either, so the second try could only fail
+#: again (session 32).
+NATIVE_QP_INFEASIBLE_MARGIN = 10 * QP_TOL
+
 #: Most HPIPM instances (patterns of finite box bounds) one backend keeps.
 MAX_NATIVE_PATTERNS = 16
 
@@ -373,11 +383,14 @@ class RTIBackend:
                 raise RuntimeError("no HPIPM instance bound for this solve")
             ok = qp.solve(warm=self._native_warm, tol_comp=self._tol_comp) == 0
             self._dx[self._step_to_w] = self._step
-            if not ok:
+            if not ok and qp.infeasibility(NATIVE_QP_WIDEN,
+                                           NATIVE_QP_INFEASIBLE_MARGIN) >= 0:
                 # An interior-point method needs a feasible set with an interior, and the
                 # lateral funnel builds bounds that the turn-back rollout meets exactly (a
                 # QP linearised along it is feasible, but only just): once more with the
-                # box bounds widened, the step projected back onto them.
+                # box bounds widened, the step projected back onto them. Not where the
+                # failed iterations prove the QP infeasible beyond the widening (most of
+                # the failing lane-change trials): that try could only fail again.
                 ok = qp.solve(NATIVE_QP_WIDEN) == 0
                 self._dx[self._step_to_w] = self._step
                 np.clip(self._w + self._dx, self._lbx, self._ubx, out=self._dx)

@@ -104,7 +104,7 @@ def _library() -> ctypes.CDLL:
     for name in (LIB_BLASFEO, LIB_HPIPM):
         ctypes.CDLL(str(d / name), mode=os.RTLD_LOCAL)
     lib = ctypes.CDLL(str(d / LIB_QP), mode=os.RTLD_LOCAL)
-    if not hasattr(lib, "plc_qp_warm_size"):
+    if not hasattr(lib, "plc_qp_infeasibility"):
         raise OSError(f"{d / LIB_QP} was built from an older ocp_qp.c; `make` rebuilds it")
     dptr = ctypes.POINTER(ctypes.c_double)
     lib.plc_qp_stage_size.argtypes = [ctypes.c_int] * 3
@@ -118,6 +118,9 @@ def _library() -> ctypes.CDLL:
     lib.plc_qp_solve.restype = ctypes.c_int
     lib.plc_qp_warm_size.argtypes = [ctypes.c_void_p]
     lib.plc_qp_warm_size.restype = ctypes.c_int
+    lib.plc_qp_infeasibility.argtypes = [ctypes.c_void_p, dptr, ctypes.c_double,
+                                         ctypes.c_double]
+    lib.plc_qp_infeasibility.restype = ctypes.c_double
     return lib
 
 
@@ -179,6 +182,15 @@ class OcpQP:
         (0: the last one set, at first the constructor's)."""
         return self._lib.plc_qp_solve(*self._args, widen, *self._out,
                                       None if warm is None else _ptr(warm), tol_comp)
+
+    def infeasibility(self, widen: float, margin: float) -> float:
+        """After a solve that failed: the value of a certificate that the QP is infeasible
+        even with its box bounds widened by ``widen`` (as :meth:`solve` widens them) and
+        every constraint relaxed by ``margin`` more, per unit of its multipliers; negative
+        proves it (native/ocp_qp.c, ``plc_qp_infeasibility``). Built from the multipliers
+        the failed solve left, so it proves only what they show: 1 where they show
+        nothing."""
+        return self._lib.plc_qp_infeasibility(self._h, self._args[1], widen, margin)
 
     def new_warm(self) -> np.ndarray:
         """An empty warm-start buffer for this instance (:meth:`solve`)."""

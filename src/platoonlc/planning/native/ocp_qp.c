@@ -17,6 +17,11 @@
  * multipliers and slacks; the next solve of that stream starts from them, its primal and
  * equality multipliers at 0 (the QP is in the step, which is 0 at a converged iterate),
  * and is solved again from HPIPM's cold start if it does not converge so.
+ *
+ * After a solve that fails, plc_qp_infeasibility tells whether the QP has no solution at
+ * all: it builds a certificate of infeasibility (Farkas' lemma) from the multipliers that
+ * the failed interior-point iterations left, which grow along such a certificate when the
+ * QP is infeasible.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -30,6 +35,9 @@
 
 /* Bounds beyond this are treated as absent (masked out). */
 #define PLC_BIG 1e9
+/* Scratch doubles per (nx + nu + ng + 1): a solve's bounds and masks take 4, the
+ * certificate of plc_qp_infeasibility 7. */
+#define SCRATCH_PER 7
 
 typedef struct {
     int N, nx, nu, ng, n2;
@@ -44,7 +52,8 @@ typedef struct {
     int *block_size;
     int *nbu, *nbx;  /* boxed inputs and states per stage */
     int *idxbu, *idxbx; /* their indices, (N + 1) x nu and (N + 1) x nx (first nbu/nbx used) */
-    double *scratch; /* bounds, masks and multipliers of one stage */
+    double *scratch; /* bounds, masks and multipliers of one stage (SCRATCH_PER doubles
+                      * per variable and row, and for the certificate's vectors) */
     void *mem[3];    /* the memory of the HPIPM structures, in three blocks */
 } plc_qp;
 
@@ -96,7 +105,7 @@ plc_qp *plc_qp_create(int N, int nx, int nu, int ng, int n2, const double *opts,
     h->n2 = (n2 > 0 && n2 < N) ? n2 : 0;
     int *dims = calloc(4 * (N + 1), sizeof(int));
     h->block_size = calloc(N + 1, sizeof(int));
-    h->scratch = malloc(sizeof(double) * 4 * (nx + nu + ng + 1));
+    h->scratch = malloc(sizeof(double) * SCRATCH_PER * (nx + nu + ng + 1));
     h->nbu = calloc(N + 1, sizeof(int));
     h->nbx = calloc(N + 1, sizeof(int));
     h->idxbu = calloc((size_t)(N + 1) * nu, sizeof(int));
@@ -384,4 +393,150 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
     d_ocp_qp_ipm_get_max_res_ineq(&h->ws, out + 4);
     d_ocp_qp_ipm_get_max_res_comp(&h->ws, out + 5);
     return status;
+}
+
+/* The certificate of plc_qp_infeasibility, from the solution's multipliers (sol; their
+ * largest magnitude `scale` divides them). Stage k's inequality multipliers are read into
+ * L, U (box: lower, upper; nbu inputs first, then nbx states) and GL, GU (rows), those of
+ * the sides that are absent (masked out) set to 0. */
+static void stage_multipliers(plc_qp *h, int k, const double *lo, const double *hi,
+                              const double *lg, const double *ug, double scale,
+                              double *L, double *U, double *GL, double *GU)
+{
+    int nb = h->nbu[k] + h->nbx[k], ng = k < h->N ? h->ng : 0;
+    d_ocp_qp_sol_get_lam_lb(k, &h->sol, L);
+    d_ocp_qp_sol_get_lam_ub(k, &h->sol, U);
+    for (int i = 0; i < nb; i++) {
+        L[i] = lo[i] > -PLC_BIG ? L[i] / scale : 0.0;
+        U[i] = hi[i] < PLC_BIG ? U[i] / scale : 0.0;
+    }
+    if (ng) {
+        d_ocp_qp_sol_get_lam_lg(k, &h->sol, GL);
+        d_ocp_qp_sol_get_lam_ug(k, &h->sol, GU);
+        for (int i = 0; i < ng; i++) {
+            GL[i] = lg[i] > -PLC_BIG ? GL[i] / scale : 0.0;
+            GU[i] = ug[i] < PLC_BIG ? GU[i] / scale : 0.0;
+        }
+    }
+}
+
+/* Whether the QP of the last solve (its stage records `blocks`, as given to plc_qp_solve)
+ * is infeasible even with every box bound that is not an equality widened by `widen` and
+ * every constraint, box, row and dynamics, relaxed by `delta` more, for a solution whose
+ * free variables stay within PLC_BIG. Returns the certificate's value per unit of its
+ * multipliers: negative proves it (the QP has no such solution); 1 where the last solve
+ * left no multipliers to build it from.
+ *
+ * The certificate (Farkas' lemma): multipliers y >= 0 of the inequalities G z <= h, with
+ * the dynamics as two of them each, such that G'y = 0 and h'y < 0. It takes the last
+ * iterate's inequality multipliers, scaled to at most 1, and solves G'y = 0 for the rest:
+ * the dynamics multipliers pi_{k-1} = A_k' pi_k - rho_k stage by stage backwards, where
+ * rho_k is what the inequalities give the states x_k; what is left on an input is moved
+ * onto its box multipliers, or, where the input has no bound on that side, bounded by
+ * PLC_BIG times it. */
+double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, double delta)
+{
+    int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
+    int rec = plc_qp_stage_size(nx, nu, ng), m = nx + nu;
+    /* L, U, lo, hi (m each), GL, GU (ng each), pi, pi_prev (nx each), rho (nu): within
+     * SCRATCH_PER * (nx + nu + ng + 1) */
+    double *L = h->scratch, *U = L + m, *GL = U + m, *GU = GL + ng, *lo = GU + ng;
+    double *hi = lo + m, *pi = hi + m, *pi_prev = pi + nx, *rho = pi_prev + nx;
+    double scale = 0.0;
+    for (int k = 0; k <= N; k++) {
+        int nb = h->nbu[k] + h->nbx[k];
+        d_ocp_qp_sol_get_lam_lb(k, &h->sol, L);
+        d_ocp_qp_sol_get_lam_ub(k, &h->sol, U);
+        for (int i = 0; i < nb; i++)
+            scale = fmax(scale, fmax(fabs(L[i]), fabs(U[i])));
+        if (k < N && ng) {
+            d_ocp_qp_sol_get_lam_lg(k, &h->sol, GL);
+            d_ocp_qp_sol_get_lam_ug(k, &h->sol, GU);
+            for (int i = 0; i < ng; i++)
+                scale = fmax(scale, fmax(fabs(GL[i]), fabs(GU[i])));
+        }
+    }
+    if (!(scale > 0.0) || !isfinite(scale))
+        return 1.0;
+    double value = 0.0, norm = 0.0;
+    for (int i = 0; i < nx; i++)
+        pi[i] = 0.0; /* pi_N: no dynamics after stage N */
+    for (int k = N; k >= 0; k--) {
+        const double *r = blocks + (size_t)k * rec;
+        const double *A = r, *B = A + nx * nx, *b = B + nx * nu;
+        const double *C = b + nx + nx * nx + nu * nx + nu * nu + nx + nu, *D = C + ng * nx;
+        const double *lg = D + ng * nu, *ug = lg + ng;
+        const double *lbx = ug + ng, *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
+        int nbu = h->nbu[k], nbx = h->nbx[k], nb = nbu + nbx, ngk = k < N ? ng : 0;
+        const int *iu = h->idxbu + k * nu, *ix = h->idxbx + k * nx;
+        for (int i = 0; i < nbu; i++) {
+            lo[i] = lbu[iu[i]];
+            hi[i] = ubu[iu[i]];
+        }
+        for (int i = 0; i < nbx; i++) {
+            lo[nbu + i] = lbx[ix[i]];
+            hi[nbu + i] = ubx[ix[i]];
+        }
+        stage_multipliers(h, k, lo, hi, lg, ug, scale, L, U, GL, GU);
+        if (k < N) {
+            /* the inputs: rho = (U - L) + D'(GU - GL) - B' pi_k, moved onto the boxes */
+            for (int j = 0; j < nu; j++) {
+                double s = 0.0;
+                for (int i = 0; i < nx; i++)
+                    s -= B[i + j * nx] * pi[i];
+                for (int i = 0; i < ngk; i++)
+                    s += D[i + j * ng] * (GU[i] - GL[i]);
+                rho[j] = s;
+            }
+            for (int i = 0; i < nbu; i++)
+                rho[iu[i]] += U[i] - L[i];
+            for (int j = 0; j < nu; j++) {
+                int i = 0;
+                while (i < nbu && iu[i] != j)
+                    i++;
+                if (rho[j] > 0.0 && i < nbu && lo[i] > -PLC_BIG)
+                    L[i] += rho[j];
+                else if (rho[j] < 0.0 && i < nbu && hi[i] < PLC_BIG)
+                    U[i] -= rho[j];
+                else
+                    value += PLC_BIG * fabs(rho[j]);
+            }
+            for (int i = 0; i < nx; i++) {
+                value += pi[i] * b[i];
+                norm += fabs(pi[i]);
+            }
+        }
+        if (k > 0) {
+            /* the states: pi_{k-1} = A_k' pi_k - rho_k (no A at k = N) */
+            for (int j = 0; j < nx; j++) {
+                double s = 0.0;
+                if (k < N)
+                    for (int i = 0; i < nx; i++)
+                        s += A[i + j * nx] * pi[i];
+                for (int i = 0; i < ngk; i++)
+                    s -= C[i + j * ng] * (GU[i] - GL[i]);
+                pi_prev[j] = s;
+            }
+            for (int i = 0; i < nbx; i++)
+                pi_prev[ix[i]] -= U[nbu + i] - L[nbu + i];
+            for (int i = 0; i < nx; i++)
+                pi[i] = pi_prev[i];
+        }
+        for (int i = 0; i < nb; i++) {
+            double w = lo[i] < hi[i] ? widen : 0.0;
+            if (U[i] > 0.0)
+                value += U[i] * (hi[i] + w);
+            if (L[i] > 0.0)
+                value -= L[i] * (lo[i] - w);
+            norm += U[i] + L[i];
+        }
+        for (int i = 0; i < ngk; i++) {
+            if (GU[i] > 0.0)
+                value += GU[i] * ug[i];
+            if (GL[i] > 0.0)
+                value -= GL[i] * lg[i];
+            norm += GU[i] + GL[i];
+        }
+    }
+    return (value + delta * norm) / norm;
 }
