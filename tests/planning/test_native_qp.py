@@ -8,8 +8,13 @@ import pytest
 
 from platoonlc.config import ConfigError, PlannerParams, preset_config
 from platoonlc.planning import hpipm
-from platoonlc.planning.backends import (NATIVE_QP_INFEASIBLE_MARGIN, NATIVE_QP_WIDEN, QP_TOL,
-                                         RTIBackend, resolve_qp_solver)
+from platoonlc.planning.backends import (
+    NATIVE_QP_INFEASIBLE_MARGIN,
+    NATIVE_QP_WIDEN,
+    QP_TOL,
+    RTIBackend,
+    resolve_qp_solver,
+)
 from platoonlc.planning.problem import Layout
 from platoonlc.scenarios.builtin import builtin_scene
 from platoonlc.scenarios.synthetic import synthetic_scenes
