@@ -395,10 +395,27 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
     return status;
 }
 
-/* The certificate of plc_qp_infeasibility, from the solution's multipliers (sol; their
- * largest magnitude `scale` divides them). Stage k's inequality multipliers are read into
- * L, U (box: lower, upper; nbu inputs first, then nbx states) and GL, GU (rows), those of
- * the sides that are absent (masked out) set to 0. */
+/* The box bounds of stage k from its record r: lo, hi of its nbu boxed inputs, then of its
+ * nbx boxed states. */
+static void stage_box_bounds(const plc_qp *h, int k, const double *r, double *lo, double *hi)
+{
+    int nx = h->nx, nu = h->nu, ng = h->ng;
+    const double *lbx = r + plc_qp_stage_size(nx, nu, ng) - 2 * nx - 2 * nu;
+    const double *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
+    const int *iu = h->idxbu + k * nu, *ix = h->idxbx + k * nx;
+    for (int i = 0; i < h->nbu[k]; i++) {
+        lo[i] = lbu[iu[i]];
+        hi[i] = ubu[iu[i]];
+    }
+    for (int i = 0; i < h->nbx[k]; i++) {
+        lo[h->nbu[k] + i] = lbx[ix[i]];
+        hi[h->nbu[k] + i] = ubx[ix[i]];
+    }
+}
+
+/* Stage k's inequality multipliers in the last solution, divided by `scale`: L, U (box:
+ * lower, upper; inputs first, then states, as stage_box_bounds orders them) and GL, GU
+ * (rows), those of a side that is absent (masked out) set to 0. */
 static void stage_multipliers(plc_qp *h, int k, const double *lo, const double *hi,
                               const double *lg, const double *ug, double scale,
                               double *L, double *U, double *GL, double *GU)
@@ -442,19 +459,19 @@ double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, doubl
      * SCRATCH_PER * (nx + nu + ng + 1) */
     double *L = h->scratch, *U = L + m, *GL = U + m, *GU = GL + ng, *lo = GU + ng;
     double *hi = lo + m, *pi = hi + m, *pi_prev = pi + nx, *rho = pi_prev + nx;
+    /* the rows' bounds follow their matrices C, D in a record */
+    int lg_at = nx * nx + nx * nu + nx + nx * nx + nu * nx + nu * nu + nx + nu
+                + ng * nx + ng * nu;
     double scale = 0.0;
     for (int k = 0; k <= N; k++) {
-        int nb = h->nbu[k] + h->nbx[k];
-        d_ocp_qp_sol_get_lam_lb(k, &h->sol, L);
-        d_ocp_qp_sol_get_lam_ub(k, &h->sol, U);
+        const double *r = blocks + (size_t)k * rec;
+        int nb = h->nbu[k] + h->nbx[k], ngk = k < N ? ng : 0;
+        stage_box_bounds(h, k, r, lo, hi);
+        stage_multipliers(h, k, lo, hi, r + lg_at, r + lg_at + ng, 1.0, L, U, GL, GU);
         for (int i = 0; i < nb; i++)
-            scale = fmax(scale, fmax(fabs(L[i]), fabs(U[i])));
-        if (k < N && ng) {
-            d_ocp_qp_sol_get_lam_lg(k, &h->sol, GL);
-            d_ocp_qp_sol_get_lam_ug(k, &h->sol, GU);
-            for (int i = 0; i < ng; i++)
-                scale = fmax(scale, fmax(fabs(GL[i]), fabs(GU[i])));
-        }
+            scale = fmax(scale, fmax(L[i], U[i]));
+        for (int i = 0; i < ngk; i++)
+            scale = fmax(scale, fmax(GL[i], GU[i]));
     }
     if (!(scale > 0.0) || !isfinite(scale))
         return 1.0;
@@ -464,19 +481,11 @@ double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, doubl
     for (int k = N; k >= 0; k--) {
         const double *r = blocks + (size_t)k * rec;
         const double *A = r, *B = A + nx * nx, *b = B + nx * nu;
-        const double *C = b + nx + nx * nx + nu * nx + nu * nu + nx + nu, *D = C + ng * nx;
-        const double *lg = D + ng * nu, *ug = lg + ng;
-        const double *lbx = ug + ng, *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
+        const double *C = r + lg_at - ng * nx - ng * nu, *D = C + ng * nx;
+        const double *lg = r + lg_at, *ug = lg + ng;
         int nbu = h->nbu[k], nbx = h->nbx[k], nb = nbu + nbx, ngk = k < N ? ng : 0;
         const int *iu = h->idxbu + k * nu, *ix = h->idxbx + k * nx;
-        for (int i = 0; i < nbu; i++) {
-            lo[i] = lbu[iu[i]];
-            hi[i] = ubu[iu[i]];
-        }
-        for (int i = 0; i < nbx; i++) {
-            lo[nbu + i] = lbx[ix[i]];
-            hi[nbu + i] = ubx[ix[i]];
-        }
+        stage_box_bounds(h, k, r, lo, hi);
         stage_multipliers(h, k, lo, hi, lg, ug, scale, L, U, GL, GU);
         if (k < N) {
             /* the inputs: rho = (U - L) + D'(GU - GL) - B' pi_k, moved onto the boxes */
@@ -538,5 +547,7 @@ double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, doubl
             norm += GU[i] + GL[i];
         }
     }
-    return (value + delta * norm) / norm;
+    double v = (value + delta * norm) / norm;
+    /* a value that is not a number (multipliers that were not) proves nothing */
+    return norm > 0.0 && isfinite(v) ? v : 1.0;
 }
