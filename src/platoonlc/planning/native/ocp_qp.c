@@ -69,6 +69,23 @@ int plc_qp_stage_size(int nx, int nu, int ng)
            + ng * nx + ng * nu + 2 * ng + 2 * nx + 2 * nu;
 }
 
+/* Stage k's record in `blocks`, its parts named (the layout of plc_qp_stage_size). */
+typedef struct {
+    const double *A, *B, *b, *Q, *S, *R, *q, *r, *C, *D, *lg, *ug, *lbx, *ubx, *lbu, *ubu;
+} stage_record;
+
+static stage_record record(const plc_qp *h, const double *blocks, int k)
+{
+    int nx = h->nx, nu = h->nu, ng = h->ng;
+    stage_record s;
+    s.A = blocks + (size_t)k * plc_qp_stage_size(nx, nu, ng);
+    s.B = s.A + nx * nx; s.b = s.B + nx * nu; s.Q = s.b + nx; s.S = s.Q + nx * nx;
+    s.R = s.S + nu * nx; s.q = s.R + nu * nu; s.r = s.q + nx; s.C = s.r + nu;
+    s.D = s.C + ng * nx; s.lg = s.D + ng * nu; s.ug = s.lg + ng; s.lbx = s.ug + ng;
+    s.ubx = s.lbx + nx; s.lbu = s.ubx + nx; s.ubu = s.lbu + nu;
+    return s;
+}
+
 static size_t align64(size_t n) { return (n + 63) / 64 * 64; }
 
 void plc_qp_free(plc_qp *h)
@@ -278,15 +295,13 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
         h->tol_comp = tol_comp;
     }
     int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
-    int rec = plc_qp_stage_size(nx, nu, ng);
     double *lo = h->scratch, *hi = lo + (nx + nu + ng + 1);
     double *lom = hi + (nx + nu + ng + 1), *him = lom + (nx + nu + ng + 1);
     for (int k = 0; k <= N; k++) {
-        const double *r = blocks + (size_t)k * rec;
-        const double *A = r, *B = A + nx * nx, *b = B + nx * nu, *Q = b + nx;
-        const double *S = Q + nx * nx, *R = S + nu * nx, *q = R + nu * nu, *rr = q + nx;
-        const double *C = rr + nu, *D = C + ng * nx, *lg = D + ng * nu, *ug = lg + ng;
-        const double *lbx = ug + ng, *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
+        stage_record s = record(h, blocks, k);
+        const double *A = s.A, *B = s.B, *b = s.b, *Q = s.Q, *S = s.S, *R = s.R, *q = s.q;
+        const double *rr = s.r, *C = s.C, *D = s.D, *lg = s.lg, *ug = s.ug;
+        const double *lbx = s.lbx, *ubx = s.ubx, *lbu = s.lbu, *ubu = s.ubu;
         int has_x = k > 0, has_u = k < N;
         if (has_u) {
             if (has_x)
@@ -395,21 +410,19 @@ int plc_qp_solve(plc_qp *h, const double *blocks, double widen, double *step, do
     return status;
 }
 
-/* The box bounds of stage k from its record r: lo, hi of its nbu boxed inputs, then of its
+/* The box bounds of stage k from its record: lo, hi of its nbu boxed inputs, then of its
  * nbx boxed states. */
-static void stage_box_bounds(const plc_qp *h, int k, const double *r, double *lo, double *hi)
+static void stage_box_bounds(const plc_qp *h, int k, const stage_record *r, double *lo,
+                             double *hi)
 {
-    int nx = h->nx, nu = h->nu, ng = h->ng;
-    const double *lbx = r + plc_qp_stage_size(nx, nu, ng) - 2 * nx - 2 * nu;
-    const double *ubx = lbx + nx, *lbu = ubx + nx, *ubu = lbu + nu;
-    const int *iu = h->idxbu + k * nu, *ix = h->idxbx + k * nx;
+    const int *iu = h->idxbu + k * h->nu, *ix = h->idxbx + k * h->nx;
     for (int i = 0; i < h->nbu[k]; i++) {
-        lo[i] = lbu[iu[i]];
-        hi[i] = ubu[iu[i]];
+        lo[i] = r->lbu[iu[i]];
+        hi[i] = r->ubu[iu[i]];
     }
     for (int i = 0; i < h->nbx[k]; i++) {
-        lo[h->nbu[k] + i] = lbx[ix[i]];
-        hi[h->nbu[k] + i] = ubx[ix[i]];
+        lo[h->nbu[k] + i] = r->lbx[ix[i]];
+        hi[h->nbu[k] + i] = r->ubx[ix[i]];
     }
 }
 
@@ -453,21 +466,17 @@ static void stage_multipliers(plc_qp *h, int k, const double *lo, const double *
  * PLC_BIG times it. */
 double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, double delta)
 {
-    int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng;
-    int rec = plc_qp_stage_size(nx, nu, ng), m = nx + nu;
+    int N = h->N, nx = h->nx, nu = h->nu, ng = h->ng, m = nx + nu;
     /* L, U, lo, hi (m each), GL, GU (ng each), pi, pi_prev (nx each), rho (nu): within
      * SCRATCH_PER * (nx + nu + ng + 1) */
     double *L = h->scratch, *U = L + m, *GL = U + m, *GU = GL + ng, *lo = GU + ng;
     double *hi = lo + m, *pi = hi + m, *pi_prev = pi + nx, *rho = pi_prev + nx;
-    /* the rows' bounds follow their matrices C, D in a record */
-    int lg_at = nx * nx + nx * nu + nx + nx * nx + nu * nx + nu * nu + nx + nu
-                + ng * nx + ng * nu;
     double scale = 0.0;
     for (int k = 0; k <= N; k++) {
-        const double *r = blocks + (size_t)k * rec;
+        stage_record r = record(h, blocks, k);
         int nb = h->nbu[k] + h->nbx[k], ngk = k < N ? ng : 0;
-        stage_box_bounds(h, k, r, lo, hi);
-        stage_multipliers(h, k, lo, hi, r + lg_at, r + lg_at + ng, 1.0, L, U, GL, GU);
+        stage_box_bounds(h, k, &r, lo, hi);
+        stage_multipliers(h, k, lo, hi, r.lg, r.ug, 1.0, L, U, GL, GU);
         for (int i = 0; i < nb; i++)
             scale = fmax(scale, fmax(L[i], U[i]));
         for (int i = 0; i < ngk; i++)
@@ -479,13 +488,11 @@ double plc_qp_infeasibility(plc_qp *h, const double *blocks, double widen, doubl
     for (int i = 0; i < nx; i++)
         pi[i] = 0.0; /* pi_N: no dynamics after stage N */
     for (int k = N; k >= 0; k--) {
-        const double *r = blocks + (size_t)k * rec;
-        const double *A = r, *B = A + nx * nx, *b = B + nx * nu;
-        const double *C = r + lg_at - ng * nx - ng * nu, *D = C + ng * nx;
-        const double *lg = r + lg_at, *ug = lg + ng;
+        stage_record r = record(h, blocks, k);
+        const double *A = r.A, *B = r.B, *b = r.b, *C = r.C, *D = r.D, *lg = r.lg, *ug = r.ug;
         int nbu = h->nbu[k], nbx = h->nbx[k], nb = nbu + nbx, ngk = k < N ? ng : 0;
         const int *iu = h->idxbu + k * nu, *ix = h->idxbx + k * nx;
-        stage_box_bounds(h, k, r, lo, hi);
+        stage_box_bounds(h, k, &r, lo, hi);
         stage_multipliers(h, k, lo, hi, lg, ug, scale, L, U, GL, GU);
         if (k < N) {
             /* the inputs: rho = (U - L) + D'(GU - GL) - B' pi_k, moved onto the boxes */
